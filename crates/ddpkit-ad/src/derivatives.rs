@@ -1,0 +1,480 @@
+//! Derivative engines: forward-mode dual numbers through a model written once.
+//!
+//! * First order: one [`Dual64`] pass per input direction `z_j` of `z = (x, u)` gives column `j`
+//!   of `[f_x f_u]` (and of the residual Jacobian of a cost).
+//! * Second order: one [`HyperDual64`] pass per pair `a ≤ b` of input directions gives
+//!   `∂²f/∂z_a∂z_b` for every output. Kept per output, that is the three-index tensor
+//!   ([`SecondOrderTensors`]); contracted on the fly with a vector `λ`, it is the Hessian of the
+//!   scalar `λᵀf` ([`DynamicsDerivatives::contracted_hessian`]) and no tensor is formed.
+//!
+//! All buffers live in the engine, created once per model; evaluation does not allocate.
+
+use crate::model::{cost_value, Cost, Dynamics};
+use ddpkit_linalg::{Mat, MatMut, MatRef};
+use num_dual::{Dual64, HyperDual64};
+
+/// A three-index tensor `T[i](a, b)`: a stack of `n_out` matrices of size `n_row × n_col`.
+///
+/// Layout: `data[(i·n_col + b)·n_row + a]` holds `T[i](a, b)`, i.e. each slice `i` is a
+/// column-major `n_row × n_col` matrix ([`Tensor3::slice`]). For the dynamics, `f_xx[i](a, b) =
+/// ∂²f_i/∂x_a∂x_b`, `f_ux[i](a, b) = ∂²f_i/∂u_a∂x_b` and `f_uu[i](a, b) = ∂²f_i/∂u_a∂u_b`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tensor3 {
+    n_out: usize,
+    n_row: usize,
+    n_col: usize,
+    data: Vec<f64>,
+}
+
+impl Tensor3 {
+    /// A zero tensor of the given shape.
+    pub fn zeros(n_out: usize, n_row: usize, n_col: usize) -> Self {
+        Self {
+            n_out,
+            n_row,
+            n_col,
+            data: vec![0.0; n_out * n_row * n_col],
+        }
+    }
+    /// `(n_out, n_row, n_col)`.
+    pub fn shape(&self) -> (usize, usize, usize) {
+        (self.n_out, self.n_row, self.n_col)
+    }
+    /// Entry `T[i](a, b)`.
+    #[inline]
+    pub fn get(&self, i: usize, a: usize, b: usize) -> f64 {
+        self.data[(i * self.n_col + b) * self.n_row + a]
+    }
+    #[inline]
+    fn set(&mut self, i: usize, a: usize, b: usize, v: f64) {
+        self.data[(i * self.n_col + b) * self.n_row + a] = v;
+    }
+    /// Matrix slice `T[i]` (`n_row × n_col`).
+    pub fn slice(&self, i: usize) -> MatRef<'_, f64> {
+        let s = self.n_row * self.n_col;
+        MatRef::from_column_major_slice(&self.data[i * s..(i + 1) * s], self.n_row, self.n_col)
+    }
+    /// The contraction `dst = Σᵢ λᵢ T[i]` (accumulated into `dst` when `add` is true).
+    pub fn contract(&self, lambda: &[f64], mut dst: MatMut<'_, f64>, add: bool) {
+        assert_eq!(lambda.len(), self.n_out, "contraction vector has the wrong length");
+        if !add {
+            dst.fill(0.0);
+        }
+        for (i, &l) in lambda.iter().enumerate() {
+            if l == 0.0 {
+                continue;
+            }
+            for b in 0..self.n_col {
+                for a in 0..self.n_row {
+                    dst[(a, b)] += l * self.get(i, a, b);
+                }
+            }
+        }
+    }
+}
+
+/// The explicit second-order tensors of discrete dynamics at one point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SecondOrderTensors {
+    /// `f_xx`: shape `(nx, nx, nx)`.
+    pub fxx: Tensor3,
+    /// `f_ux`: shape `(nx, nu, nx)`; `f_xu[i] = f_ux[i]ᵀ`.
+    pub fux: Tensor3,
+    /// `f_uu`: shape `(nx, nu, nu)`.
+    pub fuu: Tensor3,
+}
+
+impl SecondOrderTensors {
+    /// Zero tensors for state dimension `nx` and control dimension `nu`.
+    pub fn zeros(nx: usize, nu: usize) -> Self {
+        Self {
+            fxx: Tensor3::zeros(nx, nx, nx),
+            fux: Tensor3::zeros(nx, nu, nx),
+            fuu: Tensor3::zeros(nx, nu, nu),
+        }
+    }
+    /// The contractions `(λᵀf)_xx`, `(λᵀf)_ux`, `(λᵀf)_uu` of the stored tensors, accumulated
+    /// into the given blocks when `add` is true.
+    pub fn contract(
+        &self,
+        lambda: &[f64],
+        hxx: MatMut<'_, f64>,
+        hux: MatMut<'_, f64>,
+        huu: MatMut<'_, f64>,
+        add: bool,
+    ) {
+        self.fxx.contract(lambda, hxx, add);
+        self.fux.contract(lambda, hux, add);
+        self.fuu.contract(lambda, huu, add);
+    }
+}
+
+/// Derivative workspace ("data") for a [`Dynamics`] model: first derivatives with [`Dual64`],
+/// second derivatives with [`HyperDual64`]. Create one per model (or per knot for parallel use).
+pub struct DynamicsDerivatives<D: Dynamics> {
+    nx: usize,
+    nu: usize,
+    d0: D::Data<f64>,
+    d1: D::Data<Dual64>,
+    d2: D::Data<HyperDual64>,
+    x1: Vec<Dual64>,
+    u1: Vec<Dual64>,
+    o1: Vec<Dual64>,
+    x2: Vec<HyperDual64>,
+    u2: Vec<HyperDual64>,
+    o2: Vec<HyperDual64>,
+}
+
+impl<D: Dynamics> DynamicsDerivatives<D> {
+    /// Allocate the workspace for `model`.
+    pub fn new(model: &D) -> Self {
+        let (nx, nu) = (model.nx(), model.nu());
+        Self {
+            nx,
+            nu,
+            d0: model.create_data(),
+            d1: model.create_data(),
+            d2: model.create_data(),
+            x1: vec![Dual64::from(0.0); nx],
+            u1: vec![Dual64::from(0.0); nu],
+            o1: vec![Dual64::from(0.0); nx],
+            x2: vec![HyperDual64::from(0.0); nx],
+            u2: vec![HyperDual64::from(0.0); nu],
+            o2: vec![HyperDual64::from(0.0); nx],
+        }
+    }
+
+    /// Plain evaluation `xnext = f(x, u)` in `f64`.
+    pub fn eval(&mut self, model: &D, x: &[f64], u: &[f64], xnext: &mut [f64]) {
+        model.step(&mut self.d0, x, u, xnext);
+    }
+
+    /// `xnext = f(x, u)`, `f_x = ∂f/∂x` (nx × nx) and `f_u = ∂f/∂u` (nx × nu), by `nx + nu`
+    /// directional [`Dual64`] passes.
+    pub fn jacobians(
+        &mut self,
+        model: &D,
+        x: &[f64],
+        u: &[f64],
+        xnext: &mut [f64],
+        mut fx: MatMut<'_, f64>,
+        mut fu: MatMut<'_, f64>,
+    ) {
+        let (nx, nu) = (self.nx, self.nu);
+        for (d, &v) in self.x1.iter_mut().zip(x) {
+            *d = Dual64::new(v, 0.0);
+        }
+        for (d, &v) in self.u1.iter_mut().zip(u) {
+            *d = Dual64::new(v, 0.0);
+        }
+        for j in 0..nx + nu {
+            if j < nx {
+                self.x1[j].eps = 1.0;
+            } else {
+                self.u1[j - nx].eps = 1.0;
+            }
+            model.step(&mut self.d1, &self.x1, &self.u1, &mut self.o1);
+            for i in 0..nx {
+                if j < nx {
+                    fx[(i, j)] = self.o1[i].eps;
+                } else {
+                    fu[(i, j - nx)] = self.o1[i].eps;
+                }
+            }
+            if j < nx {
+                self.x1[j].eps = 0.0;
+            } else {
+                self.u1[j - nx].eps = 0.0;
+            }
+        }
+        for (o, d) in xnext.iter_mut().zip(&self.o1) {
+            *o = d.re;
+        }
+        if nx + nu == 0 {
+            self.eval(model, x, u, xnext);
+        }
+    }
+
+    /// One hyper-dual pass seeded along input directions `a` (ε₁) and `b` (ε₂) of `z = (x, u)`;
+    /// afterwards `self.o2[i].eps1eps2 = ∂²f_i/∂z_a∂z_b`.
+    fn second_pass(&mut self, model: &D, x: &[f64], u: &[f64], a: usize, b: usize) {
+        let nx = self.nx;
+        for (i, (d, &v)) in self.x2.iter_mut().zip(x).enumerate() {
+            *d = HyperDual64::new(
+                v,
+                if i == a { 1.0 } else { 0.0 },
+                if i == b { 1.0 } else { 0.0 },
+                0.0,
+            );
+        }
+        for (i, (d, &v)) in self.u2.iter_mut().zip(u).enumerate() {
+            *d = HyperDual64::new(
+                v,
+                if i + nx == a { 1.0 } else { 0.0 },
+                if i + nx == b { 1.0 } else { 0.0 },
+                0.0,
+            );
+        }
+        model.step(&mut self.d2, &self.x2, &self.u2, &mut self.o2);
+    }
+
+    /// The Hessian blocks of the scalar `λᵀf(x, u)`, computed directly (no tensor formed):
+    /// `hxx = (λᵀf)_xx` (nx × nx), `hux = (λᵀf)_ux` (nu × nx), `huu = (λᵀf)_uu` (nu × nu).
+    /// Uses `(nx + nu)(nx + nu + 1)/2` hyper-dual passes.
+    pub fn contracted_hessian(
+        &mut self,
+        model: &D,
+        x: &[f64],
+        u: &[f64],
+        lambda: &[f64],
+        mut hxx: MatMut<'_, f64>,
+        mut hux: MatMut<'_, f64>,
+        mut huu: MatMut<'_, f64>,
+    ) {
+        let (nx, nu) = (self.nx, self.nu);
+        let nz = nx + nu;
+        for a in 0..nz {
+            for b in a..nz {
+                self.second_pass(model, x, u, a, b);
+                let s: f64 = self
+                    .o2
+                    .iter()
+                    .zip(lambda)
+                    .map(|(o, l)| o.eps1eps2 * l)
+                    .sum();
+                // z = (x, u): a ≤ b, so (a, b) is in xx, (b ≥ nx, a < nx) is ux, or uu.
+                if b < nx {
+                    hxx[(a, b)] = s;
+                    hxx[(b, a)] = s;
+                } else if a < nx {
+                    hux[(b - nx, a)] = s;
+                } else {
+                    huu[(a - nx, b - nx)] = s;
+                    huu[(b - nx, a - nx)] = s;
+                }
+            }
+        }
+        let _ = nu;
+    }
+
+    /// The explicit second-order tensors `f_xx`, `f_ux`, `f_uu` (see [`SecondOrderTensors`]).
+    pub fn tensors(&mut self, model: &D, x: &[f64], u: &[f64], t: &mut SecondOrderTensors) {
+        let nx = self.nx;
+        let nz = nx + self.nu;
+        for a in 0..nz {
+            for b in a..nz {
+                self.second_pass(model, x, u, a, b);
+                for i in 0..nx {
+                    let s = self.o2[i].eps1eps2;
+                    if b < nx {
+                        t.fxx.set(i, a, b, s);
+                        t.fxx.set(i, b, a, s);
+                    } else if a < nx {
+                        t.fux.set(i, b - nx, a, s);
+                    } else {
+                        t.fuu.set(i, a - nx, b - nx, s);
+                        t.fuu.set(i, b - nx, a - nx, s);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Which cost Hessian to form.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CostHessian {
+    /// Gauss–Newton: `J_rᵀ W J_r + ∇²s` (iLQR).
+    GaussNewton,
+    /// Exact: `∇²ℓ = J_rᵀ W J_r + Σ wᵢ rᵢ ∇²rᵢ + ∇²s` (DDP's second-order phase).
+    Exact,
+}
+
+/// The quadratic model of a cost at one point: `l, l_x, l_u, l_xx, l_ux, l_uu`.
+#[derive(Debug, Clone)]
+pub struct CostExpansion {
+    /// Value `ℓ`.
+    pub l: f64,
+    /// Gradient `ℓ_x` (nx).
+    pub lx: Vec<f64>,
+    /// Gradient `ℓ_u` (nu).
+    pub lu: Vec<f64>,
+    /// Hessian block `ℓ_xx` (nx × nx).
+    pub lxx: Mat<f64>,
+    /// Hessian block `ℓ_ux` (nu × nx).
+    pub lux: Mat<f64>,
+    /// Hessian block `ℓ_uu` (nu × nu).
+    pub luu: Mat<f64>,
+}
+
+impl CostExpansion {
+    /// Zeroed storage for the given dimensions.
+    pub fn zeros(nx: usize, nu: usize) -> Self {
+        Self {
+            l: 0.0,
+            lx: vec![0.0; nx],
+            lu: vec![0.0; nu],
+            lxx: Mat::zeros(nx, nx),
+            lux: Mat::zeros(nu, nx),
+            luu: Mat::zeros(nu, nu),
+        }
+    }
+}
+
+/// Derivative workspace for a [`Cost`].
+pub struct CostDerivatives<C: Cost> {
+    nx: usize,
+    nu: usize,
+    d0: C::Data<f64>,
+    d1: C::Data<Dual64>,
+    d2: C::Data<HyperDual64>,
+    r0: Vec<f64>,
+    r1: Vec<Dual64>,
+    r2: Vec<HyperDual64>,
+    x1: Vec<Dual64>,
+    u1: Vec<Dual64>,
+    x2: Vec<HyperDual64>,
+    u2: Vec<HyperDual64>,
+    /// Residual Jacobian `J_r` (nr × nz), column-major.
+    jac: Mat<f64>,
+    /// Hessian over z (nz × nz).
+    hess: Mat<f64>,
+}
+
+impl<C: Cost> CostDerivatives<C> {
+    /// Allocate the workspace for `cost`. For a terminal cost `nu` is `cost.nu()` (0).
+    pub fn new(cost: &C) -> Self {
+        let (nx, nu, nr) = (cost.nx(), cost.nu(), cost.n_residuals());
+        let nz = nx + nu;
+        Self {
+            nx,
+            nu,
+            d0: cost.create_data(),
+            d1: cost.create_data(),
+            d2: cost.create_data(),
+            r0: vec![0.0; nr],
+            r1: vec![Dual64::from(0.0); nr],
+            r2: vec![HyperDual64::from(0.0); nr],
+            x1: vec![Dual64::from(0.0); nx],
+            u1: vec![Dual64::from(0.0); nu],
+            x2: vec![HyperDual64::from(0.0); nx],
+            u2: vec![HyperDual64::from(0.0); nu],
+            jac: Mat::zeros(nr, nz),
+            hess: Mat::zeros(nz, nz),
+        }
+    }
+
+    /// The value `ℓ(x, u)` at knot `k` in `f64`.
+    pub fn value(&mut self, cost: &C, k: usize, x: &[f64], u: &[f64]) -> f64 {
+        cost_value(cost, &mut self.d0, k, x, u, &mut self.r0)
+    }
+
+    /// The quadratic model of `ℓ` at `(x, u)`, knot `k`, with the requested Hessian.
+    pub fn expand(
+        &mut self,
+        cost: &C,
+        k: usize,
+        x: &[f64],
+        u: &[f64],
+        hessian: CostHessian,
+        out: &mut CostExpansion,
+    ) {
+        let (nx, nu) = (self.nx, self.nu);
+        let nz = nx + nu;
+        let nr = self.r0.len();
+        let w = cost.weights();
+        out.l = self.value(cost, k, x, u);
+        // First order: residual Jacobian and gradient of the scalar part.
+        for (d, &v) in self.x1.iter_mut().zip(x) {
+            *d = Dual64::new(v, 0.0);
+        }
+        for (d, &v) in self.u1.iter_mut().zip(u) {
+            *d = Dual64::new(v, 0.0);
+        }
+        for j in 0..nz {
+            if j < nx {
+                self.x1[j].eps = 1.0;
+            } else {
+                self.u1[j - nx].eps = 1.0;
+            }
+            cost.residuals(&mut self.d1, k, &self.x1, &self.u1, &mut self.r1);
+            let mut g = 0.0;
+            for i in 0..nr {
+                self.jac[(i, j)] = self.r1[i].eps;
+                g += w[i] * self.r1[i].re * self.r1[i].eps;
+            }
+            if cost.has_scalar() {
+                g += cost.scalar(&mut self.d1, k, &self.x1, &self.u1).eps;
+            }
+            if j < nx {
+                out.lx[j] = g;
+                self.x1[j].eps = 0.0;
+            } else {
+                out.lu[j - nx] = g;
+                self.u1[j - nx].eps = 0.0;
+            }
+        }
+        // Second order.
+        match hessian {
+            CostHessian::GaussNewton => {
+                // J_rᵀ W J_r, then ∇²s by hyper-dual passes when there is a scalar part.
+                for a in 0..nz {
+                    for b in a..nz {
+                        let mut s = 0.0;
+                        for i in 0..nr {
+                            s += w[i] * self.jac[(i, a)] * self.jac[(i, b)];
+                        }
+                        self.hess[(a, b)] = s;
+                        self.hess[(b, a)] = s;
+                    }
+                }
+                if cost.has_scalar() {
+                    for a in 0..nz {
+                        for b in a..nz {
+                            self.seed2(x, u, a, b);
+                            let s = cost.scalar(&mut self.d2, k, &self.x2, &self.u2).eps1eps2;
+                            self.hess[(a, b)] += s;
+                            if a != b {
+                                self.hess[(b, a)] += s;
+                            }
+                        }
+                    }
+                }
+            }
+            CostHessian::Exact => {
+                for a in 0..nz {
+                    for b in a..nz {
+                        self.seed2(x, u, a, b);
+                        let s = cost_value(cost, &mut self.d2, k, &self.x2, &self.u2, &mut self.r2)
+                            .eps1eps2;
+                        self.hess[(a, b)] = s;
+                        self.hess[(b, a)] = s;
+                    }
+                }
+            }
+        }
+        for b in 0..nx {
+            for a in 0..nx {
+                out.lxx[(a, b)] = self.hess[(a, b)];
+            }
+            for a in 0..nu {
+                out.lux[(a, b)] = self.hess[(nx + a, b)];
+            }
+        }
+        for b in 0..nu {
+            for a in 0..nu {
+                out.luu[(a, b)] = self.hess[(nx + a, nx + b)];
+            }
+        }
+    }
+
+    fn seed2(&mut self, x: &[f64], u: &[f64], a: usize, b: usize) {
+        let nx = self.nx;
+        for (i, (d, &v)) in self.x2.iter_mut().zip(x).enumerate() {
+            *d = HyperDual64::new(v, f64::from(i == a), f64::from(i == b), 0.0);
+        }
+        for (i, (d, &v)) in self.u2.iter_mut().zip(u).enumerate() {
+            *d = HyperDual64::new(v, f64::from(i + nx == a), f64::from(i + nx == b), 0.0);
+        }
+    }
+}

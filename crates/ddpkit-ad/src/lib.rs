@@ -1,0 +1,50 @@
+//! Automatic differentiation of discrete dynamics and costs for ddpkit, on [`num_dual`].
+//!
+//! A user writes the dynamics `x_{k+1} = f(x_k, u_k)` ([`Dynamics`], or a continuous
+//! [`SecondOrderSystem`] discretized by an [`Integrator`]) and the costs ([`Cost`]) once, generic
+//! over a [`Scalar`]; the engines here return, without hand-written derivatives and without
+//! allocating after construction:
+//!
+//! * `f_x`, `f_u` ([`DynamicsDerivatives::jacobians`]);
+//! * the three-index tensors `f_xx`, `f_xu`, `f_uu` ([`DynamicsDerivatives::tensors`], layout in
+//!   [`Tensor3`]);
+//! * their contraction with a vector, `(λᵀf)_xx`, `(λᵀf)_ux`, `(λᵀf)_uu`, computed directly
+//!   as the Hessian of the scalar `λᵀf` ([`DynamicsDerivatives::contracted_hessian`]);
+//! * `ℓ, ℓ_x, ℓ_u, ℓ_xx, ℓ_ux, ℓ_uu` of a cost with a Gauss–Newton or exact Hessian
+//!   ([`CostDerivatives::expand`]).
+//!
+//! The sizes are the model's (dynamic); dual numbers are the scalar `Copy` types [`Dual64`] and
+//! [`HyperDual64`], one directional pass per input direction (first order) or per pair of
+//! directions (second order).
+//!
+//! [`Dual64`]: num_dual::Dual64
+//! [`HyperDual64`]: num_dual::HyperDual64
+#![warn(missing_docs)]
+
+mod derivatives;
+mod model;
+mod scalar;
+
+pub use derivatives::{
+    CostDerivatives, CostExpansion, CostHessian, DynamicsDerivatives, SecondOrderTensors, Tensor3,
+};
+pub use model::{
+    cost_value, Cost, Discretized, DiscretizedData, Dynamics, Integrator, SecondOrderSystem,
+};
+pub use num_dual;
+pub use scalar::Scalar;
+
+/// Errors of model construction in this crate.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AdError {
+    /// A model parameter is out of its valid range.
+    #[error("invalid {name} = {value}: expected {expected}")]
+    InvalidParameter {
+        /// The parameter's name.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// What was expected.
+        expected: &'static str,
+    },
+}

@@ -1,0 +1,56 @@
+//! The scalar abstraction every model is written against.
+
+use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Sub, SubAssign};
+
+/// A real scalar that dynamics and costs are written over: `f64` for evaluation, or one of
+/// num-dual's dual numbers ([`num_dual::Dual64`], [`num_dual::HyperDual64`], …) for derivatives.
+///
+/// It is [`nalgebra::RealField`] (so generic spatial algebra works, and `x.sin()`, `x.sqrt()`, …
+/// come from there) plus mixed arithmetic with `f64` constants (`x * 2.0`, `x + 1.0`) and
+/// `T::from(c)` for constants. A blanket implementation covers every type with these properties.
+pub trait Scalar:
+    nalgebra::RealField
+    + Copy
+    + Send
+    + Sync
+    + From<f64>
+    + Add<f64, Output = Self>
+    + Sub<f64, Output = Self>
+    + Mul<f64, Output = Self>
+    + Div<f64, Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign
+    + DivAssign
+{
+    /// The real (value) part, discarding derivative parts.
+    fn re(&self) -> f64;
+}
+
+impl Scalar for f64 {
+    #[inline]
+    fn re(&self) -> f64 {
+        *self
+    }
+}
+
+impl Scalar for num_dual::Dual64 {
+    #[inline]
+    fn re(&self) -> f64 {
+        self.re
+    }
+}
+
+impl Scalar for num_dual::HyperDual64 {
+    #[inline]
+    fn re(&self) -> f64 {
+        self.re
+    }
+}
+
+impl<const N: usize> Scalar for num_dual::DualSVec64<N> {
+    #[inline]
+    fn re(&self) -> f64 {
+        self.re
+    }
+}

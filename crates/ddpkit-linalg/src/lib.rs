@@ -1,0 +1,307 @@
+//! Dense linear-algebra kernels for the Riccati-like backward pass of iLQR and DDP.
+//!
+//! Everything here writes into caller-provided, preallocated storage (faer [`MatMut`] views), so
+//! the solvers' iteration loops never allocate. The kernels are:
+//!
+//! * [`RegularizedCholesky`]: the factorization `L Lᵀ = Q_uu + λ I` that *reports* a
+//!   non-positive-definite matrix (with the failing pivot) instead of failing, which is exactly the
+//!   signal "raise λ and retry" of the Levenberg–Marquardt schedule;
+//! * [`RegularizedCholesky::solve_in_place`]: one factorization, many right-hand sides, so the
+//!   feed-forward gain `k = −Q_uu⁻¹ Q_u` and the feedback gain `K = −Q_uu⁻¹ Q_ux` come from a single
+//!   factorization (`[k K] = −Q_uu⁻¹ [Q_u Q_ux]`);
+//! * [`sandwich`]: the symmetric congruence products `Aᵀ P B` (e.g. `f_xᵀ V_xx f_x`,
+//!   `f_uᵀ V_xx f_x`) with a caller-provided scratch;
+//! * [`gemm`], [`gemv_t`], [`symmetrize`]: thin wrappers with explicit accumulation.
+//!
+//! The crate re-exports the faer types it speaks in ([`Mat`], [`MatRef`], [`MatMut`]).
+#![warn(missing_docs)]
+
+pub use faer::{Accum, Mat, MatMut, MatRef, Par};
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt;
+
+/// Errors of the linear-algebra layer.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LinalgError {
+    /// The matrix handed to the Cholesky factorization is not (numerically) positive definite.
+    #[error("matrix of size {dim} is not positive definite: pivot {pivot} is not positive")]
+    NotPositiveDefinite {
+        /// Dimension of the matrix.
+        dim: usize,
+        /// Index of the first pivot that was ≤ 0 (or not finite).
+        pivot: usize,
+    },
+    /// Operands have incompatible shapes.
+    #[error("dimension mismatch in {op}: expected {expected}, got {got}")]
+    Dimension {
+        /// The operation that was called.
+        op: &'static str,
+        /// What was expected, e.g. "3x3".
+        expected: String,
+        /// What was passed.
+        got: String,
+    },
+}
+
+/// Cholesky factorization `L Lᵀ = A + λ I` of a symmetric matrix with a diagonal shift λ,
+/// held in preallocated storage of a fixed dimension.
+///
+/// Only the lower triangle of `A` is read. [`factor`](Self::factor) returns
+/// [`LinalgError::NotPositiveDefinite`] when a pivot is not positive (or the matrix contains a
+/// non-finite number), leaving the factor invalid until the next successful call.
+pub struct RegularizedCholesky {
+    l: Mat<f64>,
+    buf: MemBuffer,
+    valid: bool,
+}
+
+impl std::fmt::Debug for RegularizedCholesky {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RegularizedCholesky")
+            .field("dim", &self.dim())
+            .field("valid", &self.valid)
+            .finish()
+    }
+}
+
+impl RegularizedCholesky {
+    /// Workspace for matrices of dimension `dim`. Allocates once.
+    pub fn new(dim: usize) -> Self {
+        let req = llt::factor::cholesky_in_place_scratch::<f64>(dim, Par::Seq, Default::default())
+            .or(llt::solve::solve_in_place_scratch::<f64>(dim, dim + 1, Par::Seq));
+        Self {
+            l: Mat::zeros(dim, dim),
+            buf: MemBuffer::new(req),
+            valid: false,
+        }
+    }
+
+    /// Dimension of the matrices this workspace factors.
+    pub fn dim(&self) -> usize {
+        self.l.nrows()
+    }
+
+    /// Factor `A + shift·I`. `a` must be `dim × dim`; only its lower triangle is read.
+    pub fn factor(&mut self, a: MatRef<'_, f64>, shift: f64) -> Result<(), LinalgError> {
+        let n = self.dim();
+        if a.nrows() != n || a.ncols() != n {
+            return Err(LinalgError::Dimension {
+                op: "RegularizedCholesky::factor",
+                expected: format!("{n}x{n}"),
+                got: format!("{}x{}", a.nrows(), a.ncols()),
+            });
+        }
+        self.valid = false;
+        for j in 0..n {
+            for i in j..n {
+                let v = a[(i, j)] + if i == j { shift } else { 0.0 };
+                if !v.is_finite() {
+                    return Err(LinalgError::NotPositiveDefinite { dim: n, pivot: j });
+                }
+                self.l[(i, j)] = v;
+            }
+        }
+        let stack = MemStack::new(&mut self.buf);
+        match llt::factor::cholesky_in_place(
+            self.l.as_mut(),
+            Default::default(),
+            Par::Seq,
+            stack,
+            Default::default(),
+        ) {
+            Ok(_) => {
+                // A pivot that is positive but tiny relative to the diagonal still gives a
+                // useless solve; faer only rejects pivots ≤ 0. Reject non-finite results too.
+                for j in 0..n {
+                    let d = self.l[(j, j)];
+                    if !(d.is_finite() && d > 0.0) {
+                        return Err(LinalgError::NotPositiveDefinite { dim: n, pivot: j });
+                    }
+                }
+                self.valid = true;
+                Ok(())
+            }
+            Err(llt::factor::LltError::NonPositivePivot { index }) => {
+                Err(LinalgError::NotPositiveDefinite { dim: n, pivot: index })
+            }
+        }
+    }
+
+    /// Whether the last [`factor`](Self::factor) succeeded.
+    pub fn is_valid(&self) -> bool {
+        self.valid
+    }
+
+    /// The lower-triangular factor `L` (its strict upper triangle is unspecified).
+    pub fn factor_l(&self) -> MatRef<'_, f64> {
+        self.l.as_ref()
+    }
+
+    /// Overwrite `rhs` (dim × m) with `(A + λI)⁻¹ rhs`, using the last factorization.
+    ///
+    /// # Panics
+    /// If no factorization succeeded before (an internal invariant of the solvers, which only
+    /// solve after a successful factorization) or the row count differs from `dim`.
+    pub fn solve_in_place(&mut self, rhs: MatMut<'_, f64>) {
+        assert!(self.valid, "solve_in_place called without a valid factorization");
+        assert_eq!(rhs.nrows(), self.dim(), "right-hand side has the wrong row count");
+        let stack = MemStack::new(&mut self.buf);
+        llt::solve::solve_in_place(self.l.as_ref(), rhs, Par::Seq, stack);
+    }
+}
+
+/// `dst = beta·dst + alpha · lhs · rhs`, where `accum` chooses whether `dst` is replaced
+/// (`Accum::Replace`, beta = 0) or accumulated into (`Accum::Add`, beta = 1).
+#[inline]
+pub fn gemm(
+    dst: MatMut<'_, f64>,
+    accum: Accum,
+    lhs: MatRef<'_, f64>,
+    rhs: MatRef<'_, f64>,
+    alpha: f64,
+) {
+    faer::linalg::matmul::matmul(dst, accum, lhs, rhs, alpha, Par::Seq);
+}
+
+/// `y (+)= alpha · Aᵀ x` for a column vector `x` given as a slice (a thin `gemm`).
+#[inline]
+pub fn gemv_t(y: &mut [f64], accum: Accum, a: MatRef<'_, f64>, x: &[f64], alpha: f64) {
+    let n = y.len();
+    let xm = MatRef::from_column_major_slice(x, x.len(), 1);
+    let ym = MatMut::from_column_major_slice_mut(y, n, 1);
+    gemm(ym, accum, a.transpose(), xm, alpha);
+}
+
+/// `y (+)= alpha · A x` for a column vector `x` given as a slice.
+#[inline]
+pub fn gemv(y: &mut [f64], accum: Accum, a: MatRef<'_, f64>, x: &[f64], alpha: f64) {
+    let n = y.len();
+    let xm = MatRef::from_column_major_slice(x, x.len(), 1);
+    let ym = MatMut::from_column_major_slice_mut(y, n, 1);
+    gemm(ym, accum, a, xm, alpha);
+}
+
+/// The congruence product `dst (+)= Aᵀ P B`, computed as `tmp = P B`, `dst (+)= Aᵀ tmp`.
+///
+/// Shapes: `A` is r × m, `P` is r × r, `B` is r × n, `tmp` is r × n and `dst` is m × n. Used for
+/// `f_xᵀ V_xx f_x`, `f_uᵀ V_xx f_u` and `f_uᵀ V_xx f_x` in the backward pass.
+#[inline]
+pub fn sandwich(
+    dst: MatMut<'_, f64>,
+    accum: Accum,
+    a: MatRef<'_, f64>,
+    p: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    mut tmp: MatMut<'_, f64>,
+) {
+    gemm(tmp.as_mut(), Accum::Replace, p, b, 1.0);
+    gemm(dst, accum, a.transpose(), tmp.as_ref(), 1.0);
+}
+
+/// Replace a square matrix by its symmetric part, `A ← (A + Aᵀ)/2`.
+pub fn symmetrize(mut a: MatMut<'_, f64>) {
+    let n = a.nrows();
+    for j in 0..n {
+        for i in (j + 1)..n {
+            let s = 0.5 * (a[(i, j)] + a[(j, i)]);
+            a[(i, j)] = s;
+            a[(j, i)] = s;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spd(n: usize) -> Mat<f64> {
+        // A = B Bᵀ + n I with a fixed pseudo-random B.
+        let b = Mat::from_fn(n, n, |i, j| ((i * 7 + j * 13) % 11) as f64 / 11.0 - 0.4);
+        let mut a = Mat::zeros(n, n);
+        gemm(a.as_mut(), Accum::Replace, b.as_ref(), b.transpose(), 1.0);
+        for i in 0..n {
+            a[(i, i)] += n as f64;
+        }
+        a
+    }
+
+    #[test]
+    fn cholesky_solves_to_machine_precision() {
+        for n in [1, 2, 7, 14] {
+            let a = spd(n);
+            let mut ch = RegularizedCholesky::new(n);
+            ch.factor(a.as_ref(), 0.5).unwrap();
+            let x_true = Mat::from_fn(n, 3, |i, j| (i + 2 * j) as f64 - 1.5);
+            let mut shifted = a.clone();
+            for i in 0..n {
+                shifted[(i, i)] += 0.5;
+            }
+            let mut rhs = Mat::zeros(n, 3);
+            gemm(rhs.as_mut(), Accum::Replace, shifted.as_ref(), x_true.as_ref(), 1.0);
+            ch.solve_in_place(rhs.as_mut());
+            for j in 0..3 {
+                for i in 0..n {
+                    assert!((rhs[(i, j)] - x_true[(i, j)]).abs() < 1e-12);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn indefinite_is_reported_not_panicked() {
+        let mut a = spd(4);
+        a[(2, 2)] = -100.0;
+        let mut ch = RegularizedCholesky::new(4);
+        let err = ch.factor(a.as_ref(), 0.0).unwrap_err();
+        assert!(matches!(err, LinalgError::NotPositiveDefinite { dim: 4, .. }));
+        assert!(!ch.is_valid());
+        // A large enough shift makes it positive definite again.
+        ch.factor(a.as_ref(), 200.0).unwrap();
+        let mut nan = spd(3);
+        nan[(1, 0)] = f64::NAN;
+        let mut ch3 = RegularizedCholesky::new(3);
+        assert!(ch3.factor(nan.as_ref(), 0.0).is_err());
+        assert!(matches!(
+            ch3.factor(a.as_ref(), 0.0),
+            Err(LinalgError::Dimension { .. })
+        ));
+    }
+
+    #[test]
+    fn sandwich_matches_explicit_product() {
+        let a = Mat::from_fn(4, 3, |i, j| (i as f64 - j as f64) * 0.3 + 0.1);
+        let b = Mat::from_fn(4, 2, |i, j| (i * j) as f64 * 0.2 - 0.5);
+        let p = spd(4);
+        let mut tmp = Mat::zeros(4, 2);
+        let mut out = Mat::from_fn(3, 2, |_, _| 1.0);
+        sandwich(out.as_mut(), Accum::Add, a.as_ref(), p.as_ref(), b.as_ref(), tmp.as_mut());
+        for i in 0..3 {
+            for j in 0..2 {
+                let mut s = 1.0;
+                for r in 0..4 {
+                    for c in 0..4 {
+                        s += a[(r, i)] * p[(r, c)] * b[(c, j)];
+                    }
+                }
+                assert!((out[(i, j)] - s).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn gemv_variants() {
+        let a = Mat::from_fn(3, 2, |i, j| (i + 3 * j) as f64);
+        let x = [1.0, -2.0, 0.5];
+        let mut y = [1.0, 1.0];
+        gemv_t(&mut y, Accum::Add, a.as_ref(), &x, 2.0);
+        assert_eq!(y, [1.0 + 2.0 * (0.0 - 2.0 + 1.0), 1.0 + 2.0 * (3.0 - 8.0 + 2.5)]);
+        let mut z = [0.0; 3];
+        gemv(&mut z, Accum::Replace, a.as_ref(), &[1.0, 1.0], 1.0);
+        assert_eq!(z, [3.0, 5.0, 7.0]);
+        let mut s = Mat::from_fn(2, 2, |i, j| (i * 2 + j) as f64);
+        symmetrize(s.as_mut());
+        assert_eq!(s[(0, 1)], 1.5);
+        assert_eq!(s[(1, 0)], 1.5);
+    }
+}
