@@ -149,14 +149,13 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         model.step(&mut self.d0, x, u, xnext);
     }
 
-    /// `xnext = f(x, u)`, `f_x = ∂f/∂x` (nx × nx) and `f_u = ∂f/∂u` (nx × nu), by `nx + nu`
-    /// directional [`Dual64`] passes.
+    /// `f_x = ∂f/∂x` (nx × nx) and `f_u = ∂f/∂u` (nx × nu), by `nx + nu` directional
+    /// [`Dual64`] passes.
     pub fn jacobians(
         &mut self,
         model: &D,
         x: &[f64],
         u: &[f64],
-        xnext: &mut [f64],
         mut fx: MatMut<'_, f64>,
         mut fu: MatMut<'_, f64>,
     ) {
@@ -186,12 +185,6 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
             } else {
                 self.u1[j - nx].eps = 0.0;
             }
-        }
-        for (o, d) in xnext.iter_mut().zip(&self.o1) {
-            *o = d.re;
-        }
-        if nx + nu == 0 {
-            self.eval(model, x, u, xnext);
         }
     }
 

@@ -58,8 +58,7 @@ fn jac(model: &Discretized<TwoLink>, z: &[f64]) -> Mat<f64> {
     let mut ad = DynamicsDerivatives::new(model);
     let mut fx = Mat::zeros(4, 4);
     let mut fu = Mat::zeros(4, 2);
-    let mut xn = vec![0.0; 4];
-    ad.jacobians(model, &z[..4], &z[4..], &mut xn, fx.as_mut(), fu.as_mut());
+    ad.jacobians(model, &z[..4], &z[4..], fx.as_mut(), fu.as_mut());
     Mat::from_fn(4, 6, |i, j| if j < 4 { fx[(i, j)] } else { fu[(i, j - 4)] })
 }
 
@@ -81,10 +80,10 @@ fn first_derivatives_match_central_differences() {
                 assert!(close(j[(i, c)], fd, 1e-6), "{integ:?} ({i},{c}): {} vs {fd}", j[(i, c)]);
             }
         }
-        // The value returned with the Jacobians is f itself.
+        // The f64 evaluation of the engine is f itself.
         let mut ad = DynamicsDerivatives::new(&model);
-        let (mut fx, mut fu, mut xn) = (Mat::zeros(4, 4), Mat::zeros(4, 2), vec![0.0; 4]);
-        ad.jacobians(&model, &X, &U, &mut xn, fx.as_mut(), fu.as_mut());
+        let mut xn = vec![0.0; 4];
+        ad.eval(&model, &X, &U, &mut xn);
         assert_eq!(xn, eval(&model, &z));
     }
 }

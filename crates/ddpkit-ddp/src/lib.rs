@@ -1,0 +1,211 @@
+//! Full second-order DDP (lesson §7): the iLQR Q-function plus the dynamics' curvature,
+//!
+//! `Q_xx += V_x'·f_xx`, `Q_ux += V_x'·f_ux`, `Q_uu += V_x'·f_uu`,
+//!
+//! where `V_x'·f_zz = Σᵢ V_{x,i}' ∂²fᵢ/∂z²` is the Hessian of the scalar `V_x'ᵀ f`, and the
+//! exact cost Hessian `∇²ℓ` replaces the Gauss–Newton one. Two ways to get the dynamics terms
+//! ([`SecondOrderPath`]): contract explicit tensors `f_xx, f_ux, f_uu`, or compute the Hessian
+//! of `V_x'ᵀf` directly by hyper-dual AD without forming a tensor (default).
+//!
+//! Far from the optimum the exact expansion makes `Q_uu` indefinite and λ fights it. The default
+//! [`Strategy::Globalized`] takes Gauss–Newton (iLQR) steps while the Gauss–Newton step's
+//! predicted reduction exceeds `τ·|J|`, then switches to the exact expansion for good;
+//! [`Strategy::Exact`] is pure DDP from the first iteration.
+#![warn(missing_docs)]
+
+use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives, SecondOrderTensors};
+use ddpkit_linalg::{Accum, Mat, MatMut};
+use ddpkit_ocp::{Curvature, Phase, Problem, ProblemError, Settings, SolveResult, Solver};
+
+/// When to use the exact second-order expansion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Strategy {
+    /// Gauss–Newton steps while the predicted reduction `ΔJ_exp > τ·max(1, |J|)`, then exact
+    /// DDP to convergence (the default, with τ = 1e-2).
+    Globalized {
+        /// The switching threshold τ (relative to the cost).
+        tau: f64,
+    },
+    /// Exact second-order DDP at every iteration.
+    Exact,
+}
+
+impl Default for Strategy {
+    fn default() -> Self {
+        Strategy::Globalized { tau: 1e-2 }
+    }
+}
+
+/// How the dynamics' second-order terms are computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SecondOrderPath {
+    /// Hessian of `λᵀf` directly by hyper-dual AD in the backward pass (no tensor formed).
+    #[default]
+    Contracted,
+    /// Explicit tensors `f_xx, f_ux, f_uu` at every knot after the derivatives, contracted
+    /// with `λ = V_x'` in the backward pass.
+    Tensor,
+}
+
+/// DDP options on top of the shared [`Settings`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DdpOptions {
+    /// Globalization strategy.
+    pub strategy: Strategy,
+    /// Second-order path.
+    pub path: SecondOrderPath,
+}
+
+/// The DDP curvature: the dynamics' second-order terms, and the phase logic of the strategy.
+pub struct SecondOrder<D: Dynamics> {
+    options: DdpOptions,
+    phase: Phase,
+    engine: DynamicsDerivatives<D>,
+    tensors: Vec<SecondOrderTensors>,
+    hxx: Mat<f64>,
+    hux: Mat<f64>,
+    huu: Mat<f64>,
+}
+
+impl<D: Dynamics> SecondOrder<D> {
+    /// Workspace for a problem with this dynamics and horizon.
+    pub fn new(dynamics: &D, horizon: usize, options: DdpOptions) -> Self {
+        let (nx, nu) = (dynamics.nx(), dynamics.nu());
+        let tensors = match options.path {
+            SecondOrderPath::Tensor => (0..horizon)
+                .map(|_| SecondOrderTensors::zeros(nx, nu))
+                .collect(),
+            SecondOrderPath::Contracted => Vec::new(),
+        };
+        Self {
+            options,
+            phase: match options.strategy {
+                Strategy::Exact => Phase::Exact,
+                Strategy::Globalized { .. } => Phase::GaussNewton,
+            },
+            engine: DynamicsDerivatives::new(dynamics),
+            tensors,
+            hxx: Mat::zeros(nx, nx),
+            hux: Mat::zeros(nu, nx),
+            huu: Mat::zeros(nu, nu),
+        }
+    }
+
+    /// The options.
+    pub fn options(&self) -> DdpOptions {
+        self.options
+    }
+}
+
+impl<D: Dynamics> Curvature<D> for SecondOrder<D>
+where
+    DynamicsDerivatives<D>: Send,
+{
+    fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    fn prepare(&mut self, dynamics: &D, xs: &[Vec<f64>], us: &[Vec<f64>]) {
+        if self.options.path == SecondOrderPath::Tensor {
+            for (k, t) in self.tensors.iter_mut().enumerate() {
+                self.engine.tensors(dynamics, &xs[k], &us[k], t);
+            }
+        }
+    }
+
+    fn add_dynamics_terms(
+        &mut self,
+        k: usize,
+        dynamics: &D,
+        x: &[f64],
+        u: &[f64],
+        vx_next: &[f64],
+        mut qxx: MatMut<'_, f64>,
+        mut qux: MatMut<'_, f64>,
+        mut quu: MatMut<'_, f64>,
+    ) {
+        match self.options.path {
+            SecondOrderPath::Contracted => {
+                self.engine.contracted_hessian(
+                    dynamics,
+                    x,
+                    u,
+                    vx_next,
+                    self.hxx.as_mut(),
+                    self.hux.as_mut(),
+                    self.huu.as_mut(),
+                );
+            }
+            SecondOrderPath::Tensor => {
+                self.tensors[k].contract(
+                    vx_next,
+                    self.hxx.as_mut(),
+                    self.hux.as_mut(),
+                    self.huu.as_mut(),
+                    false,
+                );
+            }
+        }
+        add(qxx.as_mut(), &self.hxx);
+        add(qux.as_mut(), &self.hux);
+        add(quu.as_mut(), &self.huu);
+    }
+
+    fn review(&mut self, expected_reduction: f64, cost: f64) -> bool {
+        if let Strategy::Globalized { tau } = self.options.strategy {
+            if self.phase == Phase::GaussNewton && expected_reduction <= tau * cost.abs().max(1.0)
+            {
+                self.phase = Phase::Exact;
+                return true;
+            }
+        }
+        false
+    }
+}
+
+fn add(mut dst: MatMut<'_, f64>, src: &Mat<f64>) {
+    let _ = Accum::Add;
+    for j in 0..src.ncols() {
+        for i in 0..src.nrows() {
+            dst[(i, j)] += src[(i, j)];
+        }
+    }
+}
+
+/// A DDP solver for `problem`.
+pub type Ddp<'p, D, C, CT> = Solver<'p, D, C, CT, SecondOrder<D>>;
+
+/// Create a DDP solver (workspaces allocated here, once).
+pub fn ddp<'p, D: Dynamics, C: Cost, CT: Cost>(
+    problem: &'p Problem<D, C, CT>,
+    settings: Settings,
+    options: DdpOptions,
+) -> Result<Ddp<'p, D, C, CT>, ProblemError>
+where
+    DynamicsDerivatives<D>: Send,
+{
+    if let Strategy::Globalized { tau } = options.strategy {
+        if !(tau.is_finite() && tau >= 0.0) {
+            return Err(ProblemError::InvalidSetting {
+                name: "tau",
+                value: tau.to_string(),
+                expected: "a finite number ≥ 0",
+            });
+        }
+    }
+    let curvature = SecondOrder::new(problem.dynamics(), problem.horizon(), options);
+    Solver::new(problem, settings, curvature)
+}
+
+/// Solve `problem` with DDP from the initial controls `us_init`.
+pub fn solve<D: Dynamics, C: Cost, CT: Cost>(
+    problem: &Problem<D, C, CT>,
+    settings: Settings,
+    options: DdpOptions,
+    us_init: &[Vec<f64>],
+) -> Result<SolveResult, ProblemError>
+where
+    DynamicsDerivatives<D>: Send,
+{
+    ddp(problem, settings, options)?.solve(us_init)
+}

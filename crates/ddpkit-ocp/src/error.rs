@@ -1,0 +1,85 @@
+//! The error type of problem construction and solver setup.
+
+/// What a user can get wrong when building a problem or calling a solver.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ProblemError {
+    /// Two sizes that must agree do not.
+    #[error("dimension mismatch for {what}: expected {expected}, got {got}")]
+    Dimension {
+        /// Which quantity (e.g. "x0", "running cost state dimension", "u_init[3]").
+        what: String,
+        /// The required size.
+        expected: usize,
+        /// The size given.
+        got: usize,
+    },
+    /// A number that must be finite is NaN or infinite.
+    #[error("{what}[{index}] = {value} is not finite")]
+    NonFinite {
+        /// Which quantity.
+        what: String,
+        /// Index of the offending entry.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+    /// A weight is negative (or not finite).
+    #[error("weight {what}[{index}] = {value}: expected a finite number ≥ 0")]
+    InvalidWeight {
+        /// Which cost's weights.
+        what: String,
+        /// Index of the weight.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+    /// The horizon has no knots.
+    #[error("horizon N = 0: a problem needs at least one control knot")]
+    EmptyHorizon,
+    /// A solver setting is outside its valid range.
+    #[error("invalid setting {name} = {value}: expected {expected}")]
+    InvalidSetting {
+        /// The setting's name.
+        name: &'static str,
+        /// The value given.
+        value: String,
+        /// What is accepted.
+        expected: &'static str,
+    },
+}
+
+/// Check that every entry of `v` is finite.
+pub fn check_finite(what: &str, v: &[f64]) -> Result<(), ProblemError> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(index) => Err(ProblemError::NonFinite {
+            what: what.to_string(),
+            index,
+            value: v[index],
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Check that `v` has length `expected`.
+pub fn check_len(what: &str, v: &[f64], expected: usize) -> Result<(), ProblemError> {
+    if v.len() != expected {
+        return Err(ProblemError::Dimension {
+            what: what.to_string(),
+            expected,
+            got: v.len(),
+        });
+    }
+    Ok(())
+}
+
+/// Check that weights are finite and non-negative.
+pub fn check_weights(what: &str, w: &[f64]) -> Result<(), ProblemError> {
+    match w.iter().position(|x| !(x.is_finite() && *x >= 0.0)) {
+        Some(index) => Err(ProblemError::InvalidWeight {
+            what: what.to_string(),
+            index,
+            value: w[index],
+        }),
+        None => Ok(()),
+    }
+}

@@ -1,0 +1,635 @@
+//! The outer loop shared by iLQR and DDP: derivatives, backward pass, forward pass with line
+//! search, Levenberg–Marquardt regularization, convergence tests, logging.
+//!
+//! The two methods differ only in the Q-function's second-order dynamics terms, which a
+//! [`Curvature`] supplies: nothing for iLQR (Gauss–Newton), `V_x'·f_xx`, `V_x'·f_ux`,
+//! `V_x'·f_uu` for DDP.
+
+use crate::error::ProblemError;
+use crate::problem::Problem;
+use crate::result::{ConvergenceTest, IterationRecord, Observer, Phase, SolveResult, Status};
+use crate::settings::Settings;
+use ddpkit_ad::{Cost, CostDerivatives, CostExpansion, CostHessian, Dynamics, DynamicsDerivatives};
+use ddpkit_linalg::{gemm, gemv_t, sandwich, symmetrize, Accum, Mat, MatMut, RegularizedCholesky};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// The method-specific part of the Q-function expansion.
+///
+/// With `λ = V_{x,k+1}` the full second-order expansion of section 7 of the lesson adds
+/// `Q_xx += (λᵀf)_xx`, `Q_ux += (λᵀf)_ux`, `Q_uu += (λᵀf)_uu` to the iLQR terms. iLQR's
+/// implementation does nothing; DDP's computes these blocks (from contracted AD or from explicit
+/// tensors) in [`add_dynamics_terms`](Curvature::add_dynamics_terms).
+pub trait Curvature<D: Dynamics>: Send {
+    /// The expansion the next derivatives and backward pass use.
+    fn phase(&self) -> Phase;
+    /// Called after the derivatives at a new nominal trajectory were computed, when
+    /// [`phase`](Curvature::phase) is [`Phase::Exact`] (e.g. to form explicit tensors).
+    fn prepare(&mut self, _dynamics: &D, _xs: &[Vec<f64>], _us: &[Vec<f64>]) {}
+    /// Add the dynamics' second-order terms at knot `k`, with `vx_next = V_{x,k+1}`.
+    /// Only called in [`Phase::Exact`].
+    #[allow(clippy::too_many_arguments)]
+    fn add_dynamics_terms(
+        &mut self,
+        k: usize,
+        dynamics: &D,
+        x: &[f64],
+        u: &[f64],
+        vx_next: &[f64],
+        qxx: MatMut<'_, f64>,
+        qux: MatMut<'_, f64>,
+        quu: MatMut<'_, f64>,
+    );
+    /// Review a successful backward pass: given its predicted full-step reduction and the
+    /// current cost, return `true` to change phase (the iteration is then redone in the new
+    /// phase at the same nominal trajectory).
+    fn review(&mut self, _expected_reduction: f64, _cost: f64) -> bool {
+        false
+    }
+}
+
+struct Knot<D: Dynamics, C: Cost> {
+    dyn_ad: DynamicsDerivatives<D>,
+    cost_ad: CostDerivatives<C>,
+    fx: Mat<f64>,
+    fu: Mat<f64>,
+    cost: CostExpansion,
+    k: Vec<f64>,
+    gain: Mat<f64>,
+    finite: bool,
+}
+
+/// Preallocated solver workspace and the loop itself. Create once per problem; [`Solver::solve`]
+/// may be called repeatedly (e.g. warm-started) without new allocations inside iterations.
+pub struct Solver<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
+    problem: &'p Problem<D, C, CT>,
+    settings: Settings,
+    curvature: S,
+    pool: Option<rayon::ThreadPool>,
+    knots: Vec<Knot<D, C>>,
+    term_ad: CostDerivatives<CT>,
+    term: CostExpansion,
+    xs: Vec<Vec<f64>>,
+    us: Vec<Vec<f64>>,
+    xs_trial: Vec<Vec<f64>>,
+    us_trial: Vec<Vec<f64>>,
+    vx: Vec<f64>,
+    vx_next: Vec<f64>,
+    vxx: Mat<f64>,
+    vxx_next: Mat<f64>,
+    qx: Vec<f64>,
+    qu: Vec<f64>,
+    qxx: Mat<f64>,
+    qux: Mat<f64>,
+    quu: Mat<f64>,
+    tmp_xx: Mat<f64>,
+    tmp_xu: Mat<f64>,
+    tmp_ux: Mat<f64>,
+    tmp_u: Vec<f64>,
+    rhs: Mat<f64>,
+    chol: RegularizedCholesky,
+    p: Vec<f64>,
+    p_next: Vec<f64>,
+    dx: Vec<f64>,
+    log: Vec<IterationRecord>,
+}
+
+impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S> {
+    /// Validate the settings and allocate every buffer for `problem`.
+    pub fn new(
+        problem: &'p Problem<D, C, CT>,
+        settings: Settings,
+        curvature: S,
+    ) -> Result<Self, ProblemError> {
+        settings.validate()?;
+        let (nx, nu, n) = (problem.nx(), problem.nu(), problem.horizon());
+        let pool = if settings.threads > 1 {
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(settings.threads)
+                    .build()
+                    .map_err(|e| ProblemError::InvalidSetting {
+                        name: "threads",
+                        value: format!("{} ({e})", settings.threads),
+                        expected: "a thread count the system can start",
+                    })?,
+            )
+        } else {
+            None
+        };
+        let knots = (0..n)
+            .map(|_| Knot {
+                dyn_ad: DynamicsDerivatives::new(problem.dynamics()),
+                cost_ad: CostDerivatives::new(problem.running()),
+                fx: Mat::zeros(nx, nx),
+                fu: Mat::zeros(nx, nu),
+                cost: CostExpansion::zeros(nx, nu),
+                k: vec![0.0; nu],
+                gain: Mat::zeros(nu, nx),
+                finite: true,
+            })
+            .collect();
+        let log_capacity = settings.max_iterations;
+        Ok(Self {
+            problem,
+            curvature,
+            pool,
+            knots,
+            term_ad: CostDerivatives::new(problem.terminal()),
+            term: CostExpansion::zeros(nx, 0),
+            xs: vec![problem.x0().to_vec(); n + 1],
+            us: vec![vec![0.0; nu]; n],
+            xs_trial: vec![problem.x0().to_vec(); n + 1],
+            us_trial: vec![vec![0.0; nu]; n],
+            vx: vec![0.0; nx],
+            vx_next: vec![0.0; nx],
+            vxx: Mat::zeros(nx, nx),
+            vxx_next: Mat::zeros(nx, nx),
+            qx: vec![0.0; nx],
+            qu: vec![0.0; nu],
+            qxx: Mat::zeros(nx, nx),
+            qux: Mat::zeros(nu, nx),
+            quu: Mat::zeros(nu, nu),
+            tmp_xx: Mat::zeros(nx, nx),
+            tmp_xu: Mat::zeros(nx, nu),
+            tmp_ux: Mat::zeros(nu, nx),
+            tmp_u: vec![0.0; nu],
+            rhs: Mat::zeros(nu, nx + 1),
+            chol: RegularizedCholesky::new(nu),
+            p: vec![0.0; nx],
+            p_next: vec![0.0; nx],
+            dx: vec![0.0; nx],
+            log: Vec::with_capacity(log_capacity),
+            settings,
+        })
+    }
+
+    /// The settings in use.
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// The curvature strategy (e.g. to inspect a DDP phase).
+    pub fn curvature(&self) -> &S {
+        &self.curvature
+    }
+
+    /// Solve from the initial controls `us_init` (the states are their rollout from `x0`).
+    pub fn solve(&mut self, us_init: &[Vec<f64>]) -> Result<SolveResult, ProblemError> {
+        self.solve_observed(us_init, &mut |_: &IterationRecord| {})
+    }
+
+    /// [`solve`](Self::solve) with an observer called after every iteration.
+    pub fn solve_observed(
+        &mut self,
+        us_init: &[Vec<f64>],
+        observer: &mut dyn Observer,
+    ) -> Result<SolveResult, ProblemError> {
+        self.problem.check_controls(us_init)?;
+        let start = Instant::now();
+        self.log.clear();
+        let s = self.settings.clone();
+        // Initial rollout: zero gains, α = 0 relative to the initial controls.
+        for (u, ui) in self.us.iter_mut().zip(us_init) {
+            u.copy_from_slice(ui);
+        }
+        for kn in &mut self.knots {
+            kn.k.iter_mut().for_each(|v| *v = 0.0);
+            kn.gain.fill(0.0);
+        }
+        let mut cost = self.forward(0.0);
+        std::mem::swap(&mut self.xs, &mut self.xs_trial);
+        std::mem::swap(&mut self.us, &mut self.us_trial);
+        let mut status = Status::IterationLimit;
+        let mut iterations = 0;
+        let mut gradient_norm = f64::NAN;
+        if !cost.is_finite() {
+            let knot = self.first_nonfinite_knot();
+            return Ok(self.finish(
+                Status::NumericalFailure { knot },
+                0,
+                cost,
+                gradient_norm,
+                start,
+            ));
+        }
+        let mut lambda = s.lambda_init;
+        let mut delta = 1.0_f64;
+        let mut stale = true;
+        let increase = |lambda: &mut f64, delta: &mut f64| {
+            *delta = (*delta * s.lambda_factor).max(s.lambda_factor);
+            *lambda = (*lambda * *delta).max(s.lambda_min);
+        };
+        'outer: while iterations < s.max_iterations {
+            let t_iter = Instant::now();
+            let mut t_deriv = 0.0;
+            let mut t_back = 0.0;
+            if stale {
+                let t = Instant::now();
+                if let Err(knot) = self.derivatives(true) {
+                    status = Status::NumericalFailure { knot };
+                    break;
+                }
+                if self.curvature.phase() == Phase::Exact {
+                    self.curvature
+                        .prepare(self.problem.dynamics(), &self.xs, &self.us);
+                }
+                gradient_norm = self.gradient_norm();
+                stale = false;
+                t_deriv += ms(t);
+            }
+            // Backward pass, raising λ until Q_uu + λI is positive definite at every knot.
+            let (d1, d2) = loop {
+                let t = Instant::now();
+                let res = self.backward(lambda);
+                t_back += ms(t);
+                match res {
+                    Ok((d1, d2)) => {
+                        if self.curvature.review(-(d1 + d2), cost) {
+                            // Phase changed: re-expand the costs and redo the pass.
+                            let t = Instant::now();
+                            if let Err(knot) = self.derivatives(false) {
+                                status = Status::NumericalFailure { knot };
+                                break 'outer;
+                            }
+                            if self.curvature.phase() == Phase::Exact {
+                                self.curvature
+                                    .prepare(self.problem.dynamics(), &self.xs, &self.us);
+                            }
+                            t_deriv += ms(t);
+                            continue;
+                        }
+                        break (d1, d2);
+                    }
+                    Err(_knot) => {
+                        increase(&mut lambda, &mut delta);
+                        if lambda > s.lambda_max {
+                            status = Status::RegularizationLimit;
+                            break 'outer;
+                        }
+                    }
+                }
+            };
+            let expected_full = -(d1 + d2);
+            let scale = cost.abs().max(1.0);
+            if gradient_norm <= s.gradient_tolerance {
+                status = Status::Converged {
+                    test: ConvergenceTest::Gradient,
+                };
+                break;
+            }
+            if expected_full <= s.reduction_tolerance * scale {
+                status = Status::Converged {
+                    test: ConvergenceTest::ExpectedReduction,
+                };
+                break;
+            }
+            iterations += 1;
+            // Line search on α.
+            let t = Instant::now();
+            let mut accepted = None;
+            let mut alpha = 1.0;
+            for _ in 0..s.line_search_steps {
+                let trial = self.forward(alpha);
+                let expected = -(alpha * d1 + alpha * alpha * d2);
+                let actual = cost - trial;
+                if trial.is_finite() && actual > 0.0 && actual >= s.armijo * expected {
+                    accepted = Some((alpha, trial, expected, actual));
+                    break;
+                }
+                alpha *= 0.5;
+            }
+            let t_fwd = ms(t);
+            let cost_before = cost;
+            let phase = self.curvature.phase();
+            let rec_lambda = lambda;
+            let (alpha, expected, actual) = match accepted {
+                Some((alpha, trial, expected, actual)) => {
+                    std::mem::swap(&mut self.xs, &mut self.xs_trial);
+                    std::mem::swap(&mut self.us, &mut self.us_trial);
+                    cost = trial;
+                    stale = true;
+                    delta = (delta / s.lambda_factor).min(1.0 / s.lambda_factor);
+                    lambda *= delta;
+                    if lambda < s.lambda_min {
+                        lambda = 0.0;
+                    }
+                    (alpha, expected, actual)
+                }
+                None => {
+                    if expected_full < 1e-14 * scale {
+                        status = Status::StepTooSmall;
+                    } else {
+                        increase(&mut lambda, &mut delta);
+                        if lambda > s.lambda_max {
+                            status = Status::RegularizationLimit;
+                        }
+                    }
+                    (0.0, expected_full, 0.0)
+                }
+            };
+            let record = IterationRecord {
+                iteration: iterations,
+                cost_before,
+                cost,
+                gradient_norm,
+                lambda: rec_lambda,
+                alpha,
+                expected_reduction: expected,
+                actual_reduction: actual,
+                accepted: accepted.is_some(),
+                phase,
+                time_ms: ms(t_iter),
+                derivatives_ms: t_deriv,
+                backward_ms: t_back,
+                forward_ms: t_fwd,
+            };
+            if self.log.len() < self.log.capacity() {
+                self.log.push(record);
+            }
+            observer.observe(&record);
+            if matches!(status, Status::StepTooSmall | Status::RegularizationLimit) {
+                break;
+            }
+        }
+        if stale {
+            // The last accepted step moved the nominal: report the gradient there.
+            gradient_norm = match self.derivatives(true) {
+                Ok(()) => self.gradient_norm(),
+                Err(_) => f64::NAN,
+            };
+        }
+        Ok(self.finish(status, iterations, cost, gradient_norm, start))
+    }
+
+    fn finish(
+        &mut self,
+        status: Status,
+        iterations: usize,
+        cost: f64,
+        gradient_norm: f64,
+        start: Instant,
+    ) -> SolveResult {
+        SolveResult {
+            status,
+            iterations,
+            cost,
+            gradient_norm,
+            xs: self.xs.clone(),
+            us: self.us.clone(),
+            k: self.knots.iter().map(|kn| kn.k.clone()).collect(),
+            gains: self.knots.iter().map(|kn| kn.gain.clone()).collect(),
+            log: self.log.clone(),
+            solve_time: start.elapsed(),
+        }
+    }
+
+    fn first_nonfinite_knot(&self) -> usize {
+        let n = self.problem.horizon();
+        (0..n)
+            .find(|&k| {
+                !(self.xs[k + 1].iter().all(|v| v.is_finite())
+                    && self.us[k].iter().all(|v| v.is_finite()))
+            })
+            .unwrap_or(n)
+    }
+
+    /// Derivatives at the nominal trajectory: `f_x, f_u` and the running-cost expansions at every
+    /// knot (in parallel when `threads > 1`), and the terminal expansion. With `dynamics = false`
+    /// only the cost expansions are recomputed (after a phase change). Returns the first knot
+    /// with a non-finite number.
+    fn derivatives(&mut self, dynamics: bool) -> Result<(), usize> {
+        let problem = self.problem;
+        let hess = match self.curvature.phase() {
+            Phase::GaussNewton => CostHessian::GaussNewton,
+            Phase::Exact => CostHessian::Exact,
+        };
+        let xs = &self.xs;
+        let us = &self.us;
+        let work = |(k, kn): (usize, &mut Knot<D, C>)| {
+            let (x, u) = (&xs[k], &us[k]);
+            if dynamics {
+                kn.dyn_ad
+                    .jacobians(problem.dynamics(), x, u, kn.fx.as_mut(), kn.fu.as_mut());
+            }
+            kn.cost_ad
+                .expand(problem.running(), k, x, u, hess, &mut kn.cost);
+            kn.finite = all_finite_mat(&kn.fx)
+                && all_finite_mat(&kn.fu)
+                && kn.cost.l.is_finite()
+                && kn.cost.lx.iter().chain(&kn.cost.lu).all(|v| v.is_finite())
+                && all_finite_mat(&kn.cost.lxx)
+                && all_finite_mat(&kn.cost.lux)
+                && all_finite_mat(&kn.cost.luu);
+        };
+        match &self.pool {
+            Some(pool) => pool.install(|| self.knots.par_iter_mut().enumerate().for_each(work)),
+            None => self.knots.iter_mut().enumerate().for_each(work),
+        }
+        let n = problem.horizon();
+        self.term_ad
+            .expand(problem.terminal(), n, &self.xs[n], &[], hess, &mut self.term);
+        if let Some(k) = self.knots.iter().position(|kn| !kn.finite) {
+            return Err(k);
+        }
+        let t = &self.term;
+        if !(t.l.is_finite() && t.lx.iter().all(|v| v.is_finite()) && all_finite_mat(&t.lxx)) {
+            return Err(n);
+        }
+        Ok(())
+    }
+
+    /// `‖∇_u J‖_∞` from the costate recursion `p_N = φ_x`, `p_k = ℓ_x + f_xᵀ p_{k+1}`,
+    /// `∇_{u_k} J = ℓ_u + f_uᵀ p_{k+1}`.
+    fn gradient_norm(&mut self) -> f64 {
+        self.p_next.copy_from_slice(&self.term.lx);
+        let mut gmax = 0.0_f64;
+        for kn in self.knots.iter().rev() {
+            self.tmp_u.copy_from_slice(&kn.cost.lu);
+            gemv_t(&mut self.tmp_u, Accum::Add, kn.fu.as_ref(), &self.p_next, 1.0);
+            for g in &self.tmp_u {
+                gmax = gmax.max(g.abs());
+            }
+            self.p.copy_from_slice(&kn.cost.lx);
+            gemv_t(&mut self.p, Accum::Add, kn.fx.as_ref(), &self.p_next, 1.0);
+            std::mem::swap(&mut self.p, &mut self.p_next);
+        }
+        gmax
+    }
+
+    /// The backward pass (lesson §5, plus the curvature's second-order terms), with `Q_uu + λI`.
+    /// Returns `(Σ kᵀQ_u, Σ ½ kᵀQ_uu k)` or the knot where `Q_uu + λI` is not positive definite.
+    fn backward(&mut self, lambda: f64) -> Result<(f64, f64), usize> {
+        let exact = self.curvature.phase() == Phase::Exact;
+        self.vx_next.copy_from_slice(&self.term.lx);
+        self.vxx_next.copy_from(&self.term.lxx);
+        let (mut d1, mut d2) = (0.0, 0.0);
+        let nx = self.problem.nx();
+        for k in (0..self.knots.len()).rev() {
+            let kn = &mut self.knots[k];
+            let c = &kn.cost;
+            // Q_x = ℓ_x + f_xᵀ V_x',  Q_u = ℓ_u + f_uᵀ V_x'
+            self.qx.copy_from_slice(&c.lx);
+            gemv_t(&mut self.qx, Accum::Add, kn.fx.as_ref(), &self.vx_next, 1.0);
+            self.qu.copy_from_slice(&c.lu);
+            gemv_t(&mut self.qu, Accum::Add, kn.fu.as_ref(), &self.vx_next, 1.0);
+            // Q_xx = ℓ_xx + f_xᵀ V_xx' f_x, Q_uu = ℓ_uu + f_uᵀ V_xx' f_u, Q_ux = ℓ_ux + f_uᵀ V_xx' f_x
+            self.qxx.copy_from(&c.lxx);
+            sandwich(
+                self.qxx.as_mut(),
+                Accum::Add,
+                kn.fx.as_ref(),
+                self.vxx_next.as_ref(),
+                kn.fx.as_ref(),
+                self.tmp_xx.as_mut(),
+            );
+            self.quu.copy_from(&c.luu);
+            sandwich(
+                self.quu.as_mut(),
+                Accum::Add,
+                kn.fu.as_ref(),
+                self.vxx_next.as_ref(),
+                kn.fu.as_ref(),
+                self.tmp_xu.as_mut(),
+            );
+            self.qux.copy_from(&c.lux);
+            gemm(
+                self.qux.as_mut(),
+                Accum::Add,
+                kn.fu.as_ref().transpose(),
+                self.tmp_xx.as_ref(),
+                1.0,
+            );
+            // tmp_xx still holds V_xx' f_x from the first sandwich: Q_ux += f_uᵀ (V_xx' f_x).
+            if exact {
+                self.curvature.add_dynamics_terms(
+                    k,
+                    self.problem.dynamics(),
+                    &self.xs[k],
+                    &self.us[k],
+                    &self.vx_next,
+                    self.qxx.as_mut(),
+                    self.qux.as_mut(),
+                    self.quu.as_mut(),
+                );
+                symmetrize(self.qxx.as_mut());
+                symmetrize(self.quu.as_mut());
+            }
+            // [k K] = −(Q_uu + λI)⁻¹ [Q_u Q_ux]
+            if self.chol.factor(self.quu.as_ref(), lambda).is_err() {
+                return Err(k);
+            }
+            for (i, q) in self.qu.iter().enumerate() {
+                self.rhs[(i, 0)] = *q;
+            }
+            self.rhs
+                .as_mut()
+                .subcols_mut(1, nx)
+                .copy_from(self.qux.as_ref());
+            self.chol.solve_in_place(self.rhs.as_mut());
+            for (i, kv) in kn.k.iter_mut().enumerate() {
+                *kv = -self.rhs[(i, 0)];
+            }
+            for j in 0..nx {
+                for i in 0..kn.k.len() {
+                    kn.gain[(i, j)] = -self.rhs[(i, j + 1)];
+                }
+            }
+            // Expected-reduction terms.
+            let kq: f64 = kn.k.iter().zip(&self.qu).map(|(a, b)| a * b).sum();
+            self.tmp_u.iter_mut().for_each(|v| *v = 0.0);
+            crate::solver::gemv(&mut self.tmp_u, self.quu.as_ref(), &kn.k);
+            let kqk: f64 = kn.k.iter().zip(&self.tmp_u).map(|(a, b)| a * b).sum();
+            d1 += kq;
+            d2 += 0.5 * kqk;
+            // V_x = Q_x + Kᵀ(Q_uu k + Q_u) + Q_uxᵀ k
+            self.vx.copy_from_slice(&self.qx);
+            for (t, q) in self.tmp_u.iter_mut().zip(&self.qu) {
+                *t += *q;
+            }
+            gemv_t(&mut self.vx, Accum::Add, kn.gain.as_ref(), &self.tmp_u, 1.0);
+            gemv_t(&mut self.vx, Accum::Add, self.qux.as_ref(), &kn.k, 1.0);
+            // V_xx = Q_xx + Kᵀ Q_uu K + Kᵀ Q_ux + Q_uxᵀ K, symmetrized
+            self.vxx.copy_from(&self.qxx);
+            gemm(
+                self.tmp_ux.as_mut(),
+                Accum::Replace,
+                self.quu.as_ref(),
+                kn.gain.as_ref(),
+                1.0,
+            );
+            gemm(
+                self.vxx.as_mut(),
+                Accum::Add,
+                kn.gain.as_ref().transpose(),
+                self.tmp_ux.as_ref(),
+                1.0,
+            );
+            gemm(
+                self.vxx.as_mut(),
+                Accum::Add,
+                kn.gain.as_ref().transpose(),
+                self.qux.as_ref(),
+                1.0,
+            );
+            gemm(
+                self.vxx.as_mut(),
+                Accum::Add,
+                self.qux.as_ref().transpose(),
+                kn.gain.as_ref(),
+                1.0,
+            );
+            symmetrize(self.vxx.as_mut());
+            std::mem::swap(&mut self.vx, &mut self.vx_next);
+            std::mem::swap(&mut self.vxx, &mut self.vxx_next);
+        }
+        Ok((d1, d2))
+    }
+
+    /// Forward pass (lesson §6): `u_k = ū_k + α k_k + K_k (x_k − x̄_k)`, `x_{k+1} = f(x_k, u_k)`,
+    /// into the trial buffers. Returns the trial cost (+∞ when a state or cost is not finite).
+    fn forward(&mut self, alpha: f64) -> f64 {
+        let problem = self.problem;
+        let n = problem.horizon();
+        self.xs_trial[0].copy_from_slice(problem.x0());
+        let mut total = 0.0;
+        for k in 0..n {
+            let kn = &mut self.knots[k];
+            for ((d, a), b) in self.dx.iter_mut().zip(&self.xs_trial[k]).zip(&self.xs[k]) {
+                *d = a - b;
+            }
+            let u = &mut self.us_trial[k];
+            for (i, ui) in u.iter_mut().enumerate() {
+                *ui = self.us[k][i] + alpha * kn.k[i];
+            }
+            // u += K dx
+            crate::solver::gemv(u, kn.gain.as_ref(), &self.dx);
+            let (head, tail) = self.xs_trial.split_at_mut(k + 1);
+            kn.dyn_ad
+                .eval(problem.dynamics(), &head[k], u, &mut tail[0]);
+            total += kn.cost_ad.value(problem.running(), k, &head[k], u);
+            if !(total.is_finite() && tail[0].iter().all(|v| v.is_finite())) {
+                return f64::INFINITY;
+            }
+        }
+        total += self.term_ad.value(problem.terminal(), n, &self.xs_trial[n], &[]);
+        if total.is_finite() {
+            total
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+/// `y += A x` (slices).
+fn gemv(y: &mut [f64], a: ddpkit_linalg::MatRef<'_, f64>, x: &[f64]) {
+    ddpkit_linalg::gemv(y, Accum::Add, a, x, 1.0);
+}
+
+fn all_finite_mat(m: &Mat<f64>) -> bool {
+    (0..m.ncols()).all(|j| m.col_as_slice(j).iter().all(|v| v.is_finite()))
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}

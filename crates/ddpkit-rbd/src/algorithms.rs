@@ -1,0 +1,422 @@
+//! Kinematics and dynamics algorithms (allocation-free, generic over the scalar).
+//!
+//! Notation: `Sᵢ` is the motion subspace (6-vector) of joint `i` in body coordinates
+//! (`[0; axis]` for revolute, `[axis; 0]` for prismatic joints), `ⁱXₚ` the motion
+//! transform from parent `p` to body `i` coordinates (`act_inv_motion` of `pMi`), `Iᵢ`
+//! the body spatial inertia, `×ₘ`/`×*` the motion/force cross products
+//! (see [`crate::spatial`]). Gravity enters as the fictitious base acceleration
+//! `a₀ = [−g; 0]`.
+
+// The recursions index several per-body arrays in lock step; index loops read like the
+// textbook tables.
+#![allow(clippy::needless_range_loop)]
+
+use nalgebra::{DMatrix, Matrix3, RealField, Vector3, Vector6};
+
+use crate::data::Data;
+use crate::error::RbdError;
+use crate::model::{FrameId, Model};
+use crate::spatial::{axis_angle, force_cross, motion_cross, SE3};
+
+#[inline]
+fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), RbdError> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(RbdError::Dimension {
+            what,
+            expected,
+            got,
+        })
+    }
+}
+
+#[inline]
+fn check_data<T: RealField + Copy>(model: &Model, data: &Data<T>) -> Result<(), RbdError> {
+    check_len("data (model nv)", model.nv(), data.nv)?;
+    check_len(
+        "data (model frame count)",
+        model.frames().len(),
+        data.frame_local.len(),
+    )
+}
+
+/// Fictitious base acceleration `a₀ = [−g; 0]` (world = root coordinates).
+#[inline]
+fn base_acceleration<T: RealField + Copy>(model: &Model) -> Vector6<T> {
+    let g = model.gravity();
+    Vector6::new(
+        nalgebra::convert(-g.x),
+        nalgebra::convert(-g.y),
+        nalgebra::convert(-g.z),
+        T::zero(),
+        T::zero(),
+        T::zero(),
+    )
+}
+
+/// `pMi(qᵢ) = pMjoint · M_J(qᵢ)` with `M_J = (Rot(axis, qᵢ), 0)` (revolute) or
+/// `(1, axis·qᵢ)` (prismatic).
+#[inline]
+fn joint_transform<T: RealField + Copy>(data: &Data<T>, i: usize, qi: T) -> SE3<T> {
+    let pl = &data.placements[i];
+    let axis = &data.axes[i];
+    if data.revolute[i] {
+        SE3::new(pl.rotation * axis_angle(axis, qi), pl.translation)
+    } else {
+        SE3::new(pl.rotation, pl.translation + pl.rotation * (axis * qi))
+    }
+}
+
+#[inline]
+fn update_joint_transforms<T: RealField + Copy>(data: &mut Data<T>, q: &[T]) {
+    for (i, &qi) in q.iter().enumerate().take(data.nv) {
+        data.li_m_i[i] = joint_transform(data, i, qi);
+    }
+}
+
+/// Forward kinematics: body placements `worldMi = worldMp · pMi(qᵢ)` and frame placements
+/// `worldMf = worldM_body · bodyMf` for all frames, stored in
+/// [`Data::li_m_i`], [`Data::o_m_i`], [`Data::o_m_f`].
+pub fn forward_kinematics<T: RealField + Copy>(
+    model: &Model,
+    data: &mut Data<T>,
+    q: &[T],
+) -> Result<(), RbdError> {
+    check_data(model, data)?;
+    check_len("q", model.nq(), q.len())?;
+    update_joint_transforms(data, q);
+    for i in 0..data.nv {
+        data.o_m_i[i] = match data.parents[i] {
+            Some(p) => data.o_m_i[p].compose(&data.li_m_i[i]),
+            None => data.li_m_i[i],
+        };
+    }
+    for k in 0..data.frame_local.len() {
+        data.o_m_f[k] = match data.frame_bodies[k] {
+            Some(b) => data.o_m_i[b].compose(&data.frame_local[k]),
+            None => data.frame_local[k],
+        };
+    }
+    Ok(())
+}
+
+/// World-from-frame rotation `R` and position `p` of `frame` (`x_world = R x_frame + p`),
+/// as computed by the last [`forward_kinematics`] call.
+pub fn frame_placement<T: RealField + Copy>(
+    model: &Model,
+    data: &Data<T>,
+    frame: FrameId,
+) -> Result<(Matrix3<T>, Vector3<T>), RbdError> {
+    model.frame(frame)?;
+    check_data(model, data)?;
+    let m = &data.o_m_f[frame.0];
+    Ok((m.rotation, m.translation))
+}
+
+/// Runs [`forward_kinematics`] at `q` and writes the 3×nv world-axes Jacobian of the
+/// frame origin position `∂p_f/∂q` into `out`:
+/// column `j` (for every joint `j` supporting the frame) is `ωⱼ × (p_f − pⱼ)` for
+/// revolute and `ωⱼ` for prismatic joints, `ωⱼ = worldRⱼ axisⱼ`; other columns are zero.
+pub fn frame_position_jacobian<T: RealField + Copy>(
+    model: &Model,
+    data: &mut Data<T>,
+    q: &[T],
+    frame: FrameId,
+    out: &mut DMatrix<T>,
+) -> Result<(), RbdError> {
+    model.frame(frame)?;
+    check_len("jacobian rows", 3, out.nrows())?;
+    check_len("jacobian columns", model.nv(), out.ncols())?;
+    forward_kinematics(model, data, q)?;
+    out.fill(T::zero());
+    let pf = data.o_m_f[frame.0].translation;
+    let mut j = data.frame_bodies[frame.0];
+    while let Some(k) = j {
+        let m = &data.o_m_i[k];
+        let w = m.rotation * data.axes[k];
+        let col = if data.revolute[k] {
+            w.cross(&(pf - m.translation))
+        } else {
+            w
+        };
+        out.fixed_view_mut::<3, 1>(0, k).copy_from(&col);
+        j = data.parents[k];
+    }
+    Ok(())
+}
+
+/// Recursive Newton–Euler core; result in `data.scratch`. `v`/`a` `None` mean zero.
+fn rnea_core<T: RealField + Copy>(
+    model: &Model,
+    data: &mut Data<T>,
+    q: &[T],
+    v: Option<&[T]>,
+    a: Option<&[T]>,
+) {
+    let a0 = base_acceleration::<T>(model);
+    update_joint_transforms(data, q);
+    for i in 0..data.nv {
+        let s = data.subspaces[i];
+        let m = data.li_m_i[i];
+        let vj = v.map_or(Vector6::zeros(), |v| s * v[i]);
+        let (vp, ap) = match data.parents[i] {
+            Some(p) => (m.act_inv_motion(&data.v[p]), m.act_inv_motion(&data.a[p])),
+            None => (Vector6::zeros(), m.act_inv_motion(&a0)),
+        };
+        let vi = vp + vj;
+        let mut ai = ap + motion_cross(&vi, &vj);
+        if let Some(a) = a {
+            ai += s * a[i];
+        }
+        let inertia = &data.inertias[i];
+        data.f[i] = inertia * ai + force_cross(&vi, &(inertia * vi));
+        data.v[i] = vi;
+        data.a[i] = ai;
+    }
+    let damp = model.apply_damping();
+    for i in (0..data.nv).rev() {
+        let mut t = data.subspaces[i].dot(&data.f[i]);
+        if let (true, Some(v)) = (damp, v) {
+            t += data.damping[i] * v[i];
+        }
+        data.scratch[i] = t;
+        if let Some(p) = data.parents[i] {
+            let fp = data.li_m_i[i].act_force(&data.f[i]);
+            data.f[p] += fp;
+        }
+    }
+}
+
+/// Inverse dynamics by the recursive Newton–Euler algorithm (Featherstone Table 5.1):
+/// `τ = M(q) a + C(q, v) v + g(q)` (plus `damping ⊙ v` if [`Model::apply_damping`]).
+///
+/// Forward pass `vᵢ = ⁱXₚ vₚ + Sᵢ q̇ᵢ`, `aᵢ = ⁱXₚ aₚ + Sᵢ q̈ᵢ + vᵢ ×ₘ Sᵢ q̇ᵢ`,
+/// `fᵢ = Iᵢ aᵢ + vᵢ ×* Iᵢ vᵢ`; backward pass `τᵢ = Sᵢᵀ fᵢ`, `fₚ += ᵖXᵢ* fᵢ`.
+/// Result in [`Data::tau`].
+pub fn rnea<'d, T: RealField + Copy>(
+    model: &Model,
+    data: &'d mut Data<T>,
+    q: &[T],
+    v: &[T],
+    a: &[T],
+) -> Result<&'d [T], RbdError> {
+    check_data(model, data)?;
+    check_len("q", model.nq(), q.len())?;
+    check_len("v", model.nv(), v.len())?;
+    check_len("a", model.nv(), a.len())?;
+    rnea_core(model, data, q, Some(v), Some(a));
+    data.tau.copy_from(&data.scratch);
+    Ok(data.tau.as_slice())
+}
+
+/// Nonlinear effects `h(q, v) = C(q, v) v + g(q)` (= RNEA with `a = 0`; includes
+/// `damping ⊙ v` if [`Model::apply_damping`]). Result in [`Data::nle`].
+pub fn nonlinear_effects<'d, T: RealField + Copy>(
+    model: &Model,
+    data: &'d mut Data<T>,
+    q: &[T],
+    v: &[T],
+) -> Result<&'d [T], RbdError> {
+    check_data(model, data)?;
+    check_len("q", model.nq(), q.len())?;
+    check_len("v", model.nv(), v.len())?;
+    rnea_core(model, data, q, Some(v), None);
+    data.nle.copy_from(&data.scratch);
+    Ok(data.nle.as_slice())
+}
+
+/// Generalized gravity `g(q)` (= RNEA with `v = a = 0`). Result in
+/// [`Data::gravity_torque`].
+pub fn gravity_torque<'d, T: RealField + Copy>(
+    model: &Model,
+    data: &'d mut Data<T>,
+    q: &[T],
+) -> Result<&'d [T], RbdError> {
+    check_data(model, data)?;
+    check_len("q", model.nq(), q.len())?;
+    rnea_core(model, data, q, None, None);
+    data.gravity_torque.copy_from(&data.scratch);
+    Ok(data.gravity_torque.as_slice())
+}
+
+/// Joint-space mass matrix `M(q)` by the composite-rigid-body algorithm (Featherstone
+/// Table 6.2): `Iᶜᵢ = Iᵢ + Σ_children ⁱXⱼ* Iᶜⱼ ʲXᵢ`, `Mᵢᵢ = SᵢᵀIᶜᵢSᵢ`,
+/// `Mᵢⱼ = Mⱼᵢ = Sⱼᵀ (ʲXᵢ* Iᶜᵢ Sᵢ)` for ancestors `j` of `i`, zero otherwise.
+/// Full symmetric result in [`Data::mass_matrix`].
+pub fn crba<'d, T: RealField + Copy>(
+    model: &Model,
+    data: &'d mut Data<T>,
+    q: &[T],
+) -> Result<&'d DMatrix<T>, RbdError> {
+    check_data(model, data)?;
+    check_len("q", model.nq(), q.len())?;
+    crba_core(data, q);
+    Ok(&data.mass_matrix)
+}
+
+fn crba_core<T: RealField + Copy>(data: &mut Data<T>, q: &[T]) {
+    update_joint_transforms(data, q);
+    let n = data.nv;
+    data.ycrb.copy_from_slice(&data.inertias);
+    data.mass_matrix.fill(T::zero());
+    for i in (0..n).rev() {
+        let mut f = data.ycrb[i] * data.subspaces[i];
+        data.mass_matrix[(i, i)] = data.subspaces[i].dot(&f);
+        let mut j = i;
+        while let Some(p) = data.parents[j] {
+            f = data.li_m_i[j].act_force(&f);
+            j = p;
+            let mij = data.subspaces[j].dot(&f);
+            data.mass_matrix[(i, j)] = mij;
+            data.mass_matrix[(j, i)] = mij;
+        }
+        if let Some(p) = data.parents[i] {
+            let y = data.li_m_i[i].act_inertia(&data.ycrb[i]);
+            data.ycrb[p] += y;
+        }
+    }
+}
+
+/// Forward dynamics by the articulated-body algorithm (Featherstone Table 7.1):
+/// `q̈ = M(q)⁻¹ (τ − C(q, v) v − g(q))` (minus `damping ⊙ v` if enabled), O(n).
+///
+/// Pass 1: `vᵢ`, `cᵢ = vᵢ ×ₘ Sᵢq̇ᵢ`, `Iᴬᵢ = Iᵢ`, `pᴬᵢ = vᵢ ×* Iᵢvᵢ`.
+/// Pass 2 (leaves to root): `Uᵢ = IᴬᵢSᵢ`, `Dᵢ = SᵢᵀUᵢ`, `uᵢ = τᵢ − Sᵢᵀpᴬᵢ`,
+/// `Iᵃ = Iᴬᵢ − UᵢUᵢᵀ/Dᵢ`, `pᵃ = pᴬᵢ + Iᵃcᵢ + Uᵢuᵢ/Dᵢ`, `Iᴬₚ += ᵖXᵢ* Iᵃ ⁱXₚ`,
+/// `pᴬₚ += ᵖXᵢ* pᵃ`.
+/// Pass 3: `a'ᵢ = ⁱXₚaₚ + cᵢ`, `q̈ᵢ = (uᵢ − Uᵢᵀa'ᵢ)/Dᵢ`, `aᵢ = a'ᵢ + Sᵢq̈ᵢ`.
+///
+/// Result in [`Data::ddq`].
+///
+/// Timing on the 7-DoF Panda (2-core shared dev machine, `opt-level = 2`, ignored test
+/// `tests/timing.rs`): ABA ≈ 1.1 µs vs [`forward_dynamics_crba`] ≈ 1.5 µs at `f64`,
+/// ≈ 4.6 µs vs ≈ 5.3 µs at `Dual64`, ≈ 27 µs vs ≈ 30 µs at `HyperDual64` — ABA is the
+/// faster forward dynamics at every scalar type (RNEA alone: 0.5 / 1.8 / 11 µs).
+pub fn aba<'d, T: RealField + Copy>(
+    model: &Model,
+    data: &'d mut Data<T>,
+    q: &[T],
+    v: &[T],
+    tau: &[T],
+) -> Result<&'d [T], RbdError> {
+    check_data(model, data)?;
+    check_len("q", model.nq(), q.len())?;
+    check_len("v", model.nv(), v.len())?;
+    check_len("tau", model.nv(), tau.len())?;
+    let n = data.nv;
+    let a0 = base_acceleration::<T>(model);
+    update_joint_transforms(data, q);
+    // Pass 1.
+    for i in 0..n {
+        let s = data.subspaces[i];
+        let vj = s * v[i];
+        let vi = match data.parents[i] {
+            Some(p) => data.li_m_i[i].act_inv_motion(&data.v[p]) + vj,
+            None => vj,
+        };
+        data.v[i] = vi;
+        data.c[i] = motion_cross(&vi, &vj);
+        let inertia = data.inertias[i];
+        data.pa[i] = force_cross(&vi, &(inertia * vi));
+        data.ia[i] = inertia;
+    }
+    // Pass 2.
+    let damp = model.apply_damping();
+    for i in (0..n).rev() {
+        let s = data.subspaces[i];
+        let u = data.ia[i] * s;
+        let d_inv = T::one() / s.dot(&u);
+        let mut ui = tau[i] - s.dot(&data.pa[i]);
+        if damp {
+            ui -= data.damping[i] * v[i];
+        }
+        data.u_vec[i] = u;
+        data.d_inv[i] = d_inv;
+        data.u_scalar[i] = ui;
+        if let Some(p) = data.parents[i] {
+            let ia = data.ia[i] - (u * d_inv) * u.transpose();
+            let pa = data.pa[i] + ia * data.c[i] + u * (ui * d_inv);
+            let m = data.li_m_i[i];
+            data.ia[p] += m.act_inertia(&ia);
+            data.pa[p] += m.act_force(&pa);
+        }
+    }
+    // Pass 3.
+    for i in 0..n {
+        let m = data.li_m_i[i];
+        let ap = match data.parents[i] {
+            Some(p) => m.act_inv_motion(&data.a[p]),
+            None => m.act_inv_motion(&a0),
+        } + data.c[i];
+        let qdd = (data.u_scalar[i] - data.u_vec[i].dot(&ap)) * data.d_inv[i];
+        data.ddq[i] = qdd;
+        data.a[i] = ap + data.subspaces[i] * qdd;
+    }
+    Ok(data.ddq.as_slice())
+}
+
+/// Forward dynamics by CRBA + dense Cholesky: solves `M(q) q̈ = τ − h(q, v)` with
+/// `M = LLᵀ` (in-place, allocation-free). Same result as [`aba`]; also leaves
+/// [`Data::mass_matrix`] and [`Data::nle`] filled. Result in [`Data::ddq`].
+///
+/// Errors with [`RbdError::NotPositiveDefinite`] if a Cholesky pivot is `≤ 0`.
+pub fn forward_dynamics_crba<'d, T: RealField + Copy>(
+    model: &Model,
+    data: &'d mut Data<T>,
+    q: &[T],
+    v: &[T],
+    tau: &[T],
+) -> Result<&'d [T], RbdError> {
+    check_data(model, data)?;
+    check_len("q", model.nq(), q.len())?;
+    check_len("v", model.nv(), v.len())?;
+    check_len("tau", model.nv(), tau.len())?;
+    let n = data.nv;
+    rnea_core(model, data, q, Some(v), None);
+    data.nle.copy_from(&data.scratch);
+    crba_core(data, q);
+    for i in 0..n {
+        data.rhs[i] = tau[i] - data.nle[i];
+    }
+    // In-place Cholesky M = L Lᵀ (lower triangle of `chol`).
+    data.chol.copy_from(&data.mass_matrix);
+    let l = &mut data.chol;
+    for j in 0..n {
+        let mut d = l[(j, j)];
+        for k in 0..j {
+            d -= l[(j, k)] * l[(j, k)];
+        }
+        if d <= T::zero() {
+            return Err(RbdError::NotPositiveDefinite {
+                pivot: j,
+                value: d.to_subset().unwrap_or(f64::NAN),
+            });
+        }
+        let djj = d.sqrt();
+        l[(j, j)] = djj;
+        for i in (j + 1)..n {
+            let mut s = l[(i, j)];
+            for k in 0..j {
+                s -= l[(i, k)] * l[(j, k)];
+            }
+            l[(i, j)] = s / djj;
+        }
+    }
+    // Forward substitution L y = rhs, then back substitution Lᵀ x = y.
+    for i in 0..n {
+        let mut s = data.rhs[i];
+        for k in 0..i {
+            s -= l[(i, k)] * data.rhs[k];
+        }
+        data.rhs[i] = s / l[(i, i)];
+    }
+    for i in (0..n).rev() {
+        let mut s = data.rhs[i];
+        for k in (i + 1)..n {
+            s -= l[(k, i)] * data.ddq[k];
+        }
+        data.ddq[i] = s / l[(i, i)];
+    }
+    Ok(data.ddq.as_slice())
+}

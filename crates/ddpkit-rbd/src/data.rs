@@ -1,0 +1,147 @@
+//! The per-scalar workspace [`Data`].
+
+use nalgebra::{DMatrix, DVector, Matrix6, RealField, Vector6};
+
+use crate::model::Model;
+use crate::spatial::{spatial_inertia, stack, SE3};
+
+/// Workspace of the algorithms for scalar `T` (Pinocchio's model/data split).
+///
+/// Created once per model and scalar type with [`Data::new`] / [`Model::create_data`]; the
+/// algorithms never allocate. It caches the model constants already converted to `T`
+/// (joint placements, motion subspaces, spatial inertias, frame placements, damping), so
+/// it must be used only with the model (or a clone of the model) it was created from;
+/// gravity and the damping switch are read from the model at each call.
+///
+/// Spatial vectors follow [`crate::spatial`]: `[linear; angular]`, in local body
+/// coordinates.
+#[derive(Clone, Debug)]
+pub struct Data<T: RealField + Copy> {
+    // ----- cached model constants (converted to T) -----
+    pub(crate) nv: usize,
+    pub(crate) parents: Vec<Option<usize>>,
+    pub(crate) revolute: Vec<bool>,
+    pub(crate) placements: Vec<SE3<T>>,
+    pub(crate) axes: Vec<nalgebra::Vector3<T>>,
+    pub(crate) subspaces: Vec<Vector6<T>>,
+    pub(crate) inertias: Vec<Matrix6<T>>,
+    pub(crate) damping: Vec<T>,
+    pub(crate) frame_bodies: Vec<Option<usize>>,
+    pub(crate) frame_local: Vec<SE3<T>>,
+
+    // ----- kinematics -----
+    /// `parentMi(q)`: placement of body `i` in its parent body (or the world).
+    pub li_m_i: Vec<SE3<T>>,
+    /// `worldMi(q)`: placement of body `i` in the world (after [`crate::forward_kinematics`]).
+    pub o_m_i: Vec<SE3<T>>,
+    /// `worldMf(q)`: placement of every frame in the world (after [`crate::forward_kinematics`]).
+    pub o_m_f: Vec<SE3<T>>,
+    /// Spatial velocity of each body, local coordinates.
+    pub v: Vec<Vector6<T>>,
+    /// Spatial acceleration of each body (including the fictitious `−g` base
+    /// acceleration), local coordinates.
+    pub a: Vec<Vector6<T>>,
+    /// Spatial force transmitted from the parent to each body (RNEA), local coordinates.
+    pub f: Vec<Vector6<T>>,
+
+    // ----- ABA / CRBA internals -----
+    pub(crate) c: Vec<Vector6<T>>,
+    pub(crate) ia: Vec<Matrix6<T>>,
+    pub(crate) pa: Vec<Vector6<T>>,
+    pub(crate) u_vec: Vec<Vector6<T>>,
+    pub(crate) d_inv: Vec<T>,
+    pub(crate) u_scalar: Vec<T>,
+    pub(crate) ycrb: Vec<Matrix6<T>>,
+    pub(crate) chol: DMatrix<T>,
+    pub(crate) rhs: DVector<T>,
+    pub(crate) scratch: DVector<T>,
+
+    // ----- outputs -----
+    /// Joint torques of the last [`crate::rnea`] call.
+    pub tau: DVector<T>,
+    /// Joint accelerations of the last [`crate::aba`] / [`crate::forward_dynamics_crba`] call.
+    pub ddq: DVector<T>,
+    /// Nonlinear effects `C(q, v) v + g(q)` of the last [`crate::nonlinear_effects`] call.
+    pub nle: DVector<T>,
+    /// Generalized gravity `g(q)` of the last [`crate::gravity_torque`] call.
+    pub gravity_torque: DVector<T>,
+    /// Joint-space mass matrix `M(q)` (full, symmetric) of the last [`crate::crba`] call.
+    pub mass_matrix: DMatrix<T>,
+}
+
+impl<T: RealField + Copy> Data<T> {
+    /// Allocates every buffer and converts the model constants to `T`.
+    pub fn new(model: &Model) -> Self {
+        let nv = model.nv();
+        let joints = model.joints();
+        let zero6 = Vector6::<T>::zeros();
+        let zero66 = Matrix6::<T>::zeros();
+        let conv = |x: f64| -> T { nalgebra::convert(x) };
+        let axes: Vec<nalgebra::Vector3<T>> = joints.iter().map(|j| j.axis.cast::<T>()).collect();
+        let subspaces = joints
+            .iter()
+            .zip(&axes)
+            .map(|(j, ax)| {
+                let z = nalgebra::Vector3::zeros();
+                if j.kind.is_revolute() {
+                    stack(&z, ax)
+                } else {
+                    stack(ax, &z)
+                }
+            })
+            .collect();
+        let inertias = joints
+            .iter()
+            .map(|j| {
+                spatial_inertia(
+                    conv(j.inertia.mass),
+                    &j.inertia.com.cast::<T>(),
+                    &j.inertia.inertia.cast::<T>(),
+                )
+            })
+            .collect();
+        let nf = model.frames().len();
+        Data {
+            nv,
+            parents: joints.iter().map(|j| j.parent).collect(),
+            revolute: joints.iter().map(|j| j.kind.is_revolute()).collect(),
+            placements: joints.iter().map(|j| SE3::from_f64(&j.placement)).collect(),
+            axes,
+            subspaces,
+            inertias,
+            damping: model.damping().iter().map(|&d| conv(d)).collect(),
+            frame_bodies: model.frames().iter().map(|f| f.body).collect(),
+            frame_local: model
+                .frames()
+                .iter()
+                .map(|f| SE3::from_f64(&f.placement))
+                .collect(),
+            li_m_i: vec![SE3::identity(); nv],
+            o_m_i: vec![SE3::identity(); nv],
+            o_m_f: vec![SE3::identity(); nf],
+            v: vec![zero6; nv],
+            a: vec![zero6; nv],
+            f: vec![zero6; nv],
+            c: vec![zero6; nv],
+            ia: vec![zero66; nv],
+            pa: vec![zero6; nv],
+            u_vec: vec![zero6; nv],
+            d_inv: vec![T::zero(); nv],
+            u_scalar: vec![T::zero(); nv],
+            ycrb: vec![zero66; nv],
+            chol: DMatrix::zeros(nv, nv),
+            rhs: DVector::zeros(nv),
+            scratch: DVector::zeros(nv),
+            tau: DVector::zeros(nv),
+            ddq: DVector::zeros(nv),
+            nle: DVector::zeros(nv),
+            gravity_torque: DVector::zeros(nv),
+            mass_matrix: DMatrix::zeros(nv, nv),
+        }
+    }
+
+    /// Number of velocity coordinates this workspace was sized for.
+    pub fn nv(&self) -> usize {
+        self.nv
+    }
+}

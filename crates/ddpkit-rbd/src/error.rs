@@ -1,0 +1,167 @@
+//! The crate's single error type.
+
+use thiserror::Error;
+
+/// Everything that can go wrong when building a [`Model`](crate::Model) or running an
+/// algorithm. Each message says what was wrong, where (joint, link, frame, file or
+/// argument) and what was expected.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum RbdError {
+    /// The URDF file could not be read.
+    #[error("cannot read URDF file '{path}': {message}")]
+    Io {
+        /// Path of the file.
+        path: String,
+        /// The operating-system error message.
+        message: String,
+    },
+
+    /// `urdf-rs` rejected the document (malformed XML, missing required element, ...).
+    #[error("URDF parse error in {source_name}: {message}")]
+    UrdfParse {
+        /// `"<string>"` for [`Model::from_urdf_str`](crate::Model::from_urdf_str), otherwise the file path.
+        source_name: String,
+        /// The message of the underlying parser.
+        message: String,
+    },
+
+    /// A joint type that this crate does not model (floating, planar, spherical).
+    #[error("joint '{joint}' has unsupported type '{kind}' (supported: revolute, continuous, prismatic, fixed)")]
+    UnsupportedJoint {
+        /// Joint name.
+        joint: String,
+        /// The URDF joint type.
+        kind: String,
+    },
+
+    /// A revolute/continuous/prismatic joint whose `<axis xyz>` is (numerically) zero.
+    #[error("joint '{joint}' has a zero axis; expected a non-zero <axis xyz=...>")]
+    ZeroAxis {
+        /// Joint name.
+        joint: String,
+    },
+
+    /// A number in the URDF is NaN or infinite where a finite value is required.
+    #[error("{element} '{name}': field '{field}' must be finite, got {value}")]
+    NonFinite {
+        /// `"joint"` or `"link"`.
+        element: &'static str,
+        /// Joint or link name.
+        name: String,
+        /// The offending field, e.g. `"origin.xyz"`, `"inertial.mass"`.
+        field: &'static str,
+        /// The value found.
+        value: f64,
+    },
+
+    /// A link mass is negative or non-finite, or the body of a movable joint has no mass
+    /// after merging its fixed children.
+    #[error("link '{link}': invalid mass {mass}: {reason}")]
+    InvalidMass {
+        /// Link name.
+        link: String,
+        /// The offending mass.
+        mass: f64,
+        /// What was expected.
+        reason: String,
+    },
+
+    /// A rotational inertia is not symmetric positive definite or violates the triangle
+    /// inequality of principal moments.
+    #[error("link '{link}': invalid inertia: {reason}")]
+    InvalidInertia {
+        /// Link name.
+        link: String,
+        /// What was wrong (principal moments are quoted).
+        reason: String,
+    },
+
+    /// Two links or two joints share a name.
+    #[error("duplicate {element} name '{name}'")]
+    DuplicateName {
+        /// `"link"` or `"joint"`.
+        element: &'static str,
+        /// The repeated name.
+        name: String,
+    },
+
+    /// A joint references a link that is not declared.
+    #[error("joint '{joint}' references unknown link '{link}'")]
+    UnknownLink {
+        /// Joint name.
+        joint: String,
+        /// Missing link name.
+        link: String,
+    },
+
+    /// A link is the child of two joints (the links do not form a tree).
+    #[error(
+        "link '{link}' has two parent joints '{first}' and '{second}'; the links must form a tree"
+    )]
+    MultipleParents {
+        /// Link name.
+        link: String,
+        /// First parent joint.
+        first: String,
+        /// Second parent joint.
+        second: String,
+    },
+
+    /// More than one link is never a child.
+    #[error("several root links {roots:?}; expected exactly one link that is never a child")]
+    MultipleRoots {
+        /// Names of the parentless links.
+        roots: Vec<String>,
+    },
+
+    /// Every link is some joint's child (or there are no links at all).
+    #[error("no root link: every link is a child of some joint (cycle) or the robot has no links")]
+    NoRoot,
+
+    /// Some links are not reachable from the root: they form a cycle.
+    #[error("links {links:?} are not reachable from root '{root}': the joints form a cycle")]
+    Cycle {
+        /// Root link name.
+        root: String,
+        /// Unreachable links.
+        links: Vec<String>,
+    },
+
+    /// A frame name that the model does not have.
+    #[error("unknown frame '{name}'; model frames are: {available}")]
+    UnknownFrame {
+        /// Requested name.
+        name: String,
+        /// Comma-separated list of the model's frame names.
+        available: String,
+    },
+
+    /// A frame id out of range (e.g. from another model).
+    #[error("frame id {id} out of range: model has {count} frames")]
+    FrameOutOfRange {
+        /// The id.
+        id: usize,
+        /// Number of frames of the model.
+        count: usize,
+    },
+
+    /// An input slice or output buffer has the wrong size.
+    #[error("dimension mismatch for {what}: expected {expected}, got {got}")]
+    Dimension {
+        /// Which argument, e.g. `"q"`, `"v"`, `"tau"`, `"jacobian columns"`.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Actual length.
+        got: usize,
+    },
+
+    /// The joint-space mass matrix is not numerically positive definite (Cholesky pivot ≤ 0).
+    #[error("mass matrix is not positive definite: Cholesky pivot {pivot} is {value}")]
+    NotPositiveDefinite {
+        /// Index of the failing pivot.
+        pivot: usize,
+        /// Real part of the pivot value.
+        value: f64,
+    },
+}

@@ -1,0 +1,619 @@
+//! The immutable kinematic/inertial [`Model`], built from URDF.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use nalgebra::{Matrix3, RealField, SymmetricEigen, Vector3};
+
+use crate::data::Data;
+use crate::error::RbdError;
+use crate::spatial::{rpy, SE3};
+
+/// The built-in Franka Panda URDF (see `models/README.md` for attribution).
+pub const PANDA_URDF: &str = include_str!("../models/panda_arm.urdf");
+
+/// The kind of a movable joint (one degree of freedom each).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JointKind {
+    /// Rotation about `axis` by `q` radians, limited to `[lower, upper]`.
+    Revolute,
+    /// Unlimited rotation about `axis` (limits are `±∞`).
+    Continuous,
+    /// Translation along `axis` by `q` metres.
+    Prismatic,
+}
+
+impl JointKind {
+    /// True for revolute and continuous joints.
+    pub fn is_revolute(self) -> bool {
+        !matches!(self, JointKind::Prismatic)
+    }
+}
+
+/// Mass properties of a rigid body: mass, centre of mass and rotational inertia about the
+/// centre of mass, all in the body frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Inertia {
+    /// Mass `m` (kg).
+    pub mass: f64,
+    /// Centre of mass `c` in body coordinates (m).
+    pub com: Vector3<f64>,
+    /// Rotational inertia `I_c` about the centre of mass, body axes (kg·m²).
+    pub inertia: Matrix3<f64>,
+}
+
+impl Inertia {
+    /// The zero inertia (no mass).
+    pub fn zero() -> Self {
+        Self {
+            mass: 0.0,
+            com: Vector3::zeros(),
+            inertia: Matrix3::zeros(),
+        }
+    }
+
+    /// Expresses this inertia (given in frame `b`) in frame `a` through `aMb = (R, p)`:
+    /// `c_a = R c_b + p`, `I_a = R I_b Rᵀ` (still about the centre of mass).
+    pub fn transformed(&self, a_m_b: &SE3<f64>) -> Self {
+        Self {
+            mass: self.mass,
+            com: a_m_b.transform_point(&self.com),
+            inertia: a_m_b.rotation * self.inertia * a_m_b.rotation.transpose(),
+        }
+    }
+
+    /// Exact sum of two rigid inertias expressed in the same frame:
+    /// `m = m₁ + m₂`, `c = (m₁c₁ + m₂c₂)/m`,
+    /// `I = Σₖ I_k + m_k(‖d_k‖²·1 − d_k d_kᵀ)` with `d_k = c_k − c` (parallel-axis theorem).
+    pub fn add(&self, other: &Self) -> Self {
+        let mass = self.mass + other.mass;
+        if mass == 0.0 {
+            return Self {
+                mass: 0.0,
+                com: Vector3::zeros(),
+                inertia: self.inertia + other.inertia,
+            };
+        }
+        let com = (self.com * self.mass + other.com * other.mass) / mass;
+        let shift = |k: &Self| {
+            let d = k.com - com;
+            (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * k.mass
+        };
+        Self {
+            mass,
+            com,
+            inertia: self.inertia + shift(self) + other.inertia + shift(other),
+        }
+    }
+}
+
+/// One movable joint and the rigid body it carries (its child link plus every link
+/// attached to it through fixed joints).
+///
+/// Joint `i` moves body `i`; `q[i]`, `v[i]` belong to it (`nq == nv`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Joint {
+    /// URDF joint name.
+    pub name: String,
+    /// Joint kind.
+    pub kind: JointKind,
+    /// Index of the parent body, `None` if the parent is the (fixed) root link.
+    pub parent: Option<usize>,
+    /// Placement of the joint frame in the parent body frame at `q = 0`
+    /// (accumulated fixed joints included).
+    pub placement: SE3<f64>,
+    /// Unit joint axis in the joint (= body) frame.
+    pub axis: Vector3<f64>,
+    /// Merged mass properties of the body, in body coordinates.
+    pub inertia: Inertia,
+    /// URDF name of the child link (the body frame's link).
+    pub child_link: String,
+    /// Lower position limit (`-∞` for continuous joints).
+    pub lower: f64,
+    /// Upper position limit (`+∞` for continuous joints).
+    pub upper: f64,
+    /// Velocity limit (URDF `<limit velocity>`).
+    pub velocity_limit: f64,
+    /// Effort limit (URDF `<limit effort>`).
+    pub effort_limit: f64,
+    /// Viscous damping coefficient (URDF `<dynamics damping>`).
+    pub damping: f64,
+    /// Coulomb friction (URDF `<dynamics friction>`), stored only, never applied.
+    pub friction: f64,
+}
+
+/// Index of a frame in [`Model::frames`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct FrameId(pub usize);
+
+/// A named frame (one per URDF link), rigidly attached to a body.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    /// Link name.
+    pub name: String,
+    /// Body the frame is attached to, `None` for the fixed root (world).
+    pub body: Option<usize>,
+    /// Placement of the frame in the body frame (in the world frame if `body` is `None`).
+    pub placement: SE3<f64>,
+}
+
+/// Immutable rigid-body model of a fixed-base kinematic tree (`f64` constants).
+///
+/// Bodies are numbered in depth-first order from the root, so `parent(i) < i`. The root
+/// link is fixed to the world (its frame is the world frame); its own mass is irrelevant.
+#[derive(Clone, Debug)]
+pub struct Model {
+    name: String,
+    root_link: String,
+    joints: Vec<Joint>,
+    frames: Vec<Frame>,
+    joint_names: Vec<String>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    velocity_limits: Vec<f64>,
+    effort_limits: Vec<f64>,
+    damping: Vec<f64>,
+    friction: Vec<f64>,
+    gravity: Vector3<f64>,
+    apply_damping: bool,
+}
+
+fn check_finite(
+    element: &'static str,
+    name: &str,
+    field: &'static str,
+    values: &[f64],
+) -> Result<(), RbdError> {
+    match values.iter().find(|x| !x.is_finite()) {
+        Some(&value) => Err(RbdError::NonFinite {
+            element,
+            name: name.to_string(),
+            field,
+            value,
+        }),
+        None => Ok(()),
+    }
+}
+
+fn check_not_nan(
+    element: &'static str,
+    name: &str,
+    field: &'static str,
+    values: &[f64],
+) -> Result<(), RbdError> {
+    match values.iter().find(|x| x.is_nan()) {
+        Some(&value) => Err(RbdError::NonFinite {
+            element,
+            name: name.to_string(),
+            field,
+            value,
+        }),
+        None => Ok(()),
+    }
+}
+
+fn pose_to_se3(
+    element: &'static str,
+    name: &str,
+    field: &'static str,
+    pose: &urdf_rs::Pose,
+) -> Result<SE3<f64>, RbdError> {
+    check_finite(element, name, field, &pose.xyz.0)?;
+    check_finite(element, name, field, &pose.rpy.0)?;
+    let [r, p, y] = pose.rpy.0;
+    let [x, yy, z] = pose.xyz.0;
+    Ok(SE3::new(rpy(r, p, y), Vector3::new(x, yy, z)))
+}
+
+/// Validates a link's `<inertial>` and returns it in link coordinates.
+fn link_inertia(link: &urdf_rs::Link) -> Result<Inertia, RbdError> {
+    let name = &link.name;
+    let inertial = &link.inertial;
+    let origin = pose_to_se3("link", name, "inertial.origin", &inertial.origin)?;
+    let mass = inertial.mass.value;
+    if !mass.is_finite() || mass < 0.0 {
+        return Err(RbdError::InvalidMass {
+            link: name.clone(),
+            mass,
+            reason: "inertial.mass must be finite and >= 0".into(),
+        });
+    }
+    let i = &inertial.inertia;
+    check_finite(
+        "link",
+        name,
+        "inertial.inertia",
+        &[i.ixx, i.ixy, i.ixz, i.iyy, i.iyz, i.izz],
+    )?;
+    let rot = Matrix3::new(
+        i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
+    );
+    let eig = SymmetricEigen::new(rot).eigenvalues;
+    let (l0, l1, l2) = (eig[0], eig[1], eig[2]);
+    let scale = l0.abs() + l1.abs() + l2.abs();
+    let tol = 1e-9 * scale;
+    if mass > 0.0 && eig.min() <= 0.0 {
+        return Err(RbdError::InvalidInertia {
+            link: name.clone(),
+            reason: format!(
+                "inertial.inertia must be symmetric positive definite for a link with mass > 0, \
+                 principal moments are ({l0}, {l1}, {l2})"
+            ),
+        });
+    }
+    if eig.min() < -tol {
+        return Err(RbdError::InvalidInertia {
+            link: name.clone(),
+            reason: format!(
+                "inertial.inertia must be positive semidefinite, principal moments are ({l0}, {l1}, {l2})"
+            ),
+        });
+    }
+    // Triangle inequality of principal moments: each <= sum of the other two
+    // (relative tolerance 1e-6 for rounded URDF figures).
+    let tri_tol = 1e-6 * scale;
+    if l0 > l1 + l2 + tri_tol || l1 > l0 + l2 + tri_tol || l2 > l0 + l1 + tri_tol {
+        return Err(RbdError::InvalidInertia {
+            link: name.clone(),
+            reason: format!(
+                "inertial.inertia violates the triangle inequality: principal moments \
+                 ({l0}, {l1}, {l2}), each must be <= the sum of the other two"
+            ),
+        });
+    }
+    let local = Inertia {
+        mass,
+        com: Vector3::zeros(),
+        inertia: rot,
+    };
+    Ok(local.transformed(&origin))
+}
+
+impl Model {
+    /// Parses a URDF document (see [`Model::from_urdf_robot`] for the rules).
+    pub fn from_urdf_str(urdf: &str) -> Result<Model, RbdError> {
+        let robot = urdf_rs::read_from_string(urdf).map_err(|e| RbdError::UrdfParse {
+            source_name: "<string>".into(),
+            message: e.to_string(),
+        })?;
+        Self::from_urdf_robot(&robot)
+    }
+
+    /// Reads and parses a URDF file; I/O and XML errors name the file.
+    pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Model, RbdError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| RbdError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let robot = urdf_rs::read_from_string(&text).map_err(|e| RbdError::UrdfParse {
+            source_name: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_urdf_robot(&robot)
+    }
+
+    /// The built-in Franka Panda arm (7 revolute joints, hand and fingers frozen and merged
+    /// into `panda_link7`; frames include `panda_hand` and `panda_hand_tcp`).
+    pub fn panda() -> Model {
+        Self::from_urdf_str(PANDA_URDF).expect("built-in Panda URDF is valid")
+    }
+
+    /// Builds the model from a parsed `urdf_rs::Robot`.
+    ///
+    /// * The root is the unique link that is never a child; it is fixed to the world.
+    /// * Revolute, continuous and prismatic joints become bodies; fixed joints are merged
+    ///   into their parent body (mass properties summed exactly), each link keeps a frame.
+    /// * Joint origin `(xyz, rpy)` gives `parentMjoint = (Rz(y)Ry(p)Rx(r), xyz)`; the axis
+    ///   is normalised.
+    /// * Validation: finite numbers, mass ≥ 0, SPD inertia for massive links, triangle
+    ///   inequality, mass > 0 for every movable body after merging, a proper tree.
+    pub fn from_urdf_robot(robot: &urdf_rs::Robot) -> Result<Model, RbdError> {
+        // --- links ---
+        let mut link_index: HashMap<&str, usize> = HashMap::new();
+        for (k, l) in robot.links.iter().enumerate() {
+            if link_index.insert(l.name.as_str(), k).is_some() {
+                return Err(RbdError::DuplicateName {
+                    element: "link",
+                    name: l.name.clone(),
+                });
+            }
+        }
+        let nlinks = robot.links.len();
+        // --- joints & topology ---
+        let mut joint_names_seen: HashMap<&str, ()> = HashMap::new();
+        let mut parent_joint: Vec<Option<usize>> = vec![None; nlinks];
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); nlinks];
+        for (jk, j) in robot.joints.iter().enumerate() {
+            if joint_names_seen.insert(j.name.as_str(), ()).is_some() {
+                return Err(RbdError::DuplicateName {
+                    element: "joint",
+                    name: j.name.clone(),
+                });
+            }
+            match j.joint_type {
+                urdf_rs::JointType::Revolute
+                | urdf_rs::JointType::Continuous
+                | urdf_rs::JointType::Prismatic
+                | urdf_rs::JointType::Fixed => {}
+                ref other => {
+                    return Err(RbdError::UnsupportedJoint {
+                        joint: j.name.clone(),
+                        kind: format!("{other:?}").to_lowercase(),
+                    })
+                }
+            }
+            let lookup = |name: &str| {
+                link_index
+                    .get(name)
+                    .copied()
+                    .ok_or_else(|| RbdError::UnknownLink {
+                        joint: j.name.clone(),
+                        link: name.to_string(),
+                    })
+            };
+            let p = lookup(&j.parent.link)?;
+            let c = lookup(&j.child.link)?;
+            if let Some(prev) = parent_joint[c] {
+                return Err(RbdError::MultipleParents {
+                    link: j.child.link.clone(),
+                    first: robot.joints[prev].name.clone(),
+                    second: j.name.clone(),
+                });
+            }
+            parent_joint[c] = Some(jk);
+            children[p].push(jk);
+        }
+        let roots: Vec<usize> = (0..nlinks).filter(|&k| parent_joint[k].is_none()).collect();
+        let root = match roots.as_slice() {
+            [] => return Err(RbdError::NoRoot),
+            [r] => *r,
+            _ => {
+                return Err(RbdError::MultipleRoots {
+                    roots: roots.iter().map(|&k| robot.links[k].name.clone()).collect(),
+                })
+            }
+        };
+
+        // --- depth-first traversal: bodies and link placements ---
+        // For every link: (body index or None for the root body, placement in that body).
+        let mut link_body: Vec<Option<(Option<usize>, SE3<f64>)>> = vec![None; nlinks];
+        link_body[root] = Some((None, SE3::identity()));
+        let mut joints: Vec<Joint> = Vec::new();
+        let mut stack: Vec<usize> = children[root].iter().rev().copied().collect();
+        while let Some(jk) = stack.pop() {
+            let j = &robot.joints[jk];
+            let p = link_index[j.parent.link.as_str()];
+            let c = link_index[j.child.link.as_str()];
+            let (pbody, pplace) = link_body[p].expect("parent visited first");
+            let origin = pose_to_se3("joint", &j.name, "origin", &j.origin)?;
+            let placement = pplace.compose(&origin);
+            if j.joint_type == urdf_rs::JointType::Fixed {
+                link_body[c] = Some((pbody, placement));
+            } else {
+                check_finite("joint", &j.name, "axis.xyz", &j.axis.xyz.0)?;
+                let axis = Vector3::from(j.axis.xyz.0);
+                let norm = axis.norm();
+                if norm < 1e-12 {
+                    return Err(RbdError::ZeroAxis {
+                        joint: j.name.clone(),
+                    });
+                }
+                let kind = match j.joint_type {
+                    urdf_rs::JointType::Revolute => JointKind::Revolute,
+                    urdf_rs::JointType::Continuous => JointKind::Continuous,
+                    _ => JointKind::Prismatic,
+                };
+                let lim = &j.limit;
+                check_not_nan(
+                    "joint",
+                    &j.name,
+                    "limit",
+                    &[lim.lower, lim.upper, lim.velocity, lim.effort],
+                )?;
+                let (damping, friction) = j
+                    .dynamics
+                    .as_ref()
+                    .map_or((0.0, 0.0), |d| (d.damping, d.friction));
+                check_finite("joint", &j.name, "dynamics.damping", &[damping])?;
+                check_finite("joint", &j.name, "dynamics.friction", &[friction])?;
+                let (lower, upper) = if kind == JointKind::Continuous {
+                    (f64::NEG_INFINITY, f64::INFINITY)
+                } else {
+                    (lim.lower, lim.upper)
+                };
+                let body = joints.len();
+                joints.push(Joint {
+                    name: j.name.clone(),
+                    kind,
+                    parent: pbody,
+                    placement,
+                    axis: axis / norm,
+                    inertia: Inertia::zero(),
+                    child_link: j.child.link.clone(),
+                    lower,
+                    upper,
+                    velocity_limit: lim.velocity,
+                    effort_limit: lim.effort,
+                    damping,
+                    friction,
+                });
+                link_body[c] = Some((Some(body), SE3::identity()));
+            }
+            stack.extend(children[c].iter().rev().copied());
+        }
+        let unreached: Vec<String> = (0..nlinks)
+            .filter(|&k| link_body[k].is_none())
+            .map(|k| robot.links[k].name.clone())
+            .collect();
+        if !unreached.is_empty() {
+            return Err(RbdError::Cycle {
+                root: robot.links[root].name.clone(),
+                links: unreached,
+            });
+        }
+
+        // --- inertias (validated per link, merged per body) and frames ---
+        let mut frames = Vec::with_capacity(nlinks);
+        // Frames in traversal-independent (declaration) order.
+        for (k, link) in robot.links.iter().enumerate() {
+            let inertia = link_inertia(link)?;
+            let (body, placement) = link_body[k].expect("all links reached");
+            if let Some(b) = body {
+                let merged = joints[b].inertia.add(&inertia.transformed(&placement));
+                joints[b].inertia = merged;
+            }
+            frames.push(Frame {
+                name: link.name.clone(),
+                body,
+                placement,
+            });
+        }
+        for j in &joints {
+            if j.inertia.mass <= 0.0 {
+                return Err(RbdError::InvalidMass {
+                    link: j.child_link.clone(),
+                    mass: j.inertia.mass,
+                    reason: format!(
+                        "the body moved by joint '{}' must have mass > 0 after merging its fixed children",
+                        j.name
+                    ),
+                });
+            }
+        }
+
+        Ok(Model {
+            name: robot.name.clone(),
+            root_link: robot.links[root].name.clone(),
+            joint_names: joints.iter().map(|j| j.name.clone()).collect(),
+            lower: joints.iter().map(|j| j.lower).collect(),
+            upper: joints.iter().map(|j| j.upper).collect(),
+            velocity_limits: joints.iter().map(|j| j.velocity_limit).collect(),
+            effort_limits: joints.iter().map(|j| j.effort_limit).collect(),
+            damping: joints.iter().map(|j| j.damping).collect(),
+            friction: joints.iter().map(|j| j.friction).collect(),
+            joints,
+            frames,
+            gravity: Vector3::new(0.0, 0.0, -9.81),
+            apply_damping: false,
+        })
+    }
+
+    /// Allocates a workspace for scalar `T` (same as [`Data::new`]).
+    pub fn create_data<T: RealField + Copy>(&self) -> Data<T> {
+        Data::new(self)
+    }
+
+    /// Robot name from the URDF.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Name of the root link (fixed to the world).
+    pub fn root_link(&self) -> &str {
+        &self.root_link
+    }
+
+    /// Dimension of the configuration `q` (equals [`Model::nv`]: one coordinate per joint).
+    pub fn nq(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// Dimension of the velocity `v` (number of movable joints / bodies).
+    pub fn nv(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// The movable joints, in body order (`parent < child`).
+    pub fn joints(&self) -> &[Joint] {
+        &self.joints
+    }
+
+    /// Movable joint names, in `q` order.
+    pub fn joint_names(&self) -> &[String] {
+        &self.joint_names
+    }
+
+    /// Lower position limits (`-∞` for continuous joints).
+    pub fn lower_limits(&self) -> &[f64] {
+        &self.lower
+    }
+
+    /// Upper position limits (`+∞` for continuous joints).
+    pub fn upper_limits(&self) -> &[f64] {
+        &self.upper
+    }
+
+    /// Velocity limits.
+    pub fn velocity_limits(&self) -> &[f64] {
+        &self.velocity_limits
+    }
+
+    /// Effort (torque/force) limits.
+    pub fn effort_limits(&self) -> &[f64] {
+        &self.effort_limits
+    }
+
+    /// Viscous damping coefficients (applied only if [`Model::apply_damping`]).
+    pub fn damping(&self) -> &[f64] {
+        &self.damping
+    }
+
+    /// Coulomb friction coefficients (stored, never applied).
+    pub fn friction(&self) -> &[f64] {
+        &self.friction
+    }
+
+    /// Gravity vector in world coordinates (default `(0, 0, −9.81)` m/s²).
+    pub fn gravity(&self) -> Vector3<f64> {
+        self.gravity
+    }
+
+    /// Sets the gravity vector in world coordinates. Takes effect on every subsequent
+    /// algorithm call (existing [`Data`] stays valid).
+    pub fn set_gravity(&mut self, g: Vector3<f64>) {
+        self.gravity = g;
+    }
+
+    /// Whether RNEA/ABA add viscous joint damping `τ_damp = damping ⊙ v` (default `false`).
+    pub fn apply_damping(&self) -> bool {
+        self.apply_damping
+    }
+
+    /// Enables or disables viscous damping `τ_damp = damping ⊙ v`, i.e. RNEA returns
+    /// `M a + C v + g + damping ⊙ v` and ABA solves that for `a`. Takes effect on every
+    /// subsequent algorithm call.
+    pub fn set_apply_damping(&mut self, on: bool) {
+        self.apply_damping = on;
+    }
+
+    /// All frames (one per URDF link, declaration order).
+    pub fn frames(&self) -> &[Frame] {
+        &self.frames
+    }
+
+    /// Frame names (URDF link names, declaration order).
+    pub fn frame_names(&self) -> impl Iterator<Item = &str> {
+        self.frames.iter().map(|f| f.name.as_str())
+    }
+
+    /// Looks a frame up by link name; the error lists the model's frames.
+    pub fn frame_id(&self, name: &str) -> Result<FrameId, RbdError> {
+        self.frames
+            .iter()
+            .position(|f| f.name == name)
+            .map(FrameId)
+            .ok_or_else(|| RbdError::UnknownFrame {
+                name: name.to_string(),
+                available: self.frame_names().collect::<Vec<_>>().join(", "),
+            })
+    }
+
+    /// The frame with id `id`.
+    pub fn frame(&self, id: FrameId) -> Result<&Frame, RbdError> {
+        self.frames.get(id.0).ok_or(RbdError::FrameOutOfRange {
+            id: id.0,
+            count: self.frames.len(),
+        })
+    }
+}

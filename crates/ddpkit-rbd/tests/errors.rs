@@ -1,0 +1,296 @@
+//! Every failure mode returns its own `RbdError` variant and a message naming the culprit.
+
+use ddpkit_rbd::{aba, crba, frame_position_jacobian, rnea, FrameId, Model, RbdError};
+use nalgebra::DMatrix;
+
+const GOOD_INERTIAL: &str = r#"<inertial><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>"#;
+
+/// A two-link robot `base -[j1]-> l1` with replaceable joint type/axis and l1 inertial.
+fn robot(joint_type: &str, axis: &str, l1_inertial: &str) -> String {
+    format!(
+        r#"<robot name="r">
+  <link name="base"/>
+  <link name="l1">{l1_inertial}</link>
+  <joint name="j1" type="{joint_type}">
+    <parent link="base"/><child link="l1"/>
+    <axis xyz="{axis}"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/>
+  </joint>
+</robot>"#
+    )
+}
+
+fn err(urdf: &str) -> RbdError {
+    Model::from_urdf_str(urdf).expect_err("must be rejected")
+}
+
+#[test]
+fn malformed_xml() {
+    let e = err(r#"<robot name="r"><link name="a"></robot>"#);
+    assert!(matches!(e, RbdError::UrdfParse { .. }), "{e:?}");
+    assert!(
+        e.to_string().contains("URDF parse error in <string>"),
+        "{e}"
+    );
+}
+
+#[test]
+fn missing_file_names_the_file() {
+    let e = Model::from_urdf_file("/nonexistent/dir/arm.urdf").unwrap_err();
+    assert!(matches!(e, RbdError::Io { .. }), "{e:?}");
+    assert!(e.to_string().contains("/nonexistent/dir/arm.urdf"), "{e}");
+}
+
+#[test]
+fn parse_error_in_file_names_the_file() {
+    let path = std::env::temp_dir().join(format!("ddpkit_rbd_bad_{}.urdf", std::process::id()));
+    std::fs::write(&path, "<robot name=\"x\"><joint").unwrap();
+    let e = Model::from_urdf_file(&path).unwrap_err();
+    std::fs::remove_file(&path).ok();
+    assert!(matches!(e, RbdError::UrdfParse { .. }), "{e:?}");
+    assert!(e.to_string().contains(&path.display().to_string()), "{e}");
+}
+
+#[test]
+fn unknown_frame_lists_the_name() {
+    let m = Model::panda();
+    let e = m.frame_id("panda_hand_tpc").unwrap_err();
+    assert!(matches!(e, RbdError::UnknownFrame { .. }), "{e:?}");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("'panda_hand_tpc'") && msg.contains("panda_hand_tcp"),
+        "{msg}"
+    );
+    let e = m.frame(FrameId(99)).unwrap_err();
+    assert!(
+        matches!(e, RbdError::FrameOutOfRange { id: 99, count: 13 }),
+        "{e:?}"
+    );
+}
+
+#[test]
+fn floating_and_planar_joints_unsupported() {
+    for kind in ["floating", "planar"] {
+        let e = err(&robot(kind, "0 0 1", GOOD_INERTIAL));
+        assert!(
+            matches!(&e, RbdError::UnsupportedJoint { joint, kind: k } if joint == "j1" && k == kind),
+            "{e:?}"
+        );
+        assert!(e.to_string().contains("joint 'j1'"), "{e}");
+    }
+}
+
+#[test]
+fn zero_axis() {
+    let e = err(&robot("revolute", "0 0 0", GOOD_INERTIAL));
+    assert!(
+        matches!(&e, RbdError::ZeroAxis { joint } if joint == "j1"),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("'j1'") && e.to_string().contains("axis"));
+}
+
+#[test]
+fn negative_mass() {
+    let inertial = r#"<inertial><mass value="-2"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>"#;
+    let e = err(&robot("revolute", "0 0 1", inertial));
+    assert!(
+        matches!(&e, RbdError::InvalidMass { link, mass, .. } if link == "l1" && *mass == -2.0),
+        "{e:?}"
+    );
+    assert!(
+        e.to_string().contains("'l1'") && e.to_string().contains("mass"),
+        "{e}"
+    );
+}
+
+#[test]
+fn massless_moving_body() {
+    let e = err(&robot("revolute", "0 0 1", ""));
+    assert!(
+        matches!(&e, RbdError::InvalidMass { link, .. } if link == "l1"),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("joint 'j1'"), "{e}");
+}
+
+#[test]
+fn triangle_inequality_violated() {
+    let inertial = r#"<inertial><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.05"/></inertial>"#;
+    let e = err(&robot("revolute", "0 0 1", inertial));
+    assert!(
+        matches!(&e, RbdError::InvalidInertia { link, .. } if link == "l1"),
+        "{e:?}"
+    );
+    let msg = e.to_string();
+    assert!(msg.contains("'l1'") && msg.contains("triangle"), "{msg}");
+}
+
+#[test]
+fn inertia_not_positive_definite() {
+    let inertial = r#"<inertial><mass value="1"/><inertia ixx="0.01" ixy="0.02" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>"#;
+    let e = err(&robot("revolute", "0 0 1", inertial));
+    assert!(
+        matches!(&e, RbdError::InvalidInertia { link, .. } if link == "l1"),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("positive definite"), "{e}");
+}
+
+#[test]
+fn non_finite_numbers_name_the_field() {
+    let urdf = robot("revolute", "0 0 1", GOOD_INERTIAL)
+        .replace("<axis", r#"<origin xyz="0 NaN 0" rpy="0 0 0"/><axis"#);
+    let e = err(&urdf);
+    assert!(
+        matches!(&e, RbdError::NonFinite { element: "joint", name, field: "origin", .. } if name == "j1"),
+        "{e:?}"
+    );
+    let inertial = r#"<inertial><mass value="1"/><inertia ixx="inf" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>"#;
+    let e = err(&robot("revolute", "0 0 1", inertial));
+    assert!(
+        matches!(
+            &e,
+            RbdError::NonFinite {
+                element: "link",
+                field: "inertial.inertia",
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("link 'l1'"), "{e}");
+}
+
+#[test]
+fn two_parents() {
+    let urdf = format!(
+        r#"<robot name="r">
+  <link name="base"/>
+  <link name="a">{GOOD_INERTIAL}</link>
+  <link name="b">{GOOD_INERTIAL}</link>
+  <joint name="ja" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 0 1"/></joint>
+  <joint name="jb" type="revolute"><parent link="base"/><child link="b"/><axis xyz="0 0 1"/></joint>
+  <joint name="jab" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/></joint>
+</robot>"#
+    );
+    let e = err(&urdf);
+    assert!(
+        matches!(&e, RbdError::MultipleParents { link, first, second } if link == "b" && first == "jb" && second == "jab"),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("'b'"), "{e}");
+}
+
+#[test]
+fn cycle() {
+    // base is the root; a and b form a loop that is never reached from it.
+    let urdf = format!(
+        r#"<robot name="r">
+  <link name="base"/>
+  <link name="a">{GOOD_INERTIAL}</link>
+  <link name="b">{GOOD_INERTIAL}</link>
+  <joint name="jab" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/></joint>
+  <joint name="jba" type="revolute"><parent link="b"/><child link="a"/><axis xyz="0 0 1"/></joint>
+</robot>"#
+    );
+    let e = err(&urdf);
+    assert!(
+        matches!(&e, RbdError::Cycle { root, links } if root == "base" && links == &["a", "b"]),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("cycle"), "{e}");
+    // Pure cycle: no root at all.
+    let urdf = format!(
+        r#"<robot name="r">
+  <link name="a">{GOOD_INERTIAL}</link>
+  <link name="b">{GOOD_INERTIAL}</link>
+  <joint name="jab" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/></joint>
+  <joint name="jba" type="revolute"><parent link="b"/><child link="a"/><axis xyz="0 0 1"/></joint>
+</robot>"#
+    );
+    assert!(matches!(err(&urdf), RbdError::NoRoot));
+}
+
+#[test]
+fn several_roots_and_unknown_links() {
+    let urdf = format!(
+        r#"<robot name="r"><link name="base"/><link name="stray"/><link name="a">{GOOD_INERTIAL}</link>
+  <joint name="j" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 0 1"/></joint></robot>"#
+    );
+    let e = err(&urdf);
+    assert!(
+        matches!(&e, RbdError::MultipleRoots { roots } if roots == &["base", "stray"]),
+        "{e:?}"
+    );
+    let urdf = r#"<robot name="r"><link name="base"/>
+  <joint name="j" type="revolute"><parent link="base"/><child link="ghost"/><axis xyz="0 0 1"/></joint></robot>"#;
+    let e = err(urdf);
+    assert!(
+        matches!(&e, RbdError::UnknownLink { joint, link } if joint == "j" && link == "ghost"),
+        "{e:?}"
+    );
+    let urdf = r#"<robot name="r"><link name="base"/><link name="base"/></robot>"#;
+    assert!(matches!(
+        err(urdf),
+        RbdError::DuplicateName {
+            element: "link",
+            ..
+        }
+    ));
+}
+
+#[test]
+fn wrong_lengths() {
+    let m = Model::panda();
+    let mut d = m.create_data::<f64>();
+    let q6 = [0.0; 6];
+    let x7 = [0.0; 7];
+    let e = rnea(&m, &mut d, &q6, &x7, &x7).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            RbdError::Dimension {
+                what: "q",
+                expected: 7,
+                got: 6
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(e.to_string().contains("q") && e.to_string().contains("expected 7, got 6"));
+    let e = aba(&m, &mut d, &x7, &x7, &[0.0; 8]).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            RbdError::Dimension {
+                what: "tau",
+                expected: 7,
+                got: 8
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(matches!(
+        crba(&m, &mut d, &q6).unwrap_err(),
+        RbdError::Dimension { what: "q", .. }
+    ));
+    let tcp = m.frame_id("panda_hand_tcp").unwrap();
+    let mut jac = DMatrix::zeros(3, 6);
+    let e = frame_position_jacobian(&m, &mut d, &x7, tcp, &mut jac).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            RbdError::Dimension {
+                what: "jacobian columns",
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    // Data made for another model.
+    let other = Model::from_urdf_str(&robot("revolute", "0 0 1", GOOD_INERTIAL)).unwrap();
+    let mut d1 = other.create_data::<f64>();
+    let e = rnea(&m, &mut d1, &x7, &x7, &x7).unwrap_err();
+    assert!(matches!(e, RbdError::Dimension { .. }), "{e:?}");
+}

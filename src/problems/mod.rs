@@ -1,0 +1,19 @@
+//! Built-in reference problems.
+
+mod pendulum;
+
+pub use pendulum::{Pendulum, PendulumDynamics, PendulumSpec};
+
+use ddpkit_ocp::Problem;
+
+/// A problem together with its initial control guess.
+#[derive(Debug, Clone)]
+pub struct BuiltProblem<D, C, CT> {
+    /// The problem.
+    pub problem: Problem<D, C, CT>,
+    /// Initial controls `u_0 … u_{N−1}`.
+    pub us_init: Vec<Vec<f64>>,
+}
+
+/// Shorthand for [`BuiltProblem`].
+pub type Built<D, C, CT> = BuiltProblem<D, C, CT>;
