@@ -13,6 +13,7 @@
 //! | [`ocp`] (`ddpkit-ocp`) | problem, settings, results, the loop shared by both solvers |
 //! | [`ilqr`] (`ddpkit-ilqr`) | the Gauss–Newton curvature |
 //! | [`ddp`] (`ddpkit-ddp`) | the second-order curvature (contracted or tensor), globalization |
+//! | [`rbd`] (`ddpkit-rbd`) | URDF arms: kinematics, RNEA, CRBA, ABA, generic over the scalar |
 //!
 //! and holds the built-in [`problems`] and the comparison harness ([`harness`]) behind the
 //! `ddpkit` binary.
@@ -24,4 +25,11 @@ pub use ddpkit_ilqr as ilqr;
 pub use ddpkit_linalg as linalg;
 pub use ddpkit_ocp as ocp;
 
+pub use ddpkit_rbd as rbd;
+
+mod error;
+pub mod harness;
+pub mod problem_file;
 pub mod problems;
+
+pub use error::Error;

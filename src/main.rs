@@ -1,1 +1,190 @@
-fn main() {}
+//! The `ddpkit` command line: the comparison harness, problem files, benchmarks.
+//!
+//! Exit codes: 0 every solver converged, 1 solved but not converged, 2 bad input.
+
+use clap::{Parser, Subcommand};
+use ddpkit::harness::{self, Comparison, SolverKind, BUILTIN_PROBLEMS};
+use ddpkit::ocp::Settings;
+use ddpkit::problem_file::ProblemFile;
+use ddpkit::Error;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "ddpkit",
+    version,
+    about = "iLQR and full second-order DDP for robot manipulators"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run iLQR and DDP on built-in problems (pendulum, swingup, panda-reach; all when omitted)
+    /// and print per-iteration tables and a summary.
+    Compare {
+        /// Problem name; omit to run every built-in problem.
+        problem: Option<String>,
+        /// Comma-separated solvers (ilqr, ddp, ddp-exact).
+        #[arg(long, default_value = "ilqr,ddp,ddp-exact")]
+        solvers: String,
+        /// Print one JSON document instead of tables.
+        #[arg(long)]
+        json: bool,
+        /// Iteration cap.
+        #[arg(long)]
+        max_iterations: Option<usize>,
+    },
+    /// Solve a TOML problem file (see docs/problems.md).
+    Solve {
+        /// The problem file.
+        file: PathBuf,
+        /// Comma-separated solvers, overriding the file's `solver.solvers`.
+        #[arg(long)]
+        solvers: Option<String>,
+        /// Print one JSON document instead of tables.
+        #[arg(long)]
+        json: bool,
+        /// Write the solution (x, u, gains, cost, status per solver) as JSON to this file.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<u8, Error> {
+    match cli.command {
+        Command::Compare {
+            problem,
+            solvers,
+            json,
+            max_iterations,
+        } => {
+            let solvers = SolverKind::parse_list(&solvers)?;
+            let mut settings = Settings::default();
+            if let Some(m) = max_iterations {
+                settings.max_iterations = m;
+            }
+            let names: Vec<String> = match problem {
+                Some(p) => vec![p],
+                None => BUILTIN_PROBLEMS.iter().map(|s| s.to_string()).collect(),
+            };
+            let mut comparisons = Vec::new();
+            for name in &names {
+                let c = harness::compare_builtin(name, &solvers, &settings, |p, s| {
+                    if !json {
+                        eprintln!("solving {p} with {} ...", s.name());
+                    }
+                })?;
+                if !json {
+                    print!("{}", c.tables());
+                }
+                comparisons.push(c);
+            }
+            if json {
+                if comparisons.len() == 1 {
+                    println!("{}", to_json(&comparisons[0])?);
+                } else {
+                    println!("{}", to_json(&comparisons)?);
+                }
+            } else if comparisons.len() > 1 {
+                println!("== summary ==");
+                print!("{}", harness::summary_table(&comparisons));
+            }
+            Ok(harness::exit_code(&comparisons) as u8)
+        }
+        Command::Solve {
+            file,
+            solvers,
+            json,
+            out,
+        } => {
+            let pf = ProblemFile::load(&file)?;
+            let solvers = match solvers {
+                Some(s) => SolverKind::parse_list(&s)?,
+                None => pf.solvers.clone(),
+            };
+            let name = file
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "problem".into());
+            let c = harness::compare_reach(&name, &pf.spec, &solvers, &pf.settings, |_, _| {})?;
+            if json {
+                println!("{}", to_json(&c)?);
+            } else {
+                print!("{}", c.tables());
+            }
+            if let Some(out) = out {
+                write_solution(&out, &c)?;
+            }
+            Ok(harness::exit_code(&[c]) as u8)
+        }
+    }
+}
+
+fn to_json<T: Serialize>(v: &T) -> Result<String, Error> {
+    serde_json::to_string_pretty(v).map_err(|e| Error::Field {
+        field: "json",
+        message: e.to_string(),
+    })
+}
+
+#[derive(Serialize)]
+struct SolutionOut<'a> {
+    name: &'a str,
+    status: &'a str,
+    converged: bool,
+    iterations: usize,
+    cost: f64,
+    xs: &'a [Vec<f64>],
+    us: &'a [Vec<f64>],
+    k: &'a [Vec<f64>],
+    /// Feedback gains K_k, row-major nu × nx.
+    gains: Vec<Vec<Vec<f64>>>,
+}
+
+fn write_solution(path: &PathBuf, c: &Comparison) -> Result<(), Error> {
+    let sols: Vec<SolutionOut<'_>> = c
+        .solvers
+        .iter()
+        .map(|r| SolutionOut {
+            name: r.name,
+            status: r.status,
+            converged: r.converged,
+            iterations: r.iterations,
+            cost: r.cost,
+            xs: &r.solution.xs,
+            us: &r.solution.us,
+            k: &r.solution.k,
+            gains: r
+                .solution
+                .gains
+                .iter()
+                .map(|g| {
+                    (0..g.nrows())
+                        .map(|i| (0..g.ncols()).map(|j| g[(i, j)]).collect())
+                        .collect()
+                })
+                .collect(),
+        })
+        .collect();
+    let text = to_json(&serde_json::json!({ "problem": c.problem, "solutions": sols }))?;
+    std::fs::write(path, text).map_err(|e| Error::Io {
+        path: path.clone(),
+        message: e.to_string(),
+    })
+}

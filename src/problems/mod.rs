@@ -1,8 +1,10 @@
 //! Built-in reference problems.
 
 mod pendulum;
+mod reach;
 
 pub use pendulum::{Pendulum, PendulumDynamics, PendulumSpec};
+pub use reach::{ArmDiscrete, InitialGuess, ReachProblem, ReachSpec};
 
 use ddpkit_ocp::Problem;
 

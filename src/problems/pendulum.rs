@@ -98,13 +98,14 @@ impl PendulumSpec {
     pub fn build(
         &self,
     ) -> Result<Problem<PendulumDynamics, QuadraticCost, QuadraticCost>, ProblemError> {
-        let dynamics = Discretized::new(Pendulum::default(), Integrator::Euler, self.dt).map_err(
-            |e| ProblemError::InvalidSetting {
-                name: "dt",
-                value: format!("{} ({e})", self.dt),
-                expected: "a finite time step > 0",
-            },
-        )?;
+        let dynamics =
+            Discretized::new(Pendulum::default(), Integrator::Euler, self.dt).map_err(|e| {
+                ProblemError::InvalidSetting {
+                    name: "dt",
+                    value: format!("{} ({e})", self.dt),
+                    expected: "a finite time step > 0",
+                }
+            })?;
         let running = QuadraticCost::new(
             self.q.to_vec(),
             vec![self.r],
@@ -116,7 +117,9 @@ impl PendulumSpec {
     }
 
     /// The problem with its initial guess (zero controls).
-    pub fn built(&self) -> Result<Built<PendulumDynamics, QuadraticCost, QuadraticCost>, ProblemError> {
+    pub fn built(
+        &self,
+    ) -> Result<Built<PendulumDynamics, QuadraticCost, QuadraticCost>, ProblemError> {
         let problem = self.build()?;
         let us_init = vec![vec![0.0]; self.horizon];
         Ok(BuiltProblem { problem, us_init })

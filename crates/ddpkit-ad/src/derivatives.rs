@@ -56,7 +56,11 @@ impl Tensor3 {
     }
     /// The contraction `dst = Σᵢ λᵢ T[i]` (accumulated into `dst` when `add` is true).
     pub fn contract(&self, lambda: &[f64], mut dst: MatMut<'_, f64>, add: bool) {
-        assert_eq!(lambda.len(), self.n_out, "contraction vector has the wrong length");
+        assert_eq!(
+            lambda.len(),
+            self.n_out,
+            "contraction vector has the wrong length"
+        );
         if !add {
             dst.fill(0.0);
         }

@@ -192,10 +192,10 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
                 }
                 let c = dt / 6.0;
                 for i in 0..n {
-                    xnext[i] = q[i]
-                        + (d.kq[0][i] + d.kq[1][i] * 2.0 + d.kq[2][i] * 2.0 + d.kq[3][i]) * c;
-                    xnext[n + i] = v[i]
-                        + (d.kv[0][i] + d.kv[1][i] * 2.0 + d.kv[2][i] * 2.0 + d.kv[3][i]) * c;
+                    xnext[i] =
+                        q[i] + (d.kq[0][i] + d.kq[1][i] * 2.0 + d.kq[2][i] * 2.0 + d.kq[3][i]) * c;
+                    xnext[n + i] =
+                        v[i] + (d.kv[0][i] + d.kv[1][i] * 2.0 + d.kv[2][i] * 2.0 + d.kv[3][i]) * c;
                 }
             }
         }

@@ -64,7 +64,11 @@ fn jac(model: &Discretized<TwoLink>, z: &[f64]) -> Mat<f64> {
 
 #[test]
 fn first_derivatives_match_central_differences() {
-    for integ in [Integrator::Euler, Integrator::SemiImplicitEuler, Integrator::Rk4] {
+    for integ in [
+        Integrator::Euler,
+        Integrator::SemiImplicitEuler,
+        Integrator::Rk4,
+    ] {
         let model = Discretized::new(TwoLink, integ, 0.05).unwrap();
         let z: Vec<f64> = X.iter().chain(U.iter()).copied().collect();
         let j = jac(&model, &z);
@@ -77,7 +81,11 @@ fn first_derivatives_match_central_differences() {
             let (fp, fm) = (eval(&model, &zp), eval(&model, &zm));
             for i in 0..4 {
                 let fd = (fp[i] - fm[i]) / (2.0 * h);
-                assert!(close(j[(i, c)], fd, 1e-6), "{integ:?} ({i},{c}): {} vs {fd}", j[(i, c)]);
+                assert!(
+                    close(j[(i, c)], fd, 1e-6),
+                    "{integ:?} ({i},{c}): {} vs {fd}",
+                    j[(i, c)]
+                );
             }
         }
         // The f64 evaluation of the engine is f itself.
@@ -91,7 +99,11 @@ fn first_derivatives_match_central_differences() {
 #[test]
 fn tensors_and_contraction_match_finite_differences() {
     let lambda = [0.3, -1.2, 2.0, 0.7];
-    for integ in [Integrator::Euler, Integrator::SemiImplicitEuler, Integrator::Rk4] {
+    for integ in [
+        Integrator::Euler,
+        Integrator::SemiImplicitEuler,
+        Integrator::Rk4,
+    ] {
         let model = Discretized::new(TwoLink, integ, 0.05).unwrap();
         let z: Vec<f64> = X.iter().chain(U.iter()).copied().collect();
         let mut ad = DynamicsDerivatives::new(&model);
@@ -122,13 +134,24 @@ fn tensors_and_contraction_match_finite_differences() {
                         (false, false) => t.fuu.get(i, a - 4, b - 4),
                     };
                     let fd = full[i][(a, b)];
-                    assert!(close(ad_v, fd, 1e-6), "{integ:?} f_{i} ({a},{b}): {ad_v} vs {fd}");
+                    assert!(
+                        close(ad_v, fd, 1e-6),
+                        "{integ:?} f_{i} ({a},{b}): {ad_v} vs {fd}"
+                    );
                 }
             }
         }
         // Direct contraction = contraction of the explicit tensors (1e-10), and = FD (1e-6).
         let (mut hxx, mut hux, mut huu) = (Mat::zeros(4, 4), Mat::zeros(2, 4), Mat::zeros(2, 2));
-        ad.contracted_hessian(&model, &X, &U, &lambda, hxx.as_mut(), hux.as_mut(), huu.as_mut());
+        ad.contracted_hessian(
+            &model,
+            &X,
+            &U,
+            &lambda,
+            hxx.as_mut(),
+            hux.as_mut(),
+            huu.as_mut(),
+        );
         let (mut txx, mut tux, mut tuu) = (Mat::zeros(4, 4), Mat::zeros(2, 4), Mat::zeros(2, 2));
         t.contract(&lambda, txx.as_mut(), tux.as_mut(), tuu.as_mut(), false);
         for a in 0..6 {
@@ -187,7 +210,10 @@ fn cost_expansion_matches_finite_differences() {
     let grad = |ad: &mut CostDerivatives<Nonlinear>, z: &[f64]| {
         let mut e = CostExpansion::zeros(4, 2);
         ad.expand(&cost, 3, &z[..4], &z[4..], CostHessian::Exact, &mut e);
-        e.lx.iter().chain(e.lu.iter()).copied().collect::<Vec<f64>>()
+        e.lx.iter()
+            .chain(e.lu.iter())
+            .copied()
+            .collect::<Vec<f64>>()
     };
     let z: Vec<f64> = X.iter().chain(U.iter()).copied().collect();
     let mut ex = CostExpansion::zeros(4, 2);
@@ -241,7 +267,12 @@ fn cost_expansion_matches_finite_differences() {
     for a in 0..6 {
         for c in 0..6 {
             let mut s2 = 0.0;
-            for (sa, sc, sign) in [(1.0, 1.0, 1.0), (1.0, -1.0, -1.0), (-1.0, 1.0, -1.0), (-1.0, -1.0, 1.0)] {
+            for (sa, sc, sign) in [
+                (1.0, 1.0, 1.0),
+                (1.0, -1.0, -1.0),
+                (-1.0, 1.0, -1.0),
+                (-1.0, -1.0, 1.0),
+            ] {
                 let mut zz = z.clone();
                 zz[a] += sa * hs;
                 zz[c] += sc * hs;
@@ -268,7 +299,10 @@ fn invalid_time_step_is_an_error() {
             Err(ddpkit_ad::AdError::InvalidParameter { name: "dt", .. })
         ));
     }
-    assert_eq!(Integrator::parse("semi_implicit_euler"), Some(Integrator::SemiImplicitEuler));
+    assert_eq!(
+        Integrator::parse("semi_implicit_euler"),
+        Some(Integrator::SemiImplicitEuler)
+    );
     assert_eq!(Integrator::parse("rk4").map(Integrator::name), Some("rk4"));
     assert_eq!(Integrator::parse("leapfrog"), None);
 }

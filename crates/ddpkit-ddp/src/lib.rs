@@ -153,8 +153,7 @@ where
 
     fn review(&mut self, expected_reduction: f64, cost: f64) -> bool {
         if let Strategy::Globalized { tau } = self.options.strategy {
-            if self.phase == Phase::GaussNewton && expected_reduction <= tau * cost.abs().max(1.0)
-            {
+            if self.phase == Phase::GaussNewton && expected_reduction <= tau * cost.abs().max(1.0) {
                 self.phase = Phase::Exact;
                 return true;
             }

@@ -68,8 +68,10 @@ impl std::fmt::Debug for RegularizedCholesky {
 impl RegularizedCholesky {
     /// Workspace for matrices of dimension `dim`. Allocates once.
     pub fn new(dim: usize) -> Self {
-        let req = llt::factor::cholesky_in_place_scratch::<f64>(dim, Par::Seq, Default::default())
-            .or(llt::solve::solve_in_place_scratch::<f64>(dim, dim + 1, Par::Seq));
+        let req =
+            llt::factor::cholesky_in_place_scratch::<f64>(dim, Par::Seq, Default::default()).or(
+                llt::solve::solve_in_place_scratch::<f64>(dim, dim + 1, Par::Seq),
+            );
         Self {
             l: Mat::zeros(dim, dim),
             buf: MemBuffer::new(req),
@@ -123,7 +125,10 @@ impl RegularizedCholesky {
                 Ok(())
             }
             Err(llt::factor::LltError::NonPositivePivot { index }) => {
-                Err(LinalgError::NotPositiveDefinite { dim: n, pivot: index })
+                Err(LinalgError::NotPositiveDefinite {
+                    dim: n,
+                    pivot: index,
+                })
             }
         }
     }
@@ -144,8 +149,15 @@ impl RegularizedCholesky {
     /// If no factorization succeeded before (an internal invariant of the solvers, which only
     /// solve after a successful factorization) or the row count differs from `dim`.
     pub fn solve_in_place(&mut self, rhs: MatMut<'_, f64>) {
-        assert!(self.valid, "solve_in_place called without a valid factorization");
-        assert_eq!(rhs.nrows(), self.dim(), "right-hand side has the wrong row count");
+        assert!(
+            self.valid,
+            "solve_in_place called without a valid factorization"
+        );
+        assert_eq!(
+            rhs.nrows(),
+            self.dim(),
+            "right-hand side has the wrong row count"
+        );
         let stack = MemStack::new(&mut self.buf);
         llt::solve::solve_in_place(self.l.as_ref(), rhs, Par::Seq, stack);
     }
@@ -238,7 +250,13 @@ mod tests {
                 shifted[(i, i)] += 0.5;
             }
             let mut rhs = Mat::zeros(n, 3);
-            gemm(rhs.as_mut(), Accum::Replace, shifted.as_ref(), x_true.as_ref(), 1.0);
+            gemm(
+                rhs.as_mut(),
+                Accum::Replace,
+                shifted.as_ref(),
+                x_true.as_ref(),
+                1.0,
+            );
             ch.solve_in_place(rhs.as_mut());
             for j in 0..3 {
                 for i in 0..n {
@@ -254,7 +272,10 @@ mod tests {
         a[(2, 2)] = -100.0;
         let mut ch = RegularizedCholesky::new(4);
         let err = ch.factor(a.as_ref(), 0.0).unwrap_err();
-        assert!(matches!(err, LinalgError::NotPositiveDefinite { dim: 4, .. }));
+        assert!(matches!(
+            err,
+            LinalgError::NotPositiveDefinite { dim: 4, .. }
+        ));
         assert!(!ch.is_valid());
         // A large enough shift makes it positive definite again.
         ch.factor(a.as_ref(), 200.0).unwrap();
@@ -275,7 +296,14 @@ mod tests {
         let p = spd(4);
         let mut tmp = Mat::zeros(4, 2);
         let mut out = Mat::from_fn(3, 2, |_, _| 1.0);
-        sandwich(out.as_mut(), Accum::Add, a.as_ref(), p.as_ref(), b.as_ref(), tmp.as_mut());
+        sandwich(
+            out.as_mut(),
+            Accum::Add,
+            a.as_ref(),
+            p.as_ref(),
+            b.as_ref(),
+            tmp.as_mut(),
+        );
         for i in 0..3 {
             for j in 0..2 {
                 let mut s = 1.0;
@@ -295,7 +323,10 @@ mod tests {
         let x = [1.0, -2.0, 0.5];
         let mut y = [1.0, 1.0];
         gemv_t(&mut y, Accum::Add, a.as_ref(), &x, 2.0);
-        assert_eq!(y, [1.0 + 2.0 * (0.0 - 2.0 + 1.0), 1.0 + 2.0 * (3.0 - 8.0 + 2.5)]);
+        assert_eq!(
+            y,
+            [1.0 + 2.0 * (0.0 - 2.0 + 1.0), 1.0 + 2.0 * (3.0 - 8.0 + 2.5)]
+        );
         let mut z = [0.0; 3];
         gemv(&mut z, Accum::Replace, a.as_ref(), &[1.0, 1.0], 1.0);
         assert_eq!(z, [3.0, 5.0, 7.0]);

@@ -33,6 +33,10 @@ pub struct Settings {
     pub armijo: f64,
     /// Threads for the derivative evaluation over knots (default 1 = sequential, no pool).
     pub threads: usize,
+    /// After the last accepted step, evaluate the derivatives once more so that
+    /// [`SolveResult::gradient_norm`](crate::SolveResult) is the gradient at the returned
+    /// trajectory (default true). Benchmarks of single iterations turn it off.
+    pub final_gradient: bool,
 }
 
 impl Default for Settings {
@@ -48,6 +52,7 @@ impl Default for Settings {
             line_search_steps: 12,
             armijo: 1e-4,
             threads: 1,
+            final_gradient: true,
         }
     }
 }
@@ -87,6 +92,8 @@ builder! {
     with_armijo: armijo: f64;
     /// Set [`Settings::threads`].
     with_threads: threads: usize;
+    /// Set [`Settings::final_gradient`].
+    with_final_gradient: final_gradient: bool;
 }
 
 impl Settings {

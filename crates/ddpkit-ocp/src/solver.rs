@@ -352,7 +352,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 break;
             }
         }
-        if stale {
+        if stale && s.final_gradient {
             // The last accepted step moved the nominal: report the gradient there.
             gradient_norm = match self.derivatives(true) {
                 Ok(()) => self.gradient_norm(),
@@ -427,8 +427,14 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             None => self.knots.iter_mut().enumerate().for_each(work),
         }
         let n = problem.horizon();
-        self.term_ad
-            .expand(problem.terminal(), n, &self.xs[n], &[], hess, &mut self.term);
+        self.term_ad.expand(
+            problem.terminal(),
+            n,
+            &self.xs[n],
+            &[],
+            hess,
+            &mut self.term,
+        );
         if let Some(k) = self.knots.iter().position(|kn| !kn.finite) {
             return Err(k);
         }
@@ -446,7 +452,13 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         let mut gmax = 0.0_f64;
         for kn in self.knots.iter().rev() {
             self.tmp_u.copy_from_slice(&kn.cost.lu);
-            gemv_t(&mut self.tmp_u, Accum::Add, kn.fu.as_ref(), &self.p_next, 1.0);
+            gemv_t(
+                &mut self.tmp_u,
+                Accum::Add,
+                kn.fu.as_ref(),
+                &self.p_next,
+                1.0,
+            );
             for g in &self.tmp_u {
                 gmax = gmax.max(g.abs());
             }
@@ -612,7 +624,9 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 return f64::INFINITY;
             }
         }
-        total += self.term_ad.value(problem.terminal(), n, &self.xs_trial[n], &[]);
+        total += self
+            .term_ad
+            .value(problem.terminal(), n, &self.xs_trial[n], &[]);
         if total.is_finite() {
             total
         } else {

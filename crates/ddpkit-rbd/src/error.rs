@@ -145,6 +145,16 @@ pub enum RbdError {
         count: usize,
     },
 
+    /// A numeric parameter (weight, scale, …) is outside its valid range.
+    #[error("invalid {name} = {value}: expected {expected}")]
+    InvalidParameter {
+        /// The parameter.
+        name: String,
+        /// The value given.
+        value: f64,
+        /// What is accepted.
+        expected: &'static str,
+    },
     /// An input slice or output buffer has the wrong size.
     #[error("dimension mismatch for {what}: expected {expected}, got {got}")]
     Dimension {

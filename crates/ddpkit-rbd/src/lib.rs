@@ -34,6 +34,7 @@ mod algorithms;
 mod data;
 mod error;
 mod model;
+pub mod ocp;
 pub mod spatial;
 
 pub use algorithms::{

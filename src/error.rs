@@ -1,0 +1,51 @@
+//! The top-level error type, composing the member crates' errors.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in ddpkit's top level (problem files, built-in problems, CLI).
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// Problem construction or solver settings.
+    #[error(transparent)]
+    Problem(#[from] ddpkit_ocp::ProblemError),
+    /// Rigid-body model or URDF.
+    #[error(transparent)]
+    Rbd(#[from] ddpkit_rbd::RbdError),
+    /// Model parameters of the AD layer (e.g. a time step ≤ 0).
+    #[error(transparent)]
+    Ad(#[from] ddpkit_ad::AdError),
+    /// A field of a problem specification has an invalid value.
+    #[error("field '{field}': {message}")]
+    Field {
+        /// The field.
+        field: &'static str,
+        /// What is wrong and what was expected.
+        message: String,
+    },
+    /// A problem file could not be read.
+    #[error("cannot read problem file '{path}': {message}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        message: String,
+    },
+    /// A problem file is not valid TOML or has a field of the wrong type or value.
+    #[error("{path}: {message}")]
+    ProblemFile {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, with line and column where known.
+        message: String,
+    },
+    /// An unknown problem or solver name.
+    #[error("unknown {kind} '{name}'; expected one of: {expected}")]
+    UnknownName {
+        /// "problem" or "solver".
+        kind: &'static str,
+        /// The name given.
+        name: String,
+        /// The accepted names.
+        expected: String,
+    },
+}

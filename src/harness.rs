@@ -1,0 +1,314 @@
+//! The comparison harness: run iLQR, DDP and exact DDP on a problem, collect the numbers, print
+//! tables or JSON.
+
+use crate::problems::{PendulumSpec, ReachSpec};
+use crate::Error;
+use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
+use ddpkit_ddp::{DdpOptions, Strategy};
+use ddpkit_ocp::{IterationRecord, Problem, Settings, SolveResult};
+use ddpkit_rbd::ocp::ReachCost;
+use serde::Serialize;
+use std::fmt::Write as _;
+
+/// The solvers the harness knows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SolverKind {
+    /// iLQR (Gauss–Newton).
+    Ilqr,
+    /// DDP with the default globalization (Gauss–Newton steps, then exact second order).
+    Ddp,
+    /// Exact second-order DDP at every iteration.
+    DdpExact,
+}
+
+impl SolverKind {
+    /// All solvers, in harness order.
+    pub const ALL: [SolverKind; 3] = [SolverKind::Ilqr, SolverKind::Ddp, SolverKind::DdpExact];
+
+    /// `ilqr`, `ddp`, `ddp-exact`.
+    pub fn name(self) -> &'static str {
+        match self {
+            SolverKind::Ilqr => "ilqr",
+            SolverKind::Ddp => "ddp",
+            SolverKind::DdpExact => "ddp-exact",
+        }
+    }
+
+    /// Parse a solver name.
+    pub fn parse(name: &str) -> Result<Self, Error> {
+        match name.trim() {
+            "ilqr" => Ok(SolverKind::Ilqr),
+            "ddp" => Ok(SolverKind::Ddp),
+            "ddp-exact" => Ok(SolverKind::DdpExact),
+            other => Err(Error::UnknownName {
+                kind: "solver",
+                name: other.to_string(),
+                expected: "ilqr, ddp, ddp-exact".into(),
+            }),
+        }
+    }
+
+    /// Parse a comma-separated list (`ilqr,ddp`).
+    pub fn parse_list(list: &str) -> Result<Vec<Self>, Error> {
+        list.split(',')
+            .filter(|s| !s.trim().is_empty())
+            .map(Self::parse)
+            .collect()
+    }
+}
+
+/// The result of one solver on one problem, in the shape of the JSON the harness prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct SolverRun {
+    /// Solver name.
+    pub name: &'static str,
+    /// Status name (see [`ddpkit_ocp::Status::name`]).
+    pub status: &'static str,
+    /// Human-readable status.
+    pub status_detail: String,
+    /// Whether a convergence test fired.
+    pub converged: bool,
+    /// Iterations performed.
+    pub iterations: usize,
+    /// Final cost.
+    pub cost: f64,
+    /// Final `‖∇_u J‖_∞`.
+    pub gradient_norm: f64,
+    /// Wall time of the solve in milliseconds.
+    pub solve_ms: f64,
+    /// Mean wall time per iteration in milliseconds.
+    pub ms_per_iteration: f64,
+    /// `x_N`.
+    pub final_state: Vec<f64>,
+    /// End-effector position at `x_N` (arm problems only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_ee_position: Option<[f64; 3]>,
+    /// Per-iteration log.
+    pub log: Vec<IterationRecord>,
+    /// The full solution (trajectory and gains), not serialized here.
+    #[serde(skip)]
+    pub solution: SolveResult,
+}
+
+/// All solvers on one problem.
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    /// Problem name.
+    pub problem: String,
+    /// One entry per solver.
+    pub solvers: Vec<SolverRun>,
+}
+
+/// Run one solver.
+pub fn run_solver<D: Dynamics, C: Cost, CT: Cost>(
+    problem: &Problem<D, C, CT>,
+    us_init: &[Vec<f64>],
+    kind: SolverKind,
+    settings: &Settings,
+) -> Result<SolverRun, Error>
+where
+    DynamicsDerivatives<D>: Send,
+{
+    let result = match kind {
+        SolverKind::Ilqr => ddpkit_ilqr::solve(problem, settings.clone(), us_init)?,
+        SolverKind::Ddp => {
+            ddpkit_ddp::solve(problem, settings.clone(), DdpOptions::default(), us_init)?
+        }
+        SolverKind::DdpExact => ddpkit_ddp::solve(
+            problem,
+            settings.clone(),
+            DdpOptions {
+                strategy: Strategy::Exact,
+                ..Default::default()
+            },
+            us_init,
+        )?,
+    };
+    Ok(SolverRun::from_result(kind, result))
+}
+
+impl SolverRun {
+    /// Summarize a solve result.
+    pub fn from_result(kind: SolverKind, result: SolveResult) -> Self {
+        let solve_ms = result.solve_time.as_secs_f64() * 1e3;
+        Self {
+            name: kind.name(),
+            status: result.status.name(),
+            status_detail: result.status.describe(),
+            converged: result.status.converged(),
+            iterations: result.iterations,
+            cost: result.cost,
+            gradient_norm: result.gradient_norm,
+            solve_ms,
+            ms_per_iteration: solve_ms / result.iterations.max(1) as f64,
+            final_state: result.xs.last().cloned().unwrap_or_default(),
+            final_ee_position: None,
+            log: result.log.clone(),
+            solution: result,
+        }
+    }
+}
+
+/// Names of the built-in problems.
+pub const BUILTIN_PROBLEMS: [&str; 3] = ["pendulum", "swingup", "panda-reach"];
+
+/// Run `solvers` on a reach problem, adding the final end-effector positions.
+pub fn compare_reach(
+    name: &str,
+    spec: &ReachSpec,
+    solvers: &[SolverKind],
+    settings: &Settings,
+    mut progress: impl FnMut(&str, SolverKind),
+) -> Result<Comparison, Error> {
+    let built = spec.build()?;
+    let mut runs = Vec::new();
+    for &kind in solvers {
+        progress(name, kind);
+        let mut run = run_solver(&built.problem, &built.us_init, kind, settings)?;
+        run.final_ee_position = Some(ee_position(
+            built.problem.terminal(),
+            spec,
+            &run.final_state,
+        )?);
+        runs.push(run);
+    }
+    Ok(Comparison {
+        problem: name.to_string(),
+        solvers: runs,
+    })
+}
+
+fn ee_position(cost: &ReachCost, spec: &ReachSpec, x: &[f64]) -> Result<[f64; 3], Error> {
+    let mut data = spec.model.create_data::<f64>();
+    let nq = spec.model.nq();
+    ddpkit_rbd::forward_kinematics(&spec.model, &mut data, &x[..nq])?;
+    let (_, p) = ddpkit_rbd::frame_placement(&spec.model, &data, cost.frame())?;
+    Ok([p[0], p[1], p[2]])
+}
+
+/// Run `solvers` on the built-in problem `name` (`pendulum`, `swingup`, `panda-reach`).
+pub fn compare_builtin(
+    name: &str,
+    solvers: &[SolverKind],
+    settings: &Settings,
+    mut progress: impl FnMut(&str, SolverKind),
+) -> Result<Comparison, Error> {
+    let pendulum = match name {
+        "pendulum" => Some(PendulumSpec::lesson()),
+        "swingup" => Some(PendulumSpec::swingup()),
+        "panda-reach" => None,
+        other => {
+            return Err(Error::UnknownName {
+                kind: "problem",
+                name: other.to_string(),
+                expected: BUILTIN_PROBLEMS.join(", "),
+            })
+        }
+    };
+    match pendulum {
+        Some(spec) => {
+            let built = spec.built()?;
+            let mut runs = Vec::new();
+            for &kind in solvers {
+                progress(name, kind);
+                runs.push(run_solver(&built.problem, &built.us_init, kind, settings)?);
+            }
+            Ok(Comparison {
+                problem: name.to_string(),
+                solvers: runs,
+            })
+        }
+        None => compare_reach(name, &ReachSpec::panda(), solvers, settings, progress),
+    }
+}
+
+impl Comparison {
+    /// The per-iteration table and summary line of every solver.
+    pub fn tables(&self) -> String {
+        let mut s = String::new();
+        for run in &self.solvers {
+            let _ = writeln!(s, "== {} / {} ==", self.problem, run.name);
+            let _ = writeln!(
+                s,
+                "{:>5} {:>18} {:>10} {:>9} {:>8} {:>10} {:>10} {:>6}",
+                "iter", "cost", "|grad|", "lambda", "alpha", "expected", "actual", "phase"
+            );
+            for r in &run.log {
+                let _ = writeln!(
+                    s,
+                    "{:>5} {:>18.10} {:>10.3e} {:>9.1e} {:>8.4} {:>10.3e} {:>10.3e} {:>6}",
+                    r.iteration,
+                    r.cost,
+                    r.gradient_norm,
+                    r.lambda,
+                    r.alpha,
+                    r.expected_reduction,
+                    r.actual_reduction,
+                    match r.phase {
+                        ddpkit_ocp::Phase::GaussNewton => "gn",
+                        ddpkit_ocp::Phase::Exact => "exact",
+                    }
+                );
+            }
+            let _ = writeln!(s, "{}", run.summary_line());
+            let _ = writeln!(s);
+        }
+        s
+    }
+}
+
+impl SolverRun {
+    /// `ilqr: converged (…), 4 iterations, cost 77.2491123213, 1.2 ms (0.3 ms/iter)`.
+    pub fn summary_line(&self) -> String {
+        let mut line = format!(
+            "{}: {}, {} iterations, cost {:.10}, |grad| {:.2e}, {:.1} ms ({:.2} ms/iter)",
+            self.name,
+            self.status_detail,
+            self.iterations,
+            self.cost,
+            self.gradient_norm,
+            self.solve_ms,
+            self.ms_per_iteration
+        );
+        if let Some(p) = self.final_ee_position {
+            let _ = write!(
+                line,
+                ", end effector ({:.5}, {:.5}, {:.5})",
+                p[0], p[1], p[2]
+            );
+        }
+        line
+    }
+}
+
+/// One summary table over several comparisons (problem × solver).
+pub fn summary_table(comparisons: &[Comparison]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{:<12} {:<10} {:<22} {:>6} {:>18} {:>11} {:>10}",
+        "problem", "solver", "status", "iters", "final cost", "solve ms", "ms/iter"
+    );
+    for c in comparisons {
+        for r in &c.solvers {
+            let _ = writeln!(
+                s,
+                "{:<12} {:<10} {:<22} {:>6} {:>18.10} {:>11.1} {:>10.3}",
+                c.problem, r.name, r.status, r.iterations, r.cost, r.solve_ms, r.ms_per_iteration
+            );
+        }
+    }
+    s
+}
+
+/// Exit code for a set of runs: 0 when every solver converged, 1 otherwise.
+pub fn exit_code(comparisons: &[Comparison]) -> i32 {
+    if comparisons
+        .iter()
+        .all(|c| c.solvers.iter().all(|r| r.converged))
+    {
+        0
+    } else {
+        1
+    }
+}

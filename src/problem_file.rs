@@ -1,0 +1,289 @@
+//! TOML problem files for `ddpkit solve`: a reaching problem for any URDF arm.
+//!
+//! ```toml
+//! [robot]
+//! urdf = "../../crates/ddpkit-rbd/models/panda_arm.urdf"  # relative to this file
+//! frame = "panda_hand_tcp"
+//!
+//! [initial]
+//! q0 = [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398]
+//! v0 = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # optional, default zeros
+//! guess = "gravity"                            # or "zero"
+//!
+//! [task]
+//! target = [0.45, 0.3, 0.35]
+//! horizon = 100
+//! dt = 0.01
+//! integrator = "semi-implicit-euler"           # "euler", "rk4"
+//!
+//! [weights]
+//! goal = 1.0
+//! state = 0.1
+//! control = 0.1
+//! terminal = 1000.0
+//! scale_running_by_dt = true                   # optional, default true
+//!
+//! [solver]
+//! solvers = ["ilqr", "ddp"]                    # any of ilqr, ddp, ddp-exact
+//! max_iterations = 500                         # optional
+//! reduction_tolerance = 1e-12                  # optional
+//! gradient_tolerance = 1e-9                    # optional
+//! ```
+//!
+//! Every field is documented in `docs/problems.md`. Unknown fields are errors.
+
+use crate::harness::SolverKind;
+use crate::problems::{InitialGuess, ReachSpec};
+use crate::Error;
+use ddpkit_ad::Integrator;
+use ddpkit_ocp::Settings;
+use ddpkit_rbd::Model;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileSpec {
+    robot: RobotSpec,
+    initial: InitialSpec,
+    task: TaskSpec,
+    weights: WeightsSpec,
+    #[serde(default)]
+    solver: SolverSpec,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RobotSpec {
+    urdf: PathBuf,
+    frame: String,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InitialSpec {
+    q0: Vec<f64>,
+    v0: Option<Vec<f64>>,
+    #[serde(default = "default_guess")]
+    guess: String,
+}
+
+fn default_guess() -> String {
+    "gravity".into()
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TaskSpec {
+    target: Vec<f64>,
+    horizon: usize,
+    dt: f64,
+    #[serde(default = "default_integrator")]
+    integrator: String,
+}
+
+fn default_integrator() -> String {
+    "semi-implicit-euler".into()
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WeightsSpec {
+    goal: f64,
+    state: f64,
+    control: f64,
+    terminal: f64,
+    #[serde(default = "default_true")]
+    scale_running_by_dt: bool,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct SolverSpec {
+    solvers: Option<Vec<String>>,
+    max_iterations: Option<usize>,
+    reduction_tolerance: Option<f64>,
+    gradient_tolerance: Option<f64>,
+}
+
+/// A loaded problem file: the problem, the solvers to run and their settings.
+#[derive(Debug, Clone)]
+pub struct ProblemFile {
+    /// The file it came from.
+    pub path: PathBuf,
+    /// The reaching problem.
+    pub spec: ReachSpec,
+    /// Solvers to run (default: ilqr, ddp).
+    pub solvers: Vec<SolverKind>,
+    /// Solver settings.
+    pub settings: Settings,
+}
+
+impl ProblemFile {
+    /// Read and validate a problem file. Errors name the file and the field.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, Error> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|e| Error::Io {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let text = String::from_utf8(bytes).map_err(|e| Error::ProblemFile {
+            path: path.to_path_buf(),
+            message: format!(
+                "not valid UTF-8 (invalid byte at offset {})",
+                e.utf8_error().valid_up_to()
+            ),
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        Self::parse(&text, path, base)
+    }
+
+    /// Parse problem-file text; `path` names it in errors and `base` resolves the URDF path.
+    pub fn parse(text: &str, path: &Path, base: &Path) -> Result<Self, Error> {
+        let file_err = |message: String| Error::ProblemFile {
+            path: path.to_path_buf(),
+            message,
+        };
+        let spec: FileSpec = toml::from_str(text).map_err(|e| {
+            let at = e
+                .span()
+                .map(|span| {
+                    let before = &text[..span.start.min(text.len())];
+                    let line = before.matches('\n').count() + 1;
+                    let col = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+                    let src = text[span.start.min(text.len())..]
+                        .lines()
+                        .next()
+                        .unwrap_or("");
+                    let whole = text.lines().nth(line - 1).unwrap_or(src).trim();
+                    format!("line {line}, column {col} (`{whole}`): ")
+                })
+                .unwrap_or_default();
+            file_err(format!(
+                "{at}{}",
+                e.message().trim_end().replace('\n', "; ")
+            ))
+        })?;
+        let urdf_path = base.join(&spec.robot.urdf);
+        let model = Model::from_urdf_file(&urdf_path)
+            .map_err(|e| file_err(format!("field 'robot.urdf': {e}")))?;
+        let nq = model.nq();
+        let field =
+            |field: &'static str, message: String| file_err(format!("field '{field}': {message}"));
+        let vector = |name: &'static str, v: &[f64], n: usize| -> Result<(), Error> {
+            if v.len() != n {
+                return Err(field(name, format!("expected {n} values, got {}", v.len())));
+            }
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return Err(field(name, format!("entry {i} = {} is not finite", v[i])));
+            }
+            Ok(())
+        };
+        vector("initial.q0", &spec.initial.q0, nq)?;
+        let v0 = spec.initial.v0.clone().unwrap_or_else(|| vec![0.0; nq]);
+        vector("initial.v0", &v0, nq)?;
+        vector("task.target", &spec.task.target, 3)?;
+        if spec.task.horizon == 0 {
+            return Err(field("task.horizon", "expected at least 1 knot".into()));
+        }
+        if !(spec.task.dt.is_finite() && spec.task.dt > 0.0) {
+            return Err(field(
+                "task.dt",
+                format!("{} is not a finite time step > 0", spec.task.dt),
+            ));
+        }
+        let integrator = Integrator::parse(&spec.task.integrator).ok_or_else(|| {
+            field(
+                "task.integrator",
+                format!(
+                    "unknown integrator '{}'; expected euler, semi-implicit-euler or rk4",
+                    spec.task.integrator
+                ),
+            )
+        })?;
+        let guess = match spec.initial.guess.as_str() {
+            "gravity" => InitialGuess::Gravity,
+            "zero" => InitialGuess::Zero,
+            other => {
+                return Err(field(
+                    "initial.guess",
+                    format!("unknown guess '{other}'; expected gravity or zero"),
+                ))
+            }
+        };
+        let w = &spec.weights;
+        for (name, value) in [
+            ("weights.goal", w.goal),
+            ("weights.state", w.state),
+            ("weights.control", w.control),
+            ("weights.terminal", w.terminal),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(field(name, format!("{value} is not a finite weight ≥ 0")));
+            }
+        }
+        let solvers = match &spec.solver.solvers {
+            Some(list) if list.is_empty() => {
+                return Err(field(
+                    "solver.solvers",
+                    "expected at least one solver".into(),
+                ))
+            }
+            Some(list) => list
+                .iter()
+                .map(|s| SolverKind::parse(s))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|e| field("solver.solvers", e.to_string()))?,
+            None => vec![SolverKind::Ilqr, SolverKind::Ddp],
+        };
+        let mut settings = Settings::default();
+        if let Some(m) = spec.solver.max_iterations {
+            settings.max_iterations = m;
+        }
+        if let Some(t) = spec.solver.reduction_tolerance {
+            settings.reduction_tolerance = t;
+        }
+        if let Some(t) = spec.solver.gradient_tolerance {
+            settings.gradient_tolerance = t;
+        }
+        settings
+            .validate()
+            .map_err(|e| field("solver", e.to_string()))?;
+        let target = [
+            spec.task.target[0],
+            spec.task.target[1],
+            spec.task.target[2],
+        ];
+        let reach = ReachSpec {
+            model,
+            frame: spec.robot.frame.clone(),
+            q0: spec.initial.q0.clone(),
+            v0,
+            target,
+            w_goal: w.goal,
+            w_state: w.state,
+            w_control: w.control,
+            w_terminal: w.terminal,
+            horizon: spec.task.horizon,
+            dt: spec.task.dt,
+            scale_running_by_dt: w.scale_running_by_dt,
+            integrator,
+            initial_guess: guess,
+        };
+        // Surface frame errors (and any other construction error) at load time.
+        reach
+            .model
+            .frame_id(&reach.frame)
+            .map_err(|e| field("robot.frame", e.to_string()))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            spec: reach,
+            solvers,
+            settings,
+        })
+    }
+}

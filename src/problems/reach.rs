@@ -1,0 +1,158 @@
+//! Reaching problems for URDF arms, and the built-in 7-DOF Panda reach.
+
+use crate::problems::BuiltProblem;
+use crate::Error;
+use ddpkit_ad::{Discretized, Integrator};
+use ddpkit_ocp::Problem;
+use ddpkit_rbd::ocp::{ArmDynamics, ReachCost, ReachWeights};
+use ddpkit_rbd::{gravity_torque, Model};
+
+/// Discretized arm dynamics.
+pub type ArmDiscrete = Discretized<ArmDynamics>;
+/// The problem type of every reach problem.
+pub type ReachProblem = Problem<ArmDiscrete, ReachCost, ReachCost>;
+
+/// How the initial controls are chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InitialGuess {
+    /// `u_k = g(q0)` (gravity torque at the initial configuration) for every k.
+    Gravity,
+    /// `u_k = 0`.
+    Zero,
+}
+
+/// An end-effector reaching problem:
+///
+/// running cost `s·(½ w_goal ‖p(q) − p*‖² + ½ w_x ‖x − x0‖² + ½ w_u ‖u‖²)` with `s = dt` (or 1
+/// when `scale_running_by_dt` is false), terminal cost `½ w_term ‖p(q_N) − p*‖²`.
+#[derive(Debug, Clone)]
+pub struct ReachSpec {
+    /// The arm.
+    pub model: Model,
+    /// End-effector frame.
+    pub frame: String,
+    /// Initial configuration.
+    pub q0: Vec<f64>,
+    /// Initial velocity.
+    pub v0: Vec<f64>,
+    /// Target position p*.
+    pub target: [f64; 3],
+    /// w_goal.
+    pub w_goal: f64,
+    /// w_x.
+    pub w_state: f64,
+    /// w_u.
+    pub w_control: f64,
+    /// w_term.
+    pub w_terminal: f64,
+    /// Horizon N.
+    pub horizon: usize,
+    /// Time step.
+    pub dt: f64,
+    /// Whether the running cost is multiplied by dt.
+    pub scale_running_by_dt: bool,
+    /// Integrator.
+    pub integrator: Integrator,
+    /// Initial controls.
+    pub initial_guess: InitialGuess,
+}
+
+impl ReachSpec {
+    /// The built-in `panda-reach`: Panda, frame `panda_hand_tcp`,
+    /// q0 = (0, −0.785398, 0, −2.356194, 0, 1.570796, 0.785398), v0 = 0, p* = (0.45, 0.3, 0.35),
+    /// N = 100, dt = 0.01, semi-implicit Euler, weights (1, 0.1, 0.1, 1000), gravity guess.
+    /// Reference optimum J* = 10.5749640374.
+    // The rounded angles are the problem's definition (shared with the reference solver), not
+    // approximations of π/4 and π/2.
+    #[allow(clippy::approx_constant)]
+    pub fn panda() -> Self {
+        Self {
+            model: Model::panda(),
+            frame: "panda_hand_tcp".into(),
+            q0: vec![0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398],
+            v0: vec![0.0; 7],
+            target: [0.45, 0.3, 0.35],
+            w_goal: 1.0,
+            w_state: 0.1,
+            w_control: 0.1,
+            w_terminal: 1000.0,
+            horizon: 100,
+            dt: 0.01,
+            scale_running_by_dt: true,
+            integrator: Integrator::SemiImplicitEuler,
+            initial_guess: InitialGuess::Gravity,
+        }
+    }
+
+    /// Build the problem and its initial controls.
+    pub fn build(&self) -> Result<BuiltProblem<ArmDiscrete, ReachCost, ReachCost>, Error> {
+        let nq = self.model.nq();
+        let check = |field: &'static str, v: &[f64]| -> Result<(), Error> {
+            if v.len() != nq {
+                return Err(Error::Field {
+                    field,
+                    message: format!("expected {nq} values (one per joint), got {}", v.len()),
+                });
+            }
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return Err(Error::Field {
+                    field,
+                    message: format!("entry {i} = {} is not finite", v[i]),
+                });
+            }
+            Ok(())
+        };
+        check("q0", &self.q0)?;
+        check("v0", &self.v0)?;
+        let mut x0 = self.q0.clone();
+        x0.extend_from_slice(&self.v0);
+        let dynamics = Discretized::new(
+            ArmDynamics::new(self.model.clone()),
+            self.integrator,
+            self.dt,
+        )?;
+        let scale = if self.scale_running_by_dt {
+            self.dt
+        } else {
+            1.0
+        };
+        let running = ReachCost::new(
+            &self.model,
+            &self.frame,
+            self.target,
+            ReachWeights {
+                goal: self.w_goal,
+                state: self.w_state,
+                control: self.w_control,
+            },
+            x0.clone(),
+            Some(vec![0.0; nq]),
+            scale,
+        )?;
+        let terminal = ReachCost::new(
+            &self.model,
+            &self.frame,
+            self.target,
+            ReachWeights {
+                goal: self.w_terminal,
+                state: 0.0,
+                control: 0.0,
+            },
+            x0.clone(),
+            None,
+            1.0,
+        )?;
+        let u0 = match self.initial_guess {
+            InitialGuess::Gravity => {
+                let mut data = self.model.create_data::<f64>();
+                gravity_torque(&self.model, &mut data, &self.q0)?.to_vec()
+            }
+            InitialGuess::Zero => vec![0.0; nq],
+        };
+        let problem = Problem::new(dynamics, running, terminal, x0, self.horizon)?;
+        Ok(BuiltProblem {
+            problem,
+            us_init: vec![u0; self.horizon],
+        })
+    }
+}

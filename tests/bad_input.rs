@@ -1,0 +1,190 @@
+//! Bad input through the library API returns typed errors, never panics.
+
+use ddpkit::ad::{AdError, Discretized, Integrator};
+use ddpkit::ilqr;
+use ddpkit::ocp::{Problem, ProblemError, QuadraticCost, Settings};
+use ddpkit::problems::{Pendulum, PendulumSpec};
+
+fn pendulum_dynamics() -> Discretized<Pendulum> {
+    Discretized::new(Pendulum::default(), Integrator::Euler, 0.01).unwrap()
+}
+
+fn costs() -> (QuadraticCost, QuadraticCost) {
+    (
+        QuadraticCost::new(vec![10.0, 1.0], vec![0.1], vec![0.0; 2], vec![0.0]).unwrap(),
+        QuadraticCost::terminal(vec![50.0, 5.0], vec![0.0; 2]).unwrap(),
+    )
+}
+
+#[test]
+fn mismatched_dimensions() {
+    let (run, term) = costs();
+    let e = Problem::new(
+        pendulum_dynamics(),
+        run.clone(),
+        term.clone(),
+        vec![0.5],
+        10,
+    )
+    .unwrap_err();
+    assert!(matches!(e, ProblemError::Dimension { ref what, expected: 2, got: 1 } if what == "x0"));
+    let wrong_run = QuadraticCost::new(vec![1.0; 3], vec![0.1], vec![0.0; 3], vec![0.0]).unwrap();
+    let e = Problem::new(
+        pendulum_dynamics(),
+        wrong_run,
+        term.clone(),
+        vec![0.5, 0.0],
+        10,
+    )
+    .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            ProblemError::Dimension {
+                expected: 2,
+                got: 3,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let wrong_u =
+        QuadraticCost::new(vec![1.0; 2], vec![0.1; 2], vec![0.0; 2], vec![0.0; 2]).unwrap();
+    assert!(matches!(
+        Problem::new(
+            pendulum_dynamics(),
+            wrong_u,
+            term.clone(),
+            vec![0.5, 0.0],
+            10
+        ),
+        Err(ProblemError::Dimension {
+            expected: 1,
+            got: 2,
+            ..
+        })
+    ));
+    // A "terminal" cost with a control.
+    assert!(matches!(
+        Problem::new(
+            pendulum_dynamics(),
+            run.clone(),
+            run.clone(),
+            vec![0.5, 0.0],
+            10
+        ),
+        Err(ProblemError::Dimension {
+            expected: 0,
+            got: 1,
+            ..
+        })
+    ));
+    assert!(matches!(
+        QuadraticCost::new(vec![1.0; 2], vec![0.1], vec![0.0; 3], vec![0.0]),
+        Err(ProblemError::Dimension { .. })
+    ));
+    // Initial controls of the wrong shape.
+    let p = Problem::new(pendulum_dynamics(), run, term, vec![0.5, 0.0], 10).unwrap();
+    let e = ilqr::solve(&p, Settings::default(), &vec![vec![0.0]; 9]).unwrap_err();
+    assert!(matches!(
+        e,
+        ProblemError::Dimension {
+            expected: 10,
+            got: 9,
+            ..
+        }
+    ));
+    let mut us = vec![vec![0.0]; 10];
+    us[4] = vec![0.0, 1.0];
+    let e = ilqr::solve(&p, Settings::default(), &us).unwrap_err();
+    assert!(e.to_string().contains("u_init[4]"), "{e}");
+    us[4] = vec![f64::NAN];
+    assert!(matches!(
+        ilqr::solve(&p, Settings::default(), &us),
+        Err(ProblemError::NonFinite { index: 0, .. })
+    ));
+}
+
+#[test]
+fn non_finite_x0() {
+    let (run, term) = costs();
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let e = Problem::new(
+            pendulum_dynamics(),
+            run.clone(),
+            term.clone(),
+            vec![0.5, bad],
+            10,
+        )
+        .unwrap_err();
+        assert!(matches!(e, ProblemError::NonFinite { ref what, index: 1, .. } if what == "x0"));
+    }
+}
+
+#[test]
+fn empty_horizon() {
+    let (run, term) = costs();
+    assert_eq!(
+        Problem::new(pendulum_dynamics(), run, term, vec![0.5, 0.0], 0).unwrap_err(),
+        ProblemError::EmptyHorizon
+    );
+    let mut spec = PendulumSpec::lesson();
+    spec.horizon = 0;
+    assert!(matches!(spec.build(), Err(ProblemError::EmptyHorizon)));
+}
+
+#[test]
+fn non_positive_time_step() {
+    for dt in [0.0, -0.01, f64::NAN] {
+        assert!(matches!(
+            Discretized::new(Pendulum::default(), Integrator::Euler, dt),
+            Err(AdError::InvalidParameter { name: "dt", .. })
+        ));
+        let mut spec = PendulumSpec::lesson();
+        spec.dt = dt;
+        assert!(matches!(
+            spec.build(),
+            Err(ProblemError::InvalidSetting { name: "dt", .. })
+        ));
+    }
+}
+
+#[test]
+fn negative_or_non_finite_weights() {
+    for w in [-1.0, f64::NAN, f64::INFINITY] {
+        let e = QuadraticCost::new(vec![1.0, w], vec![0.1], vec![0.0; 2], vec![0.0]).unwrap_err();
+        assert!(
+            matches!(e, ProblemError::InvalidWeight { index: 1, .. }),
+            "{e}"
+        );
+        let e = QuadraticCost::new(vec![1.0, 1.0], vec![w], vec![0.0; 2], vec![0.0]).unwrap_err();
+        assert!(matches!(e, ProblemError::InvalidWeight { index: 0, .. }));
+        assert!(QuadraticCost::terminal(vec![w, 1.0], vec![0.0; 2]).is_err());
+        let mut spec = PendulumSpec::lesson();
+        spec.r = w;
+        assert!(matches!(
+            spec.build(),
+            Err(ProblemError::InvalidWeight { .. })
+        ));
+    }
+    assert!(QuadraticCost::new(vec![1.0; 2], vec![0.1], vec![0.0, f64::NAN], vec![0.0]).is_err());
+}
+
+#[test]
+fn invalid_settings() {
+    let built = PendulumSpec::lesson().built().unwrap();
+    for s in [
+        Settings::default().with_max_iterations(0),
+        Settings::default().with_gradient_tolerance(-1.0),
+        Settings::default().with_lambda_factor(1.0),
+        Settings::default().with_line_search_steps(0),
+        Settings::default().with_armijo(1.5),
+        Settings::default().with_threads(0),
+        Settings::default().with_lambda_min(0.0),
+    ] {
+        assert!(matches!(
+            ilqr::solve(&built.problem, s, &built.us_init),
+            Err(ProblemError::InvalidSetting { .. })
+        ));
+    }
+}

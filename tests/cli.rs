@@ -1,0 +1,317 @@
+//! The `ddpkit` binary: the harness's JSON on the built-in problems, problem files, and every
+//! kind of bad input (exit code 2, one-line message naming the file and what is wrong).
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn ddpkit(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ddpkit"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("the ddpkit binary runs")
+}
+
+fn json(out: &Output) -> Value {
+    assert!(
+        out.status.success(),
+        "exit {:?}: {}",
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("valid JSON on stdout")
+}
+
+fn solver<'a>(doc: &'a Value, name: &str) -> &'a Value {
+    doc["solvers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == name)
+        .unwrap_or_else(|| panic!("solver {name} missing"))
+}
+
+const PANDA_OPT: f64 = 10.5749640374;
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs()
+}
+
+#[test]
+fn compare_pendulum_json() {
+    let doc = json(&ddpkit(&["compare", "pendulum", "--json"]));
+    assert_eq!(doc["problem"], "pendulum");
+    for name in ["ilqr", "ddp", "ddp-exact"] {
+        let s = solver(&doc, name);
+        assert_eq!(s["converged"], true);
+        assert_eq!(s["status"], "converged");
+        assert!(rel(s["cost"].as_f64().unwrap(), 77.2491123213) <= 1e-9);
+        assert_eq!(s["final_state"].as_array().unwrap().len(), 2);
+        assert_eq!(
+            s["log"].as_array().unwrap().len() as u64,
+            s["iterations"].as_u64().unwrap()
+        );
+        assert!(s["solve_ms"].as_f64().unwrap() > 0.0);
+    }
+    assert!(solver(&doc, "ilqr")["iterations"].as_u64().unwrap() <= 10);
+}
+
+#[test]
+fn compare_swingup_json() {
+    let doc = json(&ddpkit(&["compare", "swingup", "--json"]));
+    for name in ["ilqr", "ddp", "ddp-exact"] {
+        let s = solver(&doc, name);
+        assert_eq!(s["converged"], true, "{name}");
+        assert!(
+            rel(s["cost"].as_f64().unwrap(), 63.0261541366) <= 1e-7,
+            "{name}"
+        );
+    }
+    let it = |n| solver(&doc, n)["iterations"].as_u64().unwrap();
+    assert!(
+        it("ddp") < it("ilqr"),
+        "ddp {} vs ilqr {}",
+        it("ddp"),
+        it("ilqr")
+    );
+}
+
+#[test]
+fn compare_panda_reach_json() {
+    let doc = json(&ddpkit(&["compare", "panda-reach", "--json"]));
+    for name in ["ilqr", "ddp", "ddp-exact"] {
+        let s = solver(&doc, name);
+        assert_eq!(s["converged"], true, "{name}");
+        let j = s["cost"].as_f64().unwrap();
+        assert!(rel(j, PANDA_OPT) <= 1e-6, "{name}: J = {j}");
+        let ee: Vec<f64> = s["final_ee_position"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        for (a, b) in ee.iter().zip([0.44956, 0.29926, 0.34905]) {
+            assert!((a - b).abs() < 5e-6, "{name}: end effector {ee:?}");
+        }
+    }
+    let it = |n| solver(&doc, n)["iterations"].as_u64().unwrap();
+    assert!(it("ilqr") <= 20, "ilqr {}", it("ilqr"));
+    assert!(it("ddp") <= 12, "ddp {}", it("ddp"));
+}
+
+#[test]
+fn solve_problem_file_matches_builtin() {
+    let out_path = std::env::temp_dir().join(format!("ddpkit-sol-{}.json", std::process::id()));
+    let doc = json(&ddpkit(&[
+        "solve",
+        "examples/problems/panda_reach.toml",
+        "--json",
+        "--out",
+        out_path.to_str().unwrap(),
+    ]));
+    let names: Vec<&str> = doc["solvers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["ilqr", "ddp"]);
+    for name in ["ilqr", "ddp"] {
+        let s = solver(&doc, name);
+        assert_eq!(s["converged"], true);
+        assert!(rel(s["cost"].as_f64().unwrap(), PANDA_OPT) <= 1e-6);
+    }
+    let sol: Value = serde_json::from_str(&std::fs::read_to_string(&out_path).unwrap()).unwrap();
+    let s0 = &sol["solutions"][0];
+    assert_eq!(s0["xs"].as_array().unwrap().len(), 101);
+    assert_eq!(s0["us"].as_array().unwrap().len(), 100);
+    assert_eq!(s0["gains"][0].as_array().unwrap().len(), 7);
+    assert_eq!(s0["gains"][0][0].as_array().unwrap().len(), 14);
+    std::fs::remove_file(out_path).ok();
+}
+
+/// Write a problem file next to the test fixtures and return its path.
+fn write_problem(name: &str, text: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("problems");
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn fixture(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+        .to_string_lossy()
+        .into_owned()
+}
+
+fn panda_file() -> String {
+    std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/problems/panda_reach.toml"),
+    )
+    .unwrap()
+    .replace(
+        "../../crates/ddpkit-rbd/models/panda_arm.urdf",
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("crates/ddpkit-rbd/models/panda_arm.urdf")
+            .to_string_lossy(),
+    )
+}
+
+#[test]
+fn another_arm_without_code_changes() {
+    let text = format!(
+        r#"
+[robot]
+urdf = "{}"
+frame = "tcp"
+[initial]
+q0 = [0.0, 0.4, -0.8, 0.02]
+[task]
+target = [0.35, 0.2, 0.45]
+horizon = 60
+dt = 0.01
+integrator = "semi-implicit-euler"
+[weights]
+goal = 1.0
+state = 0.1
+control = 0.1
+terminal = 1000.0
+[solver]
+solvers = ["ilqr", "ddp"]
+"#,
+        fixture("three_link_arm.urdf")
+    );
+    let p = write_problem("other_arm.toml", &text);
+    let doc = json(&ddpkit(&["solve", p.to_str().unwrap(), "--json"]));
+    let (a, b) = (solver(&doc, "ilqr"), solver(&doc, "ddp"));
+    assert_eq!(a["converged"], true);
+    assert_eq!(b["converged"], true);
+    let (ja, jb) = (a["cost"].as_f64().unwrap(), b["cost"].as_f64().unwrap());
+    assert!(rel(ja, jb) <= 1e-6, "{ja} vs {jb}");
+    assert_eq!(a["final_state"].as_array().unwrap().len(), 8);
+}
+
+/// Run `solve` on a bad file: exit code 2, one line on stderr containing each of `needles`,
+/// no panic.
+fn assert_bad(name: &str, text: &str, needles: &[&str]) {
+    let p = write_problem(name, text);
+    let out = ddpkit(&["solve", p.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+    assert!(!err.contains("panicked"), "{name}: {err}");
+    assert_eq!(
+        err.trim_end().lines().count(),
+        1,
+        "{name}: one line expected: {err}"
+    );
+    for n in needles {
+        assert!(err.contains(n), "{name}: '{n}' not in: {err}");
+    }
+}
+
+#[test]
+fn bad_problem_files_exit_2_with_a_clear_message() {
+    let base = panda_file();
+    // Missing file.
+    let out = ddpkit(&["solve", "does/not/exist.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("does/not/exist.toml"));
+    // Malformed URDF.
+    let bad_urdf = write_problem("bad.urdf", "<robot name='x'><link name='a'></robot");
+    assert_bad(
+        "malformed_urdf.toml",
+        &base.replace(
+            &base
+                .lines()
+                .find(|l| l.starts_with("urdf"))
+                .unwrap()
+                .to_string(),
+            &format!("urdf = \"{}\"", bad_urdf.display()),
+        ),
+        &["bad.urdf"],
+    );
+    // Missing URDF file.
+    assert_bad(
+        "missing_urdf.toml",
+        &base.replace("panda_arm.urdf", "no_such_arm.urdf"),
+        &["no_such_arm.urdf"],
+    );
+    // Unknown frame.
+    assert_bad(
+        "unknown_frame.toml",
+        &base.replace("\"panda_hand_tcp\"", "\"panda_nose\""),
+        &["panda_nose"],
+    );
+    // Unsupported joint.
+    let floating = write_problem(
+        "floating.urdf",
+        r#"<robot name="f"><link name="a"/><link name="b"><inertial><mass value="1"/>
+        <inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>
+        <joint name="free" type="floating"><parent link="a"/><child link="b"/></joint></robot>"#,
+    );
+    assert_bad(
+        "floating.toml",
+        &base
+            .replace(
+                &base
+                    .lines()
+                    .find(|l| l.starts_with("urdf"))
+                    .unwrap()
+                    .to_string(),
+                &format!("urdf = \"{}\"", floating.display()),
+            )
+            .replace("\"panda_hand_tcp\"", "\"b\""),
+        &["free", "floating"],
+    );
+    // Wrong-length q0.
+    assert_bad(
+        "short_q0.toml",
+        &base.replace(
+            "q0 = [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398]",
+            "q0 = [0.0, -0.785398, 0.0]",
+        ),
+        &["short_q0.toml", "initial.q0", "expected 7"],
+    );
+    // Non-finite target.
+    assert_bad(
+        "nan_target.toml",
+        &base.replace("target = [0.45, 0.3, 0.35]", "target = [0.45, nan, 0.35]"),
+        &["nan_target.toml", "task.target", "not finite"],
+    );
+    // Not TOML, wrong type, unknown field: the TOML error with its position.
+    assert_bad("garbage.toml", "[robot\nurdf = ", &["garbage.toml", "line"]);
+    assert_bad(
+        "wrong_type.toml",
+        &base.replace("horizon = 100", "horizon = \"long\""),
+        &["wrong_type.toml", "horizon"],
+    );
+    assert_bad(
+        "typo.toml",
+        &base.replace("terminal = 1000.0", "terminal = 1000.0\nterminl = 3.0"),
+        &["typo.toml", "terminl"],
+    );
+    assert_bad(
+        "bad_solver.toml",
+        &base.replace("solvers = [\"ilqr\", \"ddp\"]", "solvers = [\"newton\"]"),
+        &["bad_solver.toml", "newton"],
+    );
+    assert_bad(
+        "neg_weight.toml",
+        &base.replace("goal = 1.0", "goal = -1.0"),
+        &["neg_weight.toml", "weights.goal"],
+    );
+}
+
+#[test]
+fn unknown_problem_and_solver_names() {
+    let out = ddpkit(&["compare", "cartpole"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown problem 'cartpole'"));
+    let out = ddpkit(&["compare", "pendulum", "--solvers", "ilqr,sqp"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown solver 'sqp'"));
+}
