@@ -38,6 +38,14 @@ pub enum Error {
         /// What is wrong, with line and column where known.
         message: String,
     },
+    /// An output file (plot, JSON, CSV) could not be written.
+    #[error("cannot write '{path}': {message}")]
+    Output {
+        /// The file or folder.
+        path: PathBuf,
+        /// What failed.
+        message: String,
+    },
     /// An unknown problem or solver name.
     #[error("unknown {kind} '{name}'; expected one of: {expected}")]
     UnknownName {

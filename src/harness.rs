@@ -83,6 +83,9 @@ pub struct SolverRun {
     /// End-effector position at `x_N` (arm problems only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub final_ee_position: Option<[f64; 3]>,
+    /// End-effector positions along the trajectory (arm problems only; not serialized).
+    #[serde(skip)]
+    pub ee_path: Option<Vec<[f64; 3]>>,
     /// Per-iteration log.
     pub log: Vec<IterationRecord>,
     /// The full solution (trajectory and gains), not serialized here.
@@ -95,6 +98,11 @@ pub struct SolverRun {
 pub struct Comparison {
     /// Problem name.
     pub problem: String,
+    /// Time step of the problem.
+    pub dt: f64,
+    /// End-effector target (arm problems).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub target: Option<[f64; 3]>,
     /// One entry per solver.
     pub solvers: Vec<SolverRun>,
 }
@@ -143,6 +151,7 @@ impl SolverRun {
             ms_per_iteration: solve_ms / result.iterations.max(1) as f64,
             final_state: result.xs.last().cloned().unwrap_or_default(),
             final_ee_position: None,
+            ee_path: None,
             log: result.log.clone(),
             solution: result,
         }
@@ -165,19 +174,25 @@ pub fn compare_reach(
     for &kind in solvers {
         progress(name, kind);
         let mut run = run_solver(&built.problem, &built.us_init, kind, settings)?;
-        run.final_ee_position = Some(ee_position(
-            built.problem.terminal(),
-            spec,
-            &run.final_state,
-        )?);
+        let path = run
+            .solution
+            .xs
+            .iter()
+            .map(|x| ee_position(built.problem.terminal(), spec, x))
+            .collect::<Result<Vec<_>, _>>()?;
+        run.final_ee_position = path.last().copied();
+        run.ee_path = Some(path);
         runs.push(run);
     }
     Ok(Comparison {
         problem: name.to_string(),
+        dt: spec.dt,
+        target: Some(spec.target),
         solvers: runs,
     })
 }
 
+/// Position of the cost's frame at state `x`.
 fn ee_position(cost: &ReachCost, spec: &ReachSpec, x: &[f64]) -> Result<[f64; 3], Error> {
     let mut data = spec.model.create_data::<f64>();
     let nq = spec.model.nq();
@@ -215,6 +230,8 @@ pub fn compare_builtin(
             }
             Ok(Comparison {
                 problem: name.to_string(),
+                dt: spec.dt,
+                target: None,
                 solvers: runs,
             })
         }

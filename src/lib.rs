@@ -29,6 +29,7 @@ pub use ddpkit_rbd as rbd;
 
 mod error;
 pub mod harness;
+pub mod plots;
 pub mod problem_file;
 pub mod problems;
 

@@ -5,9 +5,12 @@
 use clap::{Parser, Subcommand};
 use ddpkit::harness::{self, Comparison, SolverKind, BUILTIN_PROBLEMS};
 use ddpkit::ocp::Settings;
+use ddpkit::plots;
 use ddpkit::problem_file::ProblemFile;
 use ddpkit::Error;
+use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -38,6 +41,9 @@ enum Command {
         /// Iteration cap.
         #[arg(long)]
         max_iterations: Option<usize>,
+        /// Folder for convergence.svg, trajectory.svg, results.json and log.csv per problem.
+        #[arg(long, default_value = "target/ddpkit/compare")]
+        out: PathBuf,
     },
     /// Solve a TOML problem file (see docs/problems.md).
     Solve {
@@ -73,6 +79,7 @@ fn run(cli: Cli) -> Result<u8, Error> {
             solvers,
             json,
             max_iterations,
+            out,
         } => {
             let solvers = SolverKind::parse_list(&solvers)?;
             let mut settings = Settings::default();
@@ -83,18 +90,24 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 Some(p) => vec![p],
                 None => BUILTIN_PROBLEMS.iter().map(|s| s.to_string()).collect(),
             };
+            let progress = Progress::new((names.len() * solvers.len()) as u64);
             let mut comparisons = Vec::new();
             for name in &names {
                 let c = harness::compare_builtin(name, &solvers, &settings, |p, s| {
-                    if !json {
-                        eprintln!("solving {p} with {} ...", s.name());
-                    }
+                    progress.step(&format!("{p} / {}", s.name()))
                 })?;
+                progress.finish_problem(&c);
+                let folder = plots::write_all(&out, &c)?;
                 if !json {
-                    print!("{}", c.tables());
+                    progress.println(&c.tables());
+                    progress.println(&format!(
+                        "wrote {}/{{convergence.svg, trajectory.svg, results.json, log.csv}}\n",
+                        folder.display()
+                    ));
                 }
                 comparisons.push(c);
             }
+            progress.done();
             if json {
                 if comparisons.len() == 1 {
                     println!("{}", to_json(&comparisons[0])?);
@@ -187,4 +200,48 @@ fn write_solution(path: &PathBuf, c: &Comparison) -> Result<(), Error> {
         path: path.clone(),
         message: e.to_string(),
     })
+}
+
+/// A progress bar on a terminal, plain lines on stderr otherwise.
+struct Progress {
+    bar: Option<ProgressBar>,
+}
+
+impl Progress {
+    fn new(total: u64) -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let b = ProgressBar::new(total);
+            if let Ok(style) =
+                ProgressStyle::with_template("{bar:30} {pos}/{len} solves  {msg}  [{elapsed}]")
+            {
+                b.set_style(style);
+            }
+            b
+        });
+        Self { bar }
+    }
+    fn step(&self, what: &str) {
+        match &self.bar {
+            Some(b) => {
+                b.set_message(what.to_string());
+            }
+            None => eprintln!("solving {what} ..."),
+        }
+    }
+    fn finish_problem(&self, c: &Comparison) {
+        if let Some(b) = &self.bar {
+            b.inc(c.solvers.len() as u64);
+        }
+    }
+    fn println(&self, text: &str) {
+        match &self.bar {
+            Some(b) => b.suspend(|| print!("{text}")),
+            None => print!("{text}"),
+        }
+    }
+    fn done(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
 }

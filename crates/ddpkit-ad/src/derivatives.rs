@@ -9,7 +9,7 @@
 //!
 //! All buffers live in the engine, created once per model; evaluation does not allocate.
 
-use crate::model::{cost_value, Cost, Dynamics};
+use crate::model::{cost_value, AdWorkspace, Cost, Dynamics};
 use ddpkit_linalg::{Mat, MatMut, MatRef};
 use num_dual::{Dual64, HyperDual64};
 
@@ -153,9 +153,33 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         model.step(&mut self.d0, x, u, xnext);
     }
 
-    /// `f_x = ∂f/∂x` (nx × nx) and `f_u = ∂f/∂u` (nx × nu), by `nx + nu` directional
-    /// [`Dual64`] passes.
+    /// `f_x = ∂f/∂x` (nx × nx) and `f_u = ∂f/∂u` (nx × nu): the model's structured fast path
+    /// ([`Dynamics::jacobians_structured`], e.g. the chain rule through a [`Discretized`]
+    /// Euler scheme) when it has one, else [`jacobians_reference`](Self::jacobians_reference).
+    ///
+    /// [`Discretized`]: crate::Discretized
     pub fn jacobians(
+        &mut self,
+        model: &D,
+        x: &[f64],
+        u: &[f64],
+        mut fx: MatMut<'_, f64>,
+        mut fu: MatMut<'_, f64>,
+    ) {
+        let ws = AdWorkspace {
+            real: &mut self.d0,
+            dual: &mut self.d1,
+            hyper: &mut self.d2,
+        };
+        if !model.jacobians_structured(ws, x, u, fx.as_mut(), fu.as_mut()) {
+            self.jacobians_reference(model, x, u, fx, fu);
+        }
+    }
+
+    /// The generic reference for [`jacobians`](Self::jacobians): `nx + nu` directional
+    /// [`Dual64`] passes through [`Dynamics::step`], pass `j` seeded along `z_j`, `z = (x, u)`,
+    /// giving column `j` of `[f_x f_u]`.
+    pub fn jacobians_reference(
         &mut self,
         model: &D,
         x: &[f64],
@@ -217,8 +241,45 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
 
     /// The Hessian blocks of the scalar `λᵀf(x, u)`, computed directly (no tensor formed):
     /// `hxx = (λᵀf)_xx` (nx × nx), `hux = (λᵀf)_ux` (nu × nx), `huu = (λᵀf)_uu` (nu × nu).
-    /// Uses `(nx + nu)(nx + nu + 1)/2` hyper-dual passes.
+    /// Uses the model's structured fast path ([`Dynamics::contracted_hessian_structured`]:
+    /// for a [`Discretized`] Euler scheme `λᵀf = linear + μᵀa`, so only `∂²(μᵀa)` is needed)
+    /// when it has one, else [`contracted_hessian_reference`](Self::contracted_hessian_reference).
+    ///
+    /// [`Discretized`]: crate::Discretized
+    #[allow(clippy::too_many_arguments)]
     pub fn contracted_hessian(
+        &mut self,
+        model: &D,
+        x: &[f64],
+        u: &[f64],
+        lambda: &[f64],
+        mut hxx: MatMut<'_, f64>,
+        mut hux: MatMut<'_, f64>,
+        mut huu: MatMut<'_, f64>,
+    ) {
+        let ws = AdWorkspace {
+            real: &mut self.d0,
+            dual: &mut self.d1,
+            hyper: &mut self.d2,
+        };
+        if !model.contracted_hessian_structured(
+            ws,
+            x,
+            u,
+            lambda,
+            hxx.as_mut(),
+            hux.as_mut(),
+            huu.as_mut(),
+        ) {
+            self.contracted_hessian_reference(model, x, u, lambda, hxx, hux, huu);
+        }
+    }
+
+    /// The generic reference for [`contracted_hessian`](Self::contracted_hessian):
+    /// `(nx + nu)(nx + nu + 1)/2` [`HyperDual64`] passes through [`Dynamics::step`], the pass
+    /// seeded along `(z_a, z_b)` giving `∂²(λᵀf)/∂z_a∂z_b = Σᵢ λᵢ ∂²f_i/∂z_a∂z_b`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn contracted_hessian_reference(
         &mut self,
         model: &D,
         x: &[f64],
@@ -336,6 +397,10 @@ pub struct CostDerivatives<C: Cost> {
     jac: Mat<f64>,
     /// Hessian over z (nz × nz).
     hess: Mat<f64>,
+    /// Residual curvature `Σ cᵢ∇²rᵢ` over z (nz × nz), structured path.
+    curv: Mat<f64>,
+    /// `cᵢ = wᵢ rᵢ`.
+    c: Vec<f64>,
 }
 
 impl<C: Cost> CostDerivatives<C> {
@@ -358,6 +423,8 @@ impl<C: Cost> CostDerivatives<C> {
             u2: vec![HyperDual64::from(0.0); nu],
             jac: Mat::zeros(nr, nz),
             hess: Mat::zeros(nz, nz),
+            curv: Mat::zeros(nz, nz),
+            c: vec![0.0; nr],
         }
     }
 
@@ -367,7 +434,161 @@ impl<C: Cost> CostDerivatives<C> {
     }
 
     /// The quadratic model of `ℓ` at `(x, u)`, knot `k`, with the requested Hessian.
+    ///
+    /// When the cost provides [`Cost::residual_jacobian`] (`J_r`), the gradient is
+    /// `ℓ_z = J_rᵀ W r + ∇s` and the Gauss–Newton Hessian `J_rᵀ W J_r + ∇²s` with no dual pass
+    /// through the residuals (`∇s`, `∇²s` by AD of the scalar part only); the exact Hessian adds
+    /// [`Cost::residual_curvature`] `Σᵢ wᵢ rᵢ ∇²rᵢ` when provided (else it falls back to
+    /// hyper-dual AD of the whole cost). Without the hooks this is
+    /// [`expand_reference`](Self::expand_reference).
     pub fn expand(
+        &mut self,
+        cost: &C,
+        k: usize,
+        x: &[f64],
+        u: &[f64],
+        hessian: CostHessian,
+        out: &mut CostExpansion,
+    ) {
+        let (nx, nu) = (self.nx, self.nu);
+        let nz = nx + nu;
+        let nr = self.r0.len();
+        let w = cost.weights();
+        let ws = AdWorkspace {
+            real: &mut self.d0,
+            dual: &mut self.d1,
+            hyper: &mut self.d2,
+        };
+        if !cost.residual_jacobian(ws, k, x, u, self.jac.as_mut()) {
+            self.expand_reference(cost, k, x, u, hessian, out);
+            return;
+        }
+        out.l = self.value(cost, k, x, u);
+        for i in 0..nr {
+            self.c[i] = w[i] * self.r0[i];
+        }
+        // Gradient J_rᵀ (w ⊙ r) (+ ∇s below).
+        for j in 0..nz {
+            let mut g = 0.0;
+            for i in 0..nr {
+                g += self.c[i] * self.jac[(i, j)];
+            }
+            if j < nx {
+                out.lx[j] = g;
+            } else {
+                out.lu[j - nx] = g;
+            }
+        }
+        if cost.has_scalar() {
+            for (d, &v) in self.x1.iter_mut().zip(x) {
+                *d = Dual64::new(v, 0.0);
+            }
+            for (d, &v) in self.u1.iter_mut().zip(u) {
+                *d = Dual64::new(v, 0.0);
+            }
+            for j in 0..nz {
+                if j < nx {
+                    self.x1[j].eps = 1.0;
+                } else {
+                    self.u1[j - nx].eps = 1.0;
+                }
+                let g = cost.scalar(&mut self.d1, k, &self.x1, &self.u1).eps;
+                if j < nx {
+                    out.lx[j] += g;
+                    self.x1[j].eps = 0.0;
+                } else {
+                    out.lu[j - nx] += g;
+                    self.u1[j - nx].eps = 0.0;
+                }
+            }
+        }
+        // Gauss–Newton part J_rᵀ W J_r, skipping zero weights and zero Jacobian entries.
+        self.hess.fill(0.0);
+        for i in 0..nr {
+            if w[i] == 0.0 {
+                continue;
+            }
+            for b in 0..nz {
+                let jb = self.jac[(i, b)];
+                if jb == 0.0 {
+                    continue;
+                }
+                let wb = w[i] * jb;
+                for a in 0..nz {
+                    self.hess[(a, b)] += wb * self.jac[(i, a)];
+                }
+            }
+        }
+        if hessian == CostHessian::Exact {
+            let ws = AdWorkspace {
+                real: &mut self.d0,
+                dual: &mut self.d1,
+                hyper: &mut self.d2,
+            };
+            self.curv.fill(0.0);
+            if cost.residual_curvature(ws, k, x, u, &self.c, self.curv.as_mut()) {
+                for b in 0..nz {
+                    for a in 0..nz {
+                        self.hess[(a, b)] += self.curv[(a, b)];
+                    }
+                }
+            } else {
+                // No structured curvature: the exact Hessian of the whole cost by AD.
+                for a in 0..nz {
+                    for b in a..nz {
+                        self.seed2(x, u, a, b);
+                        let s = cost_value(cost, &mut self.d2, k, &self.x2, &self.u2, &mut self.r2)
+                            .eps1eps2;
+                        self.hess[(a, b)] = s;
+                        self.hess[(b, a)] = s;
+                    }
+                }
+                self.copy_hessian(out);
+                return;
+            }
+        }
+        if cost.has_scalar() {
+            self.add_scalar_hessian(cost, k, x, u);
+        }
+        self.copy_hessian(out);
+    }
+
+    fn add_scalar_hessian(&mut self, cost: &C, k: usize, x: &[f64], u: &[f64]) {
+        let nz = self.nx + self.nu;
+        for a in 0..nz {
+            for b in a..nz {
+                self.seed2(x, u, a, b);
+                let s = cost.scalar(&mut self.d2, k, &self.x2, &self.u2).eps1eps2;
+                self.hess[(a, b)] += s;
+                if a != b {
+                    self.hess[(b, a)] += s;
+                }
+            }
+        }
+    }
+
+    fn copy_hessian(&self, out: &mut CostExpansion) {
+        let (nx, nu) = (self.nx, self.nu);
+        for b in 0..nx {
+            for a in 0..nx {
+                out.lxx[(a, b)] = self.hess[(a, b)];
+            }
+            for a in 0..nu {
+                out.lux[(a, b)] = self.hess[(nx + a, b)];
+            }
+        }
+        for b in 0..nu {
+            for a in 0..nu {
+                out.luu[(a, b)] = self.hess[(nx + a, nx + b)];
+            }
+        }
+    }
+
+    /// The generic reference for [`expand`](Self::expand): `J_r` and `∇s` by `nx + nu`
+    /// [`Dual64`] passes through [`Cost::residuals`] / [`Cost::scalar`]; Gauss–Newton Hessian
+    /// `J_rᵀ W J_r + ∇²s` (`∇²s` by hyper-dual passes), exact Hessian `∇²ℓ` by one
+    /// [`HyperDual64`] pass of the whole cost per pair of directions.
+    pub fn expand_reference(
         &mut self,
         cost: &C,
         k: usize,

@@ -29,7 +29,8 @@ pub use derivatives::{
     CostDerivatives, CostExpansion, CostHessian, DynamicsDerivatives, SecondOrderTensors, Tensor3,
 };
 pub use model::{
-    cost_value, Cost, Discretized, DiscretizedData, Dynamics, Integrator, SecondOrderSystem,
+    cost_value, AdWorkspace, Cost, CostWorkspace, Discretized, DiscretizedData, Dynamics,
+    DynamicsWorkspace, Integrator, SecondOrderSystem, SystemWorkspace,
 };
 pub use num_dual;
 pub use scalar::Scalar;

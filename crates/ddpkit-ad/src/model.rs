@@ -5,6 +5,46 @@
 //! which the evaluation functions then use without allocating.
 
 use crate::{AdError, Scalar};
+use ddpkit_linalg::{Mat, MatMut};
+use num_dual::{Dual64, HyperDual64};
+
+/// Mutable access to one model's workspaces at the three scalar types the derivative engines
+/// keep (`f64`, [`Dual64`], [`HyperDual64`]), handed to the structure-exploiting hooks
+/// ([`Dynamics::jacobians_structured`], [`SecondOrderSystem::acceleration_jacobian`],
+/// [`Cost::residual_jacobian`], …) so that they can run the model on any of them without
+/// allocating.
+pub struct AdWorkspace<'a, D0, D1, D2> {
+    /// The `f64` workspace.
+    pub real: &'a mut D0,
+    /// The [`Dual64`] workspace (first-order directional passes).
+    pub dual: &'a mut D1,
+    /// The [`HyperDual64`] workspace (second-order directional passes).
+    pub hyper: &'a mut D2,
+}
+
+/// The workspaces of a [`Dynamics`] model, see [`AdWorkspace`].
+pub type DynamicsWorkspace<'a, D> = AdWorkspace<
+    'a,
+    <D as Dynamics>::Data<f64>,
+    <D as Dynamics>::Data<Dual64>,
+    <D as Dynamics>::Data<HyperDual64>,
+>;
+
+/// The workspaces of a [`SecondOrderSystem`], see [`AdWorkspace`].
+pub type SystemWorkspace<'a, S> = AdWorkspace<
+    'a,
+    <S as SecondOrderSystem>::Data<f64>,
+    <S as SecondOrderSystem>::Data<Dual64>,
+    <S as SecondOrderSystem>::Data<HyperDual64>,
+>;
+
+/// The workspaces of a [`Cost`], see [`AdWorkspace`].
+pub type CostWorkspace<'a, C> = AdWorkspace<
+    'a,
+    <C as Cost>::Data<f64>,
+    <C as Cost>::Data<Dual64>,
+    <C as Cost>::Data<HyperDual64>,
+>;
 
 /// Discrete-time dynamics `x_{k+1} = f(x_k, u_k)`, written once, generic over the scalar.
 pub trait Dynamics: Sync {
@@ -18,6 +58,46 @@ pub trait Dynamics: Sync {
     fn create_data<T: Scalar>(&self) -> Self::Data<T>;
     /// Evaluate `xnext = f(x, u)`. Slices have lengths `nx`, `nu`, `nx`.
     fn step<T: Scalar>(&self, data: &mut Self::Data<T>, x: &[T], u: &[T], xnext: &mut [T]);
+
+    /// Optional fast path for `f_x = ∂f/∂x` (nx × nx) and `f_u = ∂f/∂u` (nx × nu) that exploits
+    /// the model's structure. Return `false` (the default) to let
+    /// [`DynamicsDerivatives::jacobians`](crate::DynamicsDerivatives::jacobians) fall back to
+    /// generic dual-number AD through [`step`](Dynamics::step); an override must return the
+    /// same matrices (to rounding) when it returns `true`. [`Discretized`] overrides it.
+    fn jacobians_structured(
+        &self,
+        _ws: DynamicsWorkspace<'_, Self>,
+        _x: &[f64],
+        _u: &[f64],
+        _fx: MatMut<'_, f64>,
+        _fu: MatMut<'_, f64>,
+    ) -> bool
+    where
+        Self: Sized,
+    {
+        false
+    }
+
+    /// Optional fast path for the Hessian blocks of the scalar `λᵀf(x, u)`: `hxx = (λᵀf)_xx`
+    /// (nx × nx), `hux = (λᵀf)_ux` (nu × nx), `huu = (λᵀf)_uu` (nu × nu). Return `false` (the
+    /// default) for generic hyper-dual AD through [`step`](Dynamics::step). [`Discretized`]
+    /// overrides it for the Euler schemes.
+    #[allow(clippy::too_many_arguments)]
+    fn contracted_hessian_structured(
+        &self,
+        _ws: DynamicsWorkspace<'_, Self>,
+        _x: &[f64],
+        _u: &[f64],
+        _lambda: &[f64],
+        _hxx: MatMut<'_, f64>,
+        _hux: MatMut<'_, f64>,
+        _huu: MatMut<'_, f64>,
+    ) -> bool
+    where
+        Self: Sized,
+    {
+        false
+    }
 }
 
 /// A continuous-time mechanical system `q̈ = a(q, v, u)` with state `x = (q, v)`, `v = q̇`.
@@ -39,6 +119,43 @@ pub trait SecondOrderSystem: Sync {
         u: &[T],
         acc: &mut [T],
     );
+
+    /// Optional fast path for the acceleration Jacobian `jac = ∂a/∂(q, v, u)`
+    /// (nq × (2·nq + nu), columns ordered `q`, `v`, `u`). Return `false` (the default) to get
+    /// generic [`Dual64`] AD through [`acceleration`](SecondOrderSystem::acceleration), one pass
+    /// per input direction; an override must agree with it to rounding.
+    fn acceleration_jacobian(
+        &self,
+        _ws: SystemWorkspace<'_, Self>,
+        _q: &[f64],
+        _v: &[f64],
+        _u: &[f64],
+        _jac: MatMut<'_, f64>,
+    ) -> bool
+    where
+        Self: Sized,
+    {
+        false
+    }
+
+    /// Optional fast path for the contracted acceleration Hessian
+    /// `hess = ∂²(μᵀa)/∂z²` over `z = (q, v, u)` ((2·nq + nu) square, symmetric, full).
+    /// Return `false` (the default) for generic [`HyperDual64`] AD through
+    /// [`acceleration`](SecondOrderSystem::acceleration), one pass per pair of directions.
+    fn acceleration_contracted_hessian(
+        &self,
+        _ws: SystemWorkspace<'_, Self>,
+        _q: &[f64],
+        _v: &[f64],
+        _u: &[f64],
+        _mu: &[f64],
+        _hess: MatMut<'_, f64>,
+    ) -> bool
+    where
+        Self: Sized,
+    {
+        false
+    }
 }
 
 /// Time discretization of a [`SecondOrderSystem`] with step `dt`.
@@ -115,17 +232,112 @@ impl<S: SecondOrderSystem> Discretized<S> {
     }
 }
 
-/// Workspace of [`Discretized`]: the system's own data plus integrator stages.
+/// Workspace of [`Discretized`]: the system's own data plus integrator stages and the buffers
+/// of the structured derivatives (acceleration Jacobian and contracted Hessian).
 #[derive(Debug, Clone)]
 pub struct DiscretizedData<D, T> {
     /// The continuous system's workspace.
     pub system: D,
     acc: Vec<T>,
-    // RK4 stage buffers: q and v of the stage point, and the four (q̇, v̇) slopes.
+    // RK4 stage buffers: q and v of the stage point, and the four (q̇, v̇) slopes. `qs`, `vs`,
+    // `us` also hold the seeded inputs of the acceleration-level AD fallback.
     qs: Vec<T>,
     vs: Vec<T>,
+    us: Vec<T>,
     kq: [Vec<T>; 4],
     kv: [Vec<T>; 4],
+    // Structured derivatives (Euler schemes): ∂a/∂z (nq × nz), ∂²(μᵀa)/∂z² (nz × nz), μ.
+    ajac: Mat<f64>,
+    ahess: Mat<f64>,
+    mu: Vec<f64>,
+}
+
+impl<S: SecondOrderSystem> Discretized<S> {
+    /// `μ` of `λᵀf = (terms linear in x) + μᵀa(q, v, u)`: `μ = dt·λ_v` (explicit Euler),
+    /// `μ = dt·λ_v + dt²·λ_q` (semi-implicit Euler), since `v⁺ = v + dt·a` and `q⁺ = q + dt·v`
+    /// resp. `q⁺ = q + dt·v + dt²·a`.
+    fn contraction_weights(&self, lambda: &[f64], mu: &mut [f64]) {
+        let n = self.system.nq();
+        let dt = self.dt;
+        for i in 0..n {
+            mu[i] = match self.integrator {
+                Integrator::SemiImplicitEuler => dt * lambda[n + i] + dt * dt * lambda[i],
+                _ => dt * lambda[n + i],
+            };
+        }
+    }
+}
+
+/// `jac = ∂a/∂(q, v, u)` by one [`Dual64`] pass of the acceleration per input direction (the
+/// default of [`SecondOrderSystem::acceleration_jacobian`]).
+fn acceleration_jacobian_ad<S: SecondOrderSystem>(
+    sys: &S,
+    d: &mut DiscretizedData<S::Data<Dual64>, Dual64>,
+    q: &[f64],
+    v: &[f64],
+    u: &[f64],
+    mut jac: MatMut<'_, f64>,
+) {
+    let n = sys.nq();
+    let nz = 2 * n + sys.nu();
+    let re = |b: &mut [Dual64], s: &[f64]| {
+        b.iter_mut()
+            .zip(s)
+            .for_each(|(d, &x)| *d = Dual64::new(x, 0.0))
+    };
+    re(&mut d.qs, q);
+    re(&mut d.vs, v);
+    re(&mut d.us, u);
+    for j in 0..nz {
+        set_eps(&mut d.qs, &mut d.vs, &mut d.us, n, j, 1.0);
+        sys.acceleration(&mut d.system, &d.qs, &d.vs, &d.us, &mut d.acc);
+        for i in 0..n {
+            jac[(i, j)] = d.acc[i].eps;
+        }
+        set_eps(&mut d.qs, &mut d.vs, &mut d.us, n, j, 0.0);
+    }
+}
+
+#[inline]
+fn set_eps(q: &mut [Dual64], v: &mut [Dual64], u: &mut [Dual64], n: usize, j: usize, e: f64) {
+    if j < n {
+        q[j].eps = e;
+    } else if j < 2 * n {
+        v[j - n].eps = e;
+    } else {
+        u[j - 2 * n].eps = e;
+    }
+}
+
+/// `hess = ∂²(μᵀa)/∂z²` by one [`HyperDual64`] pass of the acceleration per pair of input
+/// directions (the default of [`SecondOrderSystem::acceleration_contracted_hessian`]).
+fn acceleration_hessian_ad<S: SecondOrderSystem>(
+    sys: &S,
+    d: &mut DiscretizedData<S::Data<HyperDual64>, HyperDual64>,
+    q: &[f64],
+    v: &[f64],
+    u: &[f64],
+    mu: &[f64],
+    mut hess: MatMut<'_, f64>,
+) {
+    let n = sys.nq();
+    let nz = 2 * n + sys.nu();
+    for a in 0..nz {
+        for b in a..nz {
+            let seed = |buf: &mut [HyperDual64], s: &[f64], off: usize| {
+                for (i, (h, &x)) in buf.iter_mut().zip(s).enumerate() {
+                    *h = HyperDual64::new(x, f64::from(i + off == a), f64::from(i + off == b), 0.0);
+                }
+            };
+            seed(&mut d.qs, q, 0);
+            seed(&mut d.vs, v, n);
+            seed(&mut d.us, u, 2 * n);
+            sys.acceleration(&mut d.system, &d.qs, &d.vs, &d.us, &mut d.acc);
+            let s: f64 = d.acc.iter().zip(mu).map(|(o, m)| o.eps1eps2 * m).sum();
+            hess[(a, b)] = s;
+            hess[(b, a)] = s;
+        }
+    }
 }
 
 impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
@@ -139,17 +351,133 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     }
     fn create_data<T: Scalar>(&self) -> Self::Data<T> {
         let n = self.system.nq();
-        let z = || vec![T::zero(); n];
+        let m = self.system.nu();
+        let nz = 2 * n + m;
+        let z = |k: usize| vec![T::zero(); k];
         let rk = matches!(self.integrator, Integrator::Rk4);
         let zr = || if rk { vec![T::zero(); n] } else { Vec::new() };
+        let (ajac, ahess, mu) = if rk {
+            (Mat::zeros(0, 0), Mat::zeros(0, 0), Vec::new())
+        } else {
+            (Mat::zeros(n, nz), Mat::zeros(nz, nz), vec![0.0; n])
+        };
         DiscretizedData {
             system: self.system.create_data(),
-            acc: z(),
-            qs: zr(),
-            vs: zr(),
+            acc: z(n),
+            qs: z(n),
+            vs: z(n),
+            us: z(m),
             kq: [zr(), zr(), zr(), zr()],
             kv: [zr(), zr(), zr(), zr()],
+            ajac,
+            ahess,
+            mu,
         }
+    }
+
+    /// Euler schemes: from `A = ∂a/∂(q, v, u)` ([`SecondOrderSystem::acceleration_jacobian`],
+    /// or its AD default) by the chain rule. Explicit Euler: `f_x = [[I, dt·I], [dt·A_q,
+    /// I + dt·A_v]]`, `f_u = [[0], [dt·A_u]]`; semi-implicit Euler: `f_x = [[I + dt²A_q,
+    /// dt·I + dt²A_v], [dt·A_q, I + dt·A_v]]`, `f_u = [[dt²A_u], [dt·A_u]]`. RK4: `false`.
+    fn jacobians_structured(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        mut fx: MatMut<'_, f64>,
+        mut fu: MatMut<'_, f64>,
+    ) -> bool {
+        if matches!(self.integrator, Integrator::Rk4) {
+            return false;
+        }
+        let n = self.system.nq();
+        let m = self.system.nu();
+        let (q, v) = x.split_at(n);
+        let dt = self.dt;
+        let AdWorkspace { real, dual, hyper } = ws;
+        let jac = &mut real.ajac;
+        let sws = AdWorkspace {
+            real: &mut real.system,
+            dual: &mut dual.system,
+            hyper: &mut hyper.system,
+        };
+        if !self
+            .system
+            .acceleration_jacobian(sws, q, v, u, jac.as_mut())
+        {
+            acceleration_jacobian_ad(&self.system, dual, q, v, u, jac.as_mut());
+        }
+        let semi = matches!(self.integrator, Integrator::SemiImplicitEuler);
+        let c = if semi { dt * dt } else { 0.0 };
+        for j in 0..2 * n {
+            for i in 0..n {
+                let a = jac[(i, j)];
+                let id = |r: usize| f64::from(r == j);
+                // q⁺ row i, v⁺ row i.
+                fx[(i, j)] = id(i) + dt * id(i + n) + c * a;
+                fx[(n + i, j)] = id(i + n) + dt * a;
+            }
+        }
+        for j in 0..m {
+            for i in 0..n {
+                let a = jac[(i, 2 * n + j)];
+                fu[(i, j)] = c * a;
+                fu[(n + i, j)] = dt * a;
+            }
+        }
+        true
+    }
+
+    /// Euler schemes: `λᵀf = (terms linear in x) + μᵀa(q, v, u)` (see
+    /// [`Integrator`]; `μ = dt·λ_v`, or `dt·λ_v + dt²·λ_q` for semi-implicit Euler), so the
+    /// Hessian of `λᵀf` over `z = (x, u)` is `∂²(μᵀa)/∂z²`
+    /// ([`SecondOrderSystem::acceleration_contracted_hessian`] or its AD default). RK4: `false`.
+    fn contracted_hessian_structured(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        lambda: &[f64],
+        mut hxx: MatMut<'_, f64>,
+        mut hux: MatMut<'_, f64>,
+        mut huu: MatMut<'_, f64>,
+    ) -> bool {
+        if matches!(self.integrator, Integrator::Rk4) {
+            return false;
+        }
+        let n = self.system.nq();
+        let nx = 2 * n;
+        let m = self.system.nu();
+        let (q, v) = x.split_at(n);
+        let AdWorkspace { real, dual, hyper } = ws;
+        let h = &mut real.ahess;
+        let mu = &mut real.mu;
+        self.contraction_weights(lambda, mu);
+        let sws = AdWorkspace {
+            real: &mut real.system,
+            dual: &mut dual.system,
+            hyper: &mut hyper.system,
+        };
+        if !self
+            .system
+            .acceleration_contracted_hessian(sws, q, v, u, mu, h.as_mut())
+        {
+            acceleration_hessian_ad(&self.system, hyper, q, v, u, mu, h.as_mut());
+        }
+        for b in 0..nx {
+            for a in 0..nx {
+                hxx[(a, b)] = h[(a, b)];
+            }
+            for a in 0..m {
+                hux[(a, b)] = h[(nx + a, b)];
+            }
+        }
+        for b in 0..m {
+            for a in 0..m {
+                huu[(a, b)] = h[(nx + a, nx + b)];
+            }
+        }
+        true
     }
 
     fn step<T: Scalar>(&self, d: &mut Self::Data<T>, x: &[T], u: &[T], xnext: &mut [T]) {
@@ -238,6 +566,45 @@ pub trait Cost: Sync {
     /// The non-least-squares part `s(x, u)` at knot `k` (default 0).
     fn scalar<T: Scalar>(&self, _data: &mut Self::Data<T>, _k: usize, _x: &[T], _u: &[T]) -> T {
         T::zero()
+    }
+
+    /// Optional fast path for the residual Jacobian `jac = ∂r/∂(x, u)`
+    /// ([`n_residuals`](Cost::n_residuals) × (nx + nu), columns `x` then `u`) at knot `k`.
+    /// Return `false` (the default) for generic [`Dual64`] AD through
+    /// [`residuals`](Cost::residuals), one pass per input direction.
+    fn residual_jacobian(
+        &self,
+        _ws: CostWorkspace<'_, Self>,
+        _k: usize,
+        _x: &[f64],
+        _u: &[f64],
+        _jac: MatMut<'_, f64>,
+    ) -> bool
+    where
+        Self: Sized,
+    {
+        false
+    }
+
+    /// Optional fast path for the residual curvature `hess = Σᵢ cᵢ ∇²rᵢ(x, u)`
+    /// ((nx + nu) square, full) with given coefficients `c` (the engine passes `cᵢ = wᵢ rᵢ`, so
+    /// that the exact Hessian is `J_rᵀ W J_r + hess + ∇²s`). Only used together with
+    /// [`residual_jacobian`](Cost::residual_jacobian); return `false` (the default) for generic
+    /// hyper-dual AD of the whole cost.
+    #[allow(clippy::too_many_arguments)]
+    fn residual_curvature(
+        &self,
+        _ws: CostWorkspace<'_, Self>,
+        _k: usize,
+        _x: &[f64],
+        _u: &[f64],
+        _c: &[f64],
+        _hess: MatMut<'_, f64>,
+    ) -> bool
+    where
+        Self: Sized,
+    {
+        false
     }
 }
 

@@ -154,7 +154,24 @@ fn rnea_core<T: RealField + Copy>(
     v: Option<&[T]>,
     a: Option<&[T]>,
 ) {
-    let a0 = base_acceleration::<T>(model);
+    rnea_core_g(model, data, q, v, a, true);
+}
+
+/// [`rnea_core`] with gravity switched on or off: `rnea_core_g(q, None, Some(w), false)` is
+/// `M(q)·w`. No size checks (crate-internal; callers pass `nv`-length slices).
+pub(crate) fn rnea_core_g<T: RealField + Copy>(
+    model: &Model,
+    data: &mut Data<T>,
+    q: &[T],
+    v: Option<&[T]>,
+    a: Option<&[T]>,
+    gravity: bool,
+) {
+    let a0 = if gravity {
+        base_acceleration::<T>(model)
+    } else {
+        Vector6::zeros()
+    };
     update_joint_transforms(data, q);
     for i in 0..data.nv {
         let s = data.subspaces[i];
@@ -381,7 +398,29 @@ pub fn forward_dynamics_crba<'d, T: RealField + Copy>(
     }
     // In-place Cholesky M = L Lᵀ (lower triangle of `chol`).
     data.chol.copy_from(&data.mass_matrix);
-    let l = &mut data.chol;
+    cholesky_in_place(&mut data.chol)?;
+    let l = &data.chol;
+    for i in 0..n {
+        let mut s = data.rhs[i];
+        for k in 0..i {
+            s -= l[(i, k)] * data.rhs[k];
+        }
+        data.rhs[i] = s / l[(i, i)];
+    }
+    for i in (0..n).rev() {
+        let mut s = data.rhs[i];
+        for k in (i + 1)..n {
+            s -= l[(k, i)] * data.ddq[k];
+        }
+        data.ddq[i] = s / l[(i, i)];
+    }
+    Ok(data.ddq.as_slice())
+}
+
+/// In-place Cholesky factorization `M = L Lᵀ` of a symmetric matrix (lower triangle of `l`
+/// overwritten by `L`); [`RbdError::NotPositiveDefinite`] if a pivot is `≤ 0`.
+pub(crate) fn cholesky_in_place<T: RealField + Copy>(l: &mut DMatrix<T>) -> Result<(), RbdError> {
+    let n = l.nrows();
     for j in 0..n {
         let mut d = l[(j, j)];
         for k in 0..j {
@@ -403,20 +442,24 @@ pub fn forward_dynamics_crba<'d, T: RealField + Copy>(
             l[(i, j)] = s / djj;
         }
     }
-    // Forward substitution L y = rhs, then back substitution Lᵀ x = y.
+    Ok(())
+}
+
+/// Solve `L Lᵀ x = b` in place (`x` overwrites `b`) with the factor of [`cholesky_in_place`].
+pub(crate) fn cholesky_solve(l: &DMatrix<f64>, b: &mut [f64]) {
+    let n = l.nrows();
     for i in 0..n {
-        let mut s = data.rhs[i];
+        let mut s = b[i];
         for k in 0..i {
-            s -= l[(i, k)] * data.rhs[k];
+            s -= l[(i, k)] * b[k];
         }
-        data.rhs[i] = s / l[(i, i)];
+        b[i] = s / l[(i, i)];
     }
     for i in (0..n).rev() {
-        let mut s = data.rhs[i];
+        let mut s = b[i];
         for k in (i + 1)..n {
-            s -= l[(k, i)] * data.ddq[k];
+            s -= l[(k, i)] * b[k];
         }
-        data.ddq[i] = s / l[(i, i)];
+        b[i] = s / l[(i, i)];
     }
-    Ok(data.ddq.as_slice())
 }

@@ -67,6 +67,22 @@ pub struct Data<T: RealField + Copy> {
     pub gravity_torque: DVector<T>,
     /// Joint-space mass matrix `M(q)` (full, symmetric) of the last [`crate::crba`] call.
     pub mass_matrix: DMatrix<T>,
+
+    // ----- buffers of the structured derivatives (crate::ocp) -----
+    /// Seeded inputs `q`, `v`, `a` of the directional passes.
+    pub(crate) ad_q: Vec<T>,
+    pub(crate) ad_v: Vec<T>,
+    pub(crate) ad_a: Vec<T>,
+    /// Frame position Jacobian (3 × nv).
+    pub(crate) pos_jac: DMatrix<T>,
+    /// `f64` results: acceleration, Cholesky factor of `M`, `∂a/∂(q, v, τ)` (nv × 3nv),
+    /// Hessian blocks of `νᵀ·RNEA` (`qq`, `qv`, `qa`, `vv`, nv × nv each), `ν`, RNEA columns.
+    pub(crate) dd_acc: Vec<f64>,
+    pub(crate) dd_chol: DMatrix<f64>,
+    pub(crate) dd_jac: DMatrix<f64>,
+    pub(crate) dd_h: [DMatrix<f64>; 4],
+    pub(crate) dd_nu: Vec<f64>,
+    pub(crate) dd_col: Vec<f64>,
 }
 
 impl<T: RealField + Copy> Data<T> {
@@ -137,6 +153,16 @@ impl<T: RealField + Copy> Data<T> {
             nle: DVector::zeros(nv),
             gravity_torque: DVector::zeros(nv),
             mass_matrix: DMatrix::zeros(nv, nv),
+            ad_q: vec![T::zero(); nv],
+            ad_v: vec![T::zero(); nv],
+            ad_a: vec![T::zero(); nv],
+            pos_jac: DMatrix::zeros(3, nv),
+            dd_acc: vec![0.0; nv],
+            dd_chol: DMatrix::zeros(nv, nv),
+            dd_jac: DMatrix::zeros(nv, 3 * nv),
+            dd_h: std::array::from_fn(|_| DMatrix::zeros(nv, nv)),
+            dd_nu: vec![0.0; nv],
+            dd_col: vec![0.0; nv],
         }
     }
 
