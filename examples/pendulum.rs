@@ -1,78 +1,41 @@
-//! The lesson's pendulum through the library API: iLQR and DDP, optimal cost and first gains.
+//! The lesson's pendulum (section 8) through the library API: iLQR and DDP from zero controls,
+//! the optimal cost (IPOPT: J* = 77.2491123213) and the first feedback gains.
+//!
+//! `cargo run --release --example pendulum`
 use ddpkit::ddp::{self, DdpOptions};
 use ddpkit::ilqr;
 use ddpkit::ocp::Settings;
 use ddpkit::problems::PendulumSpec;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    // m = l = 1, g = 9.81, dt = 0.01, explicit Euler, N = 300, x0 = (0.5, 0) → 0,
+    // Q = diag(10, 1), R = 0.1, P_N = diag(50, 5).
     let built = PendulumSpec::lesson().built()?;
-    let r = ilqr::solve(&built.problem, Settings::default(), &built.us_init)?;
-    println!(
-        "ilqr: {} after {} iterations, J = {:.10}",
-        r.status.describe(),
-        r.iterations,
-        r.cost
-    );
-    for rec in &r.log {
-        println!(
-            "  {:3} J={:.12} g={:.3e} lam={:.1e} a={} exp={:.3e} act={:.3e}",
-            rec.iteration,
-            rec.cost,
-            rec.gradient_norm,
-            rec.lambda,
-            rec.alpha,
-            rec.expected_reduction,
-            rec.actual_reduction
-        );
-    }
-    let d = ddp::solve(
+    let ilqr_sol = ilqr::solve(&built.problem, Settings::default(), &built.us_init)?;
+    let ddp_sol = ddp::solve(
         &built.problem,
         Settings::default(),
         DdpOptions::default(),
         &built.us_init,
     )?;
-    println!(
-        "ddp:  {} after {} iterations, J = {:.10}",
-        d.status.describe(),
-        d.iterations,
-        d.cost
-    );
-    let sw = PendulumSpec::swingup().built()?;
-    for (name, opts) in [
-        ("ddp", DdpOptions::default()),
-        (
-            "ddp-exact",
-            DdpOptions {
-                strategy: ddp::Strategy::Exact,
-                ..Default::default()
-            },
-        ),
-    ] {
-        let d = ddp::solve(&sw.problem, Settings::default(), opts, &sw.us_init)?;
+    for (name, sol) in [("ilqr", &ilqr_sol), ("ddp", &ddp_sol)] {
         println!(
-            "swingup {name}: {} after {} iterations, J = {:.10}",
-            d.status.describe(),
-            d.iterations,
-            d.cost
+            "{name:5} {} in {} iterations: J = {:.10} (J* = 77.2491123213), |grad| = {:.1e}",
+            sol.status.describe(),
+            sol.iterations,
+            sol.cost,
+            sol.gradient_norm
         );
     }
-    let r = ilqr::solve(&sw.problem, Settings::default(), &sw.us_init)?;
-    println!(
-        "swingup ilqr: {} after {} iterations, J = {:.10}",
-        r.status.describe(),
-        r.iterations,
-        r.cost
-    );
-    for rec in &r.log {
+    // The local feedback policy u_k = ū_k + K_k (x − x̄_k) from the last backward pass.
+    println!("first gains (DDP):");
+    for k in 0..3 {
+        let g = &ddp_sol.gains[k];
         println!(
-            "  {:3} J={:.12} g={:.3e} lam={:.1e} a={} exp={:.3e} act={:.3e}",
-            rec.iteration,
-            rec.cost,
-            rec.gradient_norm,
-            rec.lambda,
-            rec.alpha,
-            rec.expected_reduction,
-            rec.actual_reduction
+            "  k = {k}: ū = {:+.6}, K = [{:+.6}, {:+.6}]",
+            ddp_sol.us[k][0],
+            g[(0, 0)],
+            g[(0, 1)]
         );
     }
     Ok(())

@@ -2,8 +2,15 @@
 //! manipulator costs, so that `f_x`, `f_u`, the second-order terms and every cost derivative of
 //! a discretized arm come from `ddpkit-ad` with no hand-written derivative.
 
-use crate::{aba, forward_kinematics, frame_placement, Data, FrameId, Model, RbdError};
-use ddpkit_ad::{Cost, Scalar, SecondOrderSystem};
+use crate::algorithms::{cholesky_in_place, cholesky_solve, rnea_core_g};
+use crate::{
+    aba, crba, forward_kinematics, frame_placement, frame_position_jacobian, Data, FrameId, Model,
+    RbdError,
+};
+use ddpkit_ad::num_dual::{Dual64, HyperDual64};
+use ddpkit_ad::{Cost, CostWorkspace, Scalar, SecondOrderSystem, SystemWorkspace};
+use ddpkit_linalg::MatMut;
+use nalgebra::DMatrix;
 
 /// Forward dynamics `q̈ = ABA(q, v, τ)` of a [`Model`], with the controls the joint torques.
 #[derive(Debug, Clone)]
@@ -48,6 +55,273 @@ impl SecondOrderSystem for ArmDynamics {
             Err(_) => acc.iter_mut().for_each(|a| *a = T::from(f64::NAN)),
         }
     }
+
+    /// `∂a/∂(q, v, τ)` by the RNEA route instead of dual passes through ABA: with
+    /// `a = ABA(q, v, τ)` and the identity `RNEA(q, v, a(q, v, τ)) = τ`,
+    ///
+    /// `∂a/∂q = −M⁻¹ ∂RNEA/∂q`, `∂a/∂v = −M⁻¹ ∂RNEA/∂v` (at `(q, v, a)`), `∂a/∂τ = M⁻¹`,
+    ///
+    /// with `M = CRBA(q)` factored once (Cholesky) and `∂RNEA/∂(q, v)` by `2·nq` [`Dual64`]
+    /// RNEA passes (RNEA costs about half of ABA).
+    fn acceleration_jacobian(
+        &self,
+        ws: SystemWorkspace<'_, Self>,
+        q: &[f64],
+        v: &[f64],
+        u: &[f64],
+        mut jac: MatMut<'_, f64>,
+    ) -> bool {
+        arm_acceleration_jacobian(&self.model, ws.real, ws.dual, q, v, u);
+        let n = self.model.nv();
+        for j in 0..3 * n {
+            for i in 0..n {
+                jac[(i, j)] = ws.real.dd_jac[(i, j)];
+            }
+        }
+        true
+    }
+
+    /// `∂²(μᵀa)/∂z²`, `z = (q, v, τ)`, by the RNEA route: with `y = (q, v, a)`, `ν = M⁻¹μ` and
+    /// `φ(y) = νᵀ·RNEA(y)`, differentiating `νᵀRNEA(y(z)) = νᵀτ` twice gives
+    ///
+    /// `μᵀ ∂²a/∂z² = −(∂y/∂z)ᵀ ∇²_y φ (∂y/∂z)`, `∂y/∂z = [[I, 0, 0], [0, I, 0], [A_q, A_v, A_τ]]`.
+    ///
+    /// RNEA `= M(q)a + C(q, v)v + g(q) (+ D v)` is linear in `a` and quadratic in `v`, so
+    /// `φ_aa = 0`, `φ_va = 0`, and with `H = ∇²φ` the blocks are
+    /// `G_qq = H_qq + H_qa A_q + (H_qa A_q)ᵀ`, `G_qv = H_qv + H_qa A_v`, `G_qτ = H_qa A_τ`,
+    /// `G_vv = H_vv`, `G_vτ = G_ττ = 0`, result `−G`. `H_qq`, `H_qv`: hyper-dual RNEA passes;
+    /// `H_qa = ∂(M(q)ν)/∂q`: [`Dual64`] passes of the gravity-free `RNEA(q, 0, ν)`; `H_vv`
+    /// exactly by polarization of the quadratic `v ↦ RNEA(q, v, 0)` in `f64`:
+    /// `H_vv[i][j] = νᵀ(R(eᵢ+eⱼ) − R(eᵢ) − R(eⱼ) + R(0))`, `H_vv[i][i] = νᵀ(R(2eᵢ) − 2R(eᵢ) + R(0))`.
+    fn acceleration_contracted_hessian(
+        &self,
+        ws: SystemWorkspace<'_, Self>,
+        q: &[f64],
+        v: &[f64],
+        u: &[f64],
+        mu: &[f64],
+        hess: MatMut<'_, f64>,
+    ) -> bool {
+        arm_acceleration_jacobian(&self.model, ws.real, ws.dual, q, v, u);
+        arm_contracted_hessian(&self.model, ws.real, ws.dual, ws.hyper, q, v, mu, hess);
+        true
+    }
+}
+
+/// Fills `d0.dd_acc = ABA(q, v, τ)`, `d0.dd_chol = chol(M(q))`, `d0.dd_jac = ∂a/∂(q, v, τ)`.
+fn arm_acceleration_jacobian(
+    model: &Model,
+    d0: &mut Data<f64>,
+    d1: &mut Data<Dual64>,
+    q: &[f64],
+    v: &[f64],
+    tau: &[f64],
+) {
+    let n = model.nv();
+    let ok = aba(model, d0, q, v, tau).map(|_| ());
+    if ok.is_ok() {
+        d0.dd_acc.copy_from_slice(d0.ddq.as_slice());
+    }
+    let ok = ok
+        .and_then(|_| crba(model, d0, q).map(|_| ()))
+        .and_then(|_| {
+            d0.dd_chol.copy_from(&d0.mass_matrix);
+            cholesky_in_place(&mut d0.dd_chol)
+        });
+    if ok.is_err() {
+        d0.dd_jac.fill(f64::NAN);
+        return;
+    }
+    let (mut qd, mut vd, mut ad) = (
+        std::mem::take(&mut d1.ad_q),
+        std::mem::take(&mut d1.ad_v),
+        std::mem::take(&mut d1.ad_a),
+    );
+    for i in 0..n {
+        qd[i] = Dual64::new(q[i], 0.0);
+        vd[i] = Dual64::new(v[i], 0.0);
+        ad[i] = Dual64::new(d0.dd_acc[i], 0.0);
+    }
+    for j in 0..2 * n {
+        let slot = if j < n { &mut qd[j] } else { &mut vd[j - n] };
+        slot.eps = 1.0;
+        rnea_core_g(model, d1, &qd, Some(&vd), Some(&ad), true);
+        let slot = if j < n { &mut qd[j] } else { &mut vd[j - n] };
+        slot.eps = 0.0;
+        for i in 0..n {
+            d0.dd_col[i] = -d1.scratch[i].eps;
+        }
+        cholesky_solve(&d0.dd_chol, &mut d0.dd_col);
+        for i in 0..n {
+            d0.dd_jac[(i, j)] = d0.dd_col[i];
+        }
+    }
+    for j in 0..n {
+        d0.dd_col
+            .iter_mut()
+            .enumerate()
+            .for_each(|(i, c)| *c = f64::from(i == j));
+        cholesky_solve(&d0.dd_chol, &mut d0.dd_col);
+        for i in 0..n {
+            d0.dd_jac[(i, 2 * n + j)] = d0.dd_col[i];
+        }
+    }
+    d1.ad_q = qd;
+    d1.ad_v = vd;
+    d1.ad_a = ad;
+}
+
+/// See [`ArmDynamics::acceleration_contracted_hessian`]; needs [`arm_acceleration_jacobian`]
+/// at the same point first.
+#[allow(clippy::too_many_arguments)]
+fn arm_contracted_hessian(
+    model: &Model,
+    d0: &mut Data<f64>,
+    d1: &mut Data<Dual64>,
+    d2: &mut Data<HyperDual64>,
+    q: &[f64],
+    v: &[f64],
+    mu: &[f64],
+    mut hess: MatMut<'_, f64>,
+) {
+    let n = model.nv();
+    if d0.dd_jac[(0, 0)].is_nan() {
+        hess.fill(f64::NAN);
+        return;
+    }
+    // ν = M⁻¹ μ.
+    let mut nu = std::mem::take(&mut d0.dd_nu);
+    let mut r1s = std::mem::take(&mut d0.dd_col);
+    nu.copy_from_slice(mu);
+    cholesky_solve(&d0.dd_chol, &mut nu);
+    let nu = nu;
+    let mut blocks = std::mem::replace(&mut d0.dd_h, std::array::from_fn(|_| DMatrix::zeros(0, 0)));
+    let [hqq, hqv, hqa, hvv] = &mut blocks;
+    // H_qq, H_qv: hyper-dual RNEA passes at (q, v, a).
+    {
+        let (mut qd, mut vd, mut ad) = (
+            std::mem::take(&mut d2.ad_q),
+            std::mem::take(&mut d2.ad_v),
+            std::mem::take(&mut d2.ad_a),
+        );
+        for i in 0..n {
+            qd[i] = HyperDual64::from(q[i]);
+            vd[i] = HyperDual64::from(v[i]);
+            ad[i] = HyperDual64::from(d0.dd_acc[i]);
+        }
+        for i in 0..n {
+            qd[i].eps1 = 1.0;
+            for j in 0..2 * n {
+                if j < n && j < i {
+                    continue;
+                }
+                if j < n {
+                    qd[j].eps2 = 1.0;
+                } else {
+                    vd[j - n].eps2 = 1.0;
+                }
+                rnea_core_g(model, d2, &qd, Some(&vd), Some(&ad), true);
+                let s: f64 = (0..n).map(|k| nu[k] * d2.scratch[k].eps1eps2).sum();
+                if j < n {
+                    qd[j].eps2 = 0.0;
+                    hqq[(i, j)] = s;
+                    hqq[(j, i)] = s;
+                } else {
+                    vd[j - n].eps2 = 0.0;
+                    hqv[(i, j - n)] = s;
+                }
+            }
+            qd[i].eps1 = 0.0;
+        }
+        d2.ad_q = qd;
+        d2.ad_v = vd;
+        d2.ad_a = ad;
+    }
+    // H_qa[i][j] = ∂(M(q)ν)_j/∂q_i: Dual64 passes of the gravity-free RNEA(q, 0, ν).
+    {
+        let (mut qd, mut ad) = (std::mem::take(&mut d1.ad_q), std::mem::take(&mut d1.ad_a));
+        for i in 0..n {
+            qd[i] = Dual64::new(q[i], 0.0);
+            ad[i] = Dual64::new(nu[i], 0.0);
+        }
+        for i in 0..n {
+            qd[i].eps = 1.0;
+            rnea_core_g(model, d1, &qd, None, Some(&ad), false);
+            qd[i].eps = 0.0;
+            for j in 0..n {
+                hqa[(i, j)] = d1.scratch[j].eps;
+            }
+        }
+        d1.ad_q = qd;
+        d1.ad_a = ad;
+    }
+    // H_vv by polarization of the quadratic w ↦ R(w) = RNEA(q, w, 0) (exact in f64).
+    {
+        let mut w = std::mem::take(&mut d0.ad_v);
+        let r = |d0: &mut Data<f64>, w: &[f64]| -> f64 {
+            rnea_core_g(model, d0, q, Some(w), None, true);
+            (0..n).map(|k| nu[k] * d0.scratch[k]).sum()
+        };
+        w.iter_mut().for_each(|x| *x = 0.0);
+        let r0 = r(d0, &w);
+        // r1[i] = νᵀR(eᵢ), stored on the diagonal first.
+        for i in 0..n {
+            w[i] = 1.0;
+            let r1 = r(d0, &w);
+            w[i] = 2.0;
+            let r2 = r(d0, &w);
+            w[i] = 0.0;
+            hvv[(i, i)] = r2 - 2.0 * r1 + r0;
+            r1s[i] = r1;
+        }
+        for i in 0..n {
+            for j in (i + 1)..n {
+                w[i] = 1.0;
+                w[j] = 1.0;
+                let rij = r(d0, &w);
+                w[i] = 0.0;
+                w[j] = 0.0;
+                let s = rij - r1s[i] - r1s[j] + r0;
+                hvv[(i, j)] = s;
+                hvv[(j, i)] = s;
+            }
+        }
+        d0.ad_v = w;
+    }
+    // Assemble −G over z = (q, v, τ).
+    let a = &d0.dd_jac;
+    for bj in 0..n {
+        for ai in 0..n {
+            // (H_qa A_q)[ai][bj], (H_qa A_v)[ai][bj], (H_qa A_τ)[ai][bj].
+            let (mut sq, mut sv, mut st) = (0.0, 0.0, 0.0);
+            for k in 0..n {
+                let h = hqa[(ai, k)];
+                sq += h * a[(k, bj)];
+                sv += h * a[(k, n + bj)];
+                st += h * a[(k, 2 * n + bj)];
+            }
+            hess[(ai, bj)] = -(hqq[(ai, bj)] + sq);
+            hess[(ai, n + bj)] = -(hqv[(ai, bj)] + sv);
+            hess[(n + bj, ai)] = -(hqv[(ai, bj)] + sv);
+            hess[(ai, 2 * n + bj)] = -st;
+            hess[(2 * n + bj, ai)] = -st;
+            hess[(n + ai, n + bj)] = -hvv[(ai, bj)];
+            hess[(n + ai, 2 * n + bj)] = 0.0;
+            hess[(2 * n + bj, n + ai)] = 0.0;
+            hess[(2 * n + ai, 2 * n + bj)] = 0.0;
+        }
+    }
+    // hess_qq currently −(H_qq + P), P = H_qa A_q; make it −(H_qq + P + Pᵀ).
+    for i in 0..n {
+        for j in i..n {
+            let s = hess[(i, j)] + hess[(j, i)] + hqq[(i, j)];
+            hess[(i, j)] = s;
+            hess[(j, i)] = s;
+        }
+    }
+    d0.dd_h = blocks;
+    d0.dd_nu = nu;
+    d0.dd_col = r1s;
 }
 
 /// Weights of a [`ReachCost`]; a weight of 0 drops its term.
@@ -196,5 +470,85 @@ impl Cost for ReachCost {
         for (i, (ui, ur)) in u.iter().zip(&self.u_ref).enumerate() {
             r[off + i] = *ui - *ur;
         }
+    }
+
+    /// `J_r` directly: rows `0..3` are the analytic frame position Jacobian `∂p_f/∂q`
+    /// ([`frame_position_jacobian`], one `f64` forward-kinematics pass) in the `q` columns, the
+    /// state and control residuals `x − x_ref`, `u − u_ref` contribute identity rows.
+    fn residual_jacobian(
+        &self,
+        ws: CostWorkspace<'_, Self>,
+        _k: usize,
+        x: &[f64],
+        _u: &[f64],
+        mut jac: MatMut<'_, f64>,
+    ) -> bool {
+        let nq = self.model.nq();
+        let nx = self.x_ref.len();
+        jac.fill(0.0);
+        let d = ws.real;
+        let mut pj = std::mem::replace(&mut d.pos_jac, DMatrix::zeros(0, 0));
+        match frame_position_jacobian(&self.model, d, &x[..nq], self.frame, &mut pj) {
+            Ok(()) => {
+                for j in 0..nq {
+                    for r in 0..3 {
+                        jac[(r, j)] = pj[(r, j)];
+                    }
+                }
+            }
+            Err(_) => (0..nq).for_each(|j| (0..3).for_each(|r| jac[(r, j)] = f64::NAN)),
+        }
+        d.pos_jac = pj;
+        for i in 0..nx + self.u_ref.len() {
+            jac[(3 + i, i)] = 1.0;
+        }
+        true
+    }
+
+    /// `Σᵢ cᵢ∇²rᵢ = ∇²_q (c₀..₂ · p_f(q))` in the `q` block (the other residuals are affine):
+    /// column `j` is `(∂J_p/∂q_j)ᵀ c₀..₂`, by one [`Dual64`] pass of the analytic position
+    /// Jacobian per `q_j` (symmetrized).
+    fn residual_curvature(
+        &self,
+        ws: CostWorkspace<'_, Self>,
+        _k: usize,
+        x: &[f64],
+        _u: &[f64],
+        c: &[f64],
+        mut hess: MatMut<'_, f64>,
+    ) -> bool {
+        let nq = self.model.nq();
+        hess.fill(0.0);
+        if c[..3].iter().all(|&ci| ci == 0.0) {
+            return true;
+        }
+        let d = ws.dual;
+        let mut pj = std::mem::replace(&mut d.pos_jac, DMatrix::zeros(0, 0));
+        let mut qd = std::mem::take(&mut d.ad_q);
+        for i in 0..nq {
+            qd[i] = Dual64::new(x[i], 0.0);
+        }
+        for j in 0..nq {
+            qd[j].eps = 1.0;
+            let ok = frame_position_jacobian(&self.model, d, &qd, self.frame, &mut pj).is_ok();
+            qd[j].eps = 0.0;
+            for i in 0..nq {
+                hess[(i, j)] = if ok {
+                    (0..3).map(|r| c[r] * pj[(r, i)].eps).sum()
+                } else {
+                    f64::NAN
+                };
+            }
+        }
+        for i in 0..nq {
+            for j in (i + 1)..nq {
+                let s = 0.5 * (hess[(i, j)] + hess[(j, i)]);
+                hess[(i, j)] = s;
+                hess[(j, i)] = s;
+            }
+        }
+        d.pos_jac = pj;
+        d.ad_q = qd;
+        true
     }
 }

@@ -1,0 +1,130 @@
+//! The structured fast paths (RNEA route for the arm, chain rule through the Euler schemes,
+//! analytic residual Jacobian of the reach cost) against the generic dual-number references.
+
+use ddpkit_ad::{
+    CostDerivatives, CostExpansion, CostHessian, Discretized, DynamicsDerivatives, Integrator,
+};
+use ddpkit_linalg::Mat;
+use ddpkit_rbd::ocp::{ArmDynamics, ReachCost, ReachWeights};
+use ddpkit_rbd::Model;
+
+const TOL: f64 = 1e-9;
+
+fn assert_close(what: &str, a: &Mat<f64>, b: &Mat<f64>) {
+    assert_eq!((a.nrows(), a.ncols()), (b.nrows(), b.ncols()), "{what}: shape");
+    let scale = (0..b.ncols())
+        .flat_map(|j| (0..b.nrows()).map(move |i| (i, j)))
+        .map(|(i, j)| b[(i, j)].abs())
+        .fold(1.0, f64::max);
+    for j in 0..b.ncols() {
+        for i in 0..b.nrows() {
+            let (x, y) = (a[(i, j)], b[(i, j)]);
+            assert!(
+                (x - y).abs() <= TOL * scale,
+                "{what}[{i},{j}]: fast {x} vs reference {y} (scale {scale})"
+            );
+        }
+    }
+}
+
+fn points() -> Vec<(Vec<f64>, Vec<f64>, Vec<f64>)> {
+    let mut out = Vec::new();
+    for s in 0..4 {
+        let f = |i: usize, a: f64| ((i as f64 + 1.0) * a + s as f64 * 0.7).sin();
+        let q: Vec<f64> = (0..7).map(|i| 1.2 * f(i, 0.9)).collect();
+        let v: Vec<f64> = (0..7).map(|i| 0.8 * f(i, 1.7)).collect();
+        let x: Vec<f64> = q.iter().chain(&v).copied().collect();
+        let u: Vec<f64> = (0..7).map(|i| 5.0 * f(i, 2.3)).collect();
+        let lam: Vec<f64> = (0..14).map(|i| 3.0 * f(i, 0.37)).collect();
+        out.push((x, u, lam));
+    }
+    out
+}
+
+fn check_dynamics(integrator: Integrator, damping: bool) {
+    let mut model = Model::panda();
+    model.set_apply_damping(damping);
+    let dynamics = Discretized::new(ArmDynamics::new(model), integrator, 0.01).unwrap();
+    let mut e = DynamicsDerivatives::new(&dynamics);
+    for (x, u, lam) in points() {
+        let (mut fx, mut fu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
+        let (mut rx, mut ru) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
+        e.jacobians(&dynamics, &x, &u, fx.as_mut(), fu.as_mut());
+        e.jacobians_reference(&dynamics, &x, &u, rx.as_mut(), ru.as_mut());
+        assert_close("f_x", &fx, &rx);
+        assert_close("f_u", &fu, &ru);
+        let (mut hxx, mut hux, mut huu) = (Mat::zeros(14, 14), Mat::zeros(7, 14), Mat::zeros(7, 7));
+        let (mut gxx, mut gux, mut guu) = (Mat::zeros(14, 14), Mat::zeros(7, 14), Mat::zeros(7, 7));
+        e.contracted_hessian(&dynamics, &x, &u, &lam, hxx.as_mut(), hux.as_mut(), huu.as_mut());
+        e.contracted_hessian_reference(
+            &dynamics,
+            &x,
+            &u,
+            &lam,
+            gxx.as_mut(),
+            gux.as_mut(),
+            guu.as_mut(),
+        );
+        assert_close("h_xx", &hxx, &gxx);
+        assert_close("h_ux", &hux, &gux);
+        assert_close("h_uu", &huu, &guu);
+    }
+}
+
+#[test]
+fn arm_semi_implicit_euler_matches_reference() {
+    check_dynamics(Integrator::SemiImplicitEuler, false);
+}
+
+#[test]
+fn arm_explicit_euler_matches_reference() {
+    check_dynamics(Integrator::Euler, false);
+}
+
+#[test]
+fn arm_with_damping_matches_reference() {
+    check_dynamics(Integrator::SemiImplicitEuler, true);
+}
+
+#[test]
+fn arm_rk4_uses_reference() {
+    check_dynamics(Integrator::Rk4, false);
+}
+
+fn check_cost(cost: &ReachCost, nu: usize) {
+    let mut e = CostDerivatives::new(cost);
+    for (x, u, _) in points() {
+        let u = &u[..nu];
+        for h in [CostHessian::GaussNewton, CostHessian::Exact] {
+            let mut a = CostExpansion::zeros(14, nu);
+            let mut b = CostExpansion::zeros(14, nu);
+            e.expand(cost, 3, &x, u, h, &mut a);
+            e.expand_reference(cost, 3, &x, u, h, &mut b);
+            assert!((a.l - b.l).abs() <= TOL * b.l.abs().max(1.0));
+            let lx = |v: &[f64]| Mat::from_fn(v.len(), 1, |i, _| v[i]);
+            assert_close("l_x", &lx(&a.lx), &lx(&b.lx));
+            assert_close("l_u", &lx(&a.lu), &lx(&b.lu));
+            assert_close("l_xx", &a.lxx, &b.lxx);
+            assert_close("l_ux", &a.lux, &b.lux);
+            assert_close("l_uu", &a.luu, &b.luu);
+        }
+    }
+}
+
+#[test]
+fn reach_cost_matches_reference() {
+    let model = Model::panda();
+    let frame = model.frames().last().unwrap().name.clone();
+    let w = ReachWeights {
+        goal: 3.0,
+        state: 0.1,
+        control: 0.01,
+    };
+    let x0 = vec![0.1; 14];
+    let running =
+        ReachCost::new(&model, &frame, [0.4, 0.2, 0.5], w, x0.clone(), Some(vec![0.0; 7]), 0.01)
+            .unwrap();
+    check_cost(&running, 7);
+    let terminal = ReachCost::new(&model, &frame, [0.4, 0.2, 0.5], w, x0, None, 1.0).unwrap();
+    check_cost(&terminal, 0);
+}
