@@ -3,10 +3,12 @@
 //! Exit codes: 0 every solver converged, 1 solved but not converged, 2 bad input.
 
 use clap::{Parser, Subcommand};
+use ddpkit::bench;
 use ddpkit::harness::{self, Comparison, SolverKind, BUILTIN_PROBLEMS};
 use ddpkit::ocp::Settings;
 use ddpkit::plots;
 use ddpkit::problem_file::ProblemFile;
+use ddpkit::problems::{PendulumSpec, ReachSpec};
 use ddpkit::Error;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -44,6 +46,29 @@ enum Command {
         /// Folder for convergence.svg, trajectory.svg, results.json and log.csv per problem.
         #[arg(long, default_value = "target/ddpkit/compare")]
         out: PathBuf,
+    },
+    /// Time one iteration (median and min over trials, with its parts) and a full solve.
+    Bench {
+        /// A built-in problem (pendulum, swingup, panda-reach) or a problem file FILE.toml.
+        problem: String,
+        /// Solver: ilqr, ddp or ddp-exact.
+        #[arg(long, default_value = "ilqr")]
+        solver: String,
+        /// One-iteration trials.
+        #[arg(long, default_value_t = 50)]
+        trials: usize,
+        /// Full-solve trials.
+        #[arg(long, default_value_t = 5)]
+        solve_trials: usize,
+        /// Threads for the derivative evaluation over knots.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Override the horizon N (for scaling studies).
+        #[arg(long)]
+        horizon: Option<usize>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Solve a TOML problem file (see docs/problems.md).
     Solve {
@@ -119,6 +144,71 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 print!("{}", harness::summary_table(&comparisons));
             }
             Ok(harness::exit_code(&comparisons) as u8)
+        }
+        Command::Bench {
+            problem,
+            solver,
+            trials,
+            solve_trials,
+            threads,
+            horizon,
+            json,
+        } => {
+            let kind = SolverKind::parse(&solver)?;
+            let settings = Settings::default();
+            let r = match problem.as_str() {
+                "pendulum" | "swingup" => {
+                    let mut spec = if problem == "pendulum" {
+                        PendulumSpec::lesson()
+                    } else {
+                        PendulumSpec::swingup()
+                    };
+                    if let Some(n) = horizon {
+                        spec.horizon = n;
+                    }
+                    let b = spec.built()?;
+                    bench::run(
+                        &problem,
+                        &b.problem,
+                        &b.us_init,
+                        kind,
+                        trials,
+                        solve_trials,
+                        threads,
+                        &settings,
+                    )?
+                }
+                _ => {
+                    let (name, mut spec, settings) = if problem == "panda-reach" {
+                        (problem.clone(), ReachSpec::panda(), settings)
+                    } else if problem.ends_with(".toml") {
+                        let pf = ProblemFile::load(&problem)?;
+                        (problem.clone(), pf.spec, pf.settings)
+                    } else {
+                        return Err(bench::unknown_problem(&problem));
+                    };
+                    if let Some(n) = horizon {
+                        spec.horizon = n;
+                    }
+                    let b = spec.build()?;
+                    bench::run(
+                        &name,
+                        &b.problem,
+                        &b.us_init,
+                        kind,
+                        trials,
+                        solve_trials,
+                        threads,
+                        &settings,
+                    )?
+                }
+            };
+            if json {
+                println!("{}", to_json(&r)?);
+            } else {
+                println!("{}", r.describe());
+            }
+            Ok(0)
         }
         Command::Solve {
             file,

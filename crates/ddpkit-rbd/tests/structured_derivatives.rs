@@ -11,7 +11,11 @@ use ddpkit_rbd::Model;
 const TOL: f64 = 1e-9;
 
 fn assert_close(what: &str, a: &Mat<f64>, b: &Mat<f64>) {
-    assert_eq!((a.nrows(), a.ncols()), (b.nrows(), b.ncols()), "{what}: shape");
+    assert_eq!(
+        (a.nrows(), a.ncols()),
+        (b.nrows(), b.ncols()),
+        "{what}: shape"
+    );
     let scale = (0..b.ncols())
         .flat_map(|j| (0..b.nrows()).map(move |i| (i, j)))
         .map(|(i, j)| b[(i, j)].abs())
@@ -55,7 +59,15 @@ fn check_dynamics(integrator: Integrator, damping: bool) {
         assert_close("f_u", &fu, &ru);
         let (mut hxx, mut hux, mut huu) = (Mat::zeros(14, 14), Mat::zeros(7, 14), Mat::zeros(7, 7));
         let (mut gxx, mut gux, mut guu) = (Mat::zeros(14, 14), Mat::zeros(7, 14), Mat::zeros(7, 7));
-        e.contracted_hessian(&dynamics, &x, &u, &lam, hxx.as_mut(), hux.as_mut(), huu.as_mut());
+        e.contracted_hessian(
+            &dynamics,
+            &x,
+            &u,
+            &lam,
+            hxx.as_mut(),
+            hux.as_mut(),
+            huu.as_mut(),
+        );
         e.contracted_hessian_reference(
             &dynamics,
             &x,
@@ -121,9 +133,16 @@ fn reach_cost_matches_reference() {
         control: 0.01,
     };
     let x0 = vec![0.1; 14];
-    let running =
-        ReachCost::new(&model, &frame, [0.4, 0.2, 0.5], w, x0.clone(), Some(vec![0.0; 7]), 0.01)
-            .unwrap();
+    let running = ReachCost::new(
+        &model,
+        &frame,
+        [0.4, 0.2, 0.5],
+        w,
+        x0.clone(),
+        Some(vec![0.0; 7]),
+        0.01,
+    )
+    .unwrap();
     check_cost(&running, 7);
     let terminal = ReachCost::new(&model, &frame, [0.4, 0.2, 0.5], w, x0, None, 1.0).unwrap();
     check_cost(&terminal, 0);

@@ -1,0 +1,193 @@
+//! `ddpkit bench`: the time of one solver iteration from the problem's initial guess and of a
+//! full solve, with the median time of each part of the iteration.
+//!
+//! One iteration follows Crocoddyl's benchmark convention: the rollout and cost of the nominal
+//! trajectory, the derivatives at every knot, the backward pass, and the forward pass with its
+//! line search (a solve capped at one iteration, without the final gradient evaluation). The
+//! solver and its workspaces are created once, outside the timed region.
+
+use crate::harness::SolverKind;
+use crate::Error;
+use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
+use ddpkit_ddp::{DdpOptions, Strategy};
+use ddpkit_ocp::{Curvature, Problem, Settings, SolveResult, Solver};
+use serde::Serialize;
+
+/// What `ddpkit bench --json` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchResult {
+    /// Problem name.
+    pub problem: String,
+    /// Solver name.
+    pub solver: &'static str,
+    /// Threads used for the derivatives.
+    pub threads: usize,
+    /// Horizon N.
+    #[serde(rename = "N")]
+    pub horizon: usize,
+    /// Number of timed one-iteration trials.
+    pub trials: usize,
+    /// Median wall time of one iteration [ms].
+    pub iter_ms_median: f64,
+    /// Fastest iteration [ms].
+    pub iter_ms_min: f64,
+    /// Median time of the derivatives part [ms].
+    pub derivatives_ms_median: f64,
+    /// Median time of the backward pass [ms].
+    pub backward_ms_median: f64,
+    /// Median time of the forward pass with line search [ms].
+    pub forward_ms_median: f64,
+    /// Median wall time of a full solve [ms].
+    pub solve_ms_median: f64,
+    /// Iterations of the full solve.
+    pub iterations: usize,
+    /// Final cost of the full solve.
+    pub cost: f64,
+    /// Status of the full solve.
+    pub status: &'static str,
+}
+
+/// Median of a non-empty sample (sorts it).
+pub fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn time_solver<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
+    mut one: Solver<'_, D, C, CT, S>,
+    mut full: Solver<'_, D, C, CT, S>,
+    us: &[Vec<f64>],
+    trials: usize,
+    solve_trials: usize,
+) -> Result<(Vec<[f64; 4]>, Vec<f64>, SolveResult), Error> {
+    // Warm-up (page faults, thread pool start-up).
+    one.solve(us)?;
+    let mut parts = Vec::with_capacity(trials);
+    for _ in 0..trials {
+        let r = one.solve(us)?;
+        let it = r.log.first().copied();
+        parts.push([
+            r.solve_time.as_secs_f64() * 1e3,
+            it.map_or(f64::NAN, |l| l.derivatives_ms),
+            it.map_or(f64::NAN, |l| l.backward_ms),
+            it.map_or(f64::NAN, |l| l.forward_ms),
+        ]);
+    }
+    let mut solves = Vec::with_capacity(solve_trials);
+    let mut last = full.solve(us)?;
+    solves.push(last.solve_time.as_secs_f64() * 1e3);
+    for _ in 1..solve_trials {
+        last = full.solve(us)?;
+        solves.push(last.solve_time.as_secs_f64() * 1e3);
+    }
+    Ok((parts, solves, last))
+}
+
+/// Benchmark `kind` on `problem` from `us_init` with `trials` one-iteration trials and
+/// `solve_trials` full solves, using `threads` threads for the derivatives.
+pub fn run<D: Dynamics, C: Cost, CT: Cost>(
+    name: &str,
+    problem: &Problem<D, C, CT>,
+    us_init: &[Vec<f64>],
+    kind: SolverKind,
+    trials: usize,
+    solve_trials: usize,
+    threads: usize,
+    base: &Settings,
+) -> Result<BenchResult, Error>
+where
+    DynamicsDerivatives<D>: Send,
+{
+    let trials = trials.max(1);
+    let solve_trials = solve_trials.max(1);
+    let full_s = base.clone().with_threads(threads);
+    let one_s = full_s
+        .clone()
+        .with_max_iterations(1)
+        .with_final_gradient(false);
+    let (parts, mut solves, last) = match kind {
+        SolverKind::Ilqr => time_solver(
+            ddpkit_ilqr::ilqr(problem, one_s)?,
+            ddpkit_ilqr::ilqr(problem, full_s)?,
+            us_init,
+            trials,
+            solve_trials,
+        )?,
+        SolverKind::Ddp | SolverKind::DdpExact => {
+            let opts = if kind == SolverKind::Ddp {
+                DdpOptions::default()
+            } else {
+                DdpOptions {
+                    strategy: Strategy::Exact,
+                    ..Default::default()
+                }
+            };
+            time_solver(
+                ddpkit_ddp::ddp(problem, one_s, opts)?,
+                ddpkit_ddp::ddp(problem, full_s, opts)?,
+                us_init,
+                trials,
+                solve_trials,
+            )?
+        }
+    };
+    let col = |i: usize| -> Vec<f64> { parts.iter().map(|p| p[i]).collect() };
+    let mut iter = col(0);
+    let iter_min = iter.iter().copied().fold(f64::INFINITY, f64::min);
+    Ok(BenchResult {
+        problem: name.to_string(),
+        solver: kind.name(),
+        threads,
+        horizon: problem.horizon(),
+        trials,
+        iter_ms_median: median(&mut iter),
+        iter_ms_min: iter_min,
+        derivatives_ms_median: median(&mut col(1)),
+        backward_ms_median: median(&mut col(2)),
+        forward_ms_median: median(&mut col(3)),
+        solve_ms_median: median(&mut solves),
+        iterations: last.iterations,
+        cost: last.cost,
+        status: last.status.name(),
+    })
+}
+
+impl BenchResult {
+    /// A human-readable block.
+    pub fn describe(&self) -> String {
+        format!(
+            "{} / {} (N = {}, threads = {}, {} trials)\n  one iteration: median {:.3} ms, min {:.3} ms\n    derivatives {:.3} ms, backward {:.3} ms, forward {:.3} ms (medians)\n  full solve: median {:.1} ms, {} iterations, cost {:.10} ({})",
+            self.problem,
+            self.solver,
+            self.horizon,
+            self.threads,
+            self.trials,
+            self.iter_ms_median,
+            self.iter_ms_min,
+            self.derivatives_ms_median,
+            self.backward_ms_median,
+            self.forward_ms_median,
+            self.solve_ms_median,
+            self.iterations,
+            self.cost,
+            self.status
+        )
+    }
+}
+
+/// Check that a name is a built-in problem or an existing file, for a clear error.
+pub fn unknown_problem(name: &str) -> Error {
+    Error::UnknownName {
+        kind: "problem",
+        name: name.to_string(),
+        expected: "pendulum, swingup, panda-reach, or a problem file FILE.toml".into(),
+    }
+}
