@@ -32,8 +32,10 @@ fn main() {
         0.01,
     )
     .unwrap();
-    let x: Vec<f64> = [0.3, -0.5, 0.2, -2.0, 0.4, 1.7, -0.6, 0.5, -0.2, 0.3, 0.1, -0.4, 0.6, 0.2]
-        .to_vec();
+    let x: Vec<f64> = [
+        0.3, -0.5, 0.2, -2.0, 0.4, 1.7, -0.6, 0.5, -0.2, 0.3, 0.1, -0.4, 0.6, 0.2,
+    ]
+    .to_vec();
     let u = vec![3.0, -2.0, 1.0, 4.0, 0.5, -0.3, 0.2];
     let lam: Vec<f64> = (0..14).map(|i| (i as f64 * 0.7).sin()).collect();
     let mut e = DynamicsDerivatives::new(&dynamics);

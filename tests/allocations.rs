@@ -1,0 +1,79 @@
+//! No heap allocation inside solver iterations: a counting global allocator, read by an
+//! observer after every iteration, sees the same count from the second iteration on.
+
+use ddpkit::ddp::{self, DdpOptions, Strategy};
+use ddpkit::ilqr;
+use ddpkit::ocp::{IterationRecord, Observer, Settings};
+use ddpkit::problems::ReachSpec;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocation counts at the end of each iteration (the observer itself does not allocate:
+/// the vector is reserved up front).
+fn counts(run: impl FnOnce(&mut dyn Observer)) -> Vec<usize> {
+    let mut seen = Vec::with_capacity(1000);
+    let mut observer = |_: &IterationRecord| {
+        if seen.len() < seen.capacity() {
+            seen.push(ALLOCATIONS.load(Ordering::Relaxed));
+        }
+    };
+    run(&mut observer);
+    seen
+}
+
+fn assert_flat(name: &str, c: &[usize]) {
+    assert!(c.len() >= 3, "{name}: only {} iterations", c.len());
+    for w in c[1..].windows(2) {
+        assert_eq!(w[0], w[1], "{name}: allocations inside an iteration: {c:?}");
+    }
+}
+
+#[test]
+fn no_allocation_in_iterations_after_the_first() {
+    // The counter is live: an allocation is seen.
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let v = std::hint::black_box(vec![1u8; 64]);
+    assert!(ALLOCATIONS.load(Ordering::Relaxed) > before);
+    drop(v);
+    let b = ReachSpec::panda().build().unwrap();
+    let s = Settings::default().with_max_iterations(8);
+    let mut il = ilqr::ilqr(&b.problem, s.clone()).unwrap();
+    let c = counts(|obs| {
+        il.solve_observed(&b.us_init, obs).unwrap();
+    });
+    assert_flat("ilqr", &c);
+    let exact = DdpOptions {
+        strategy: Strategy::Exact,
+        ..Default::default()
+    };
+    let mut dd = ddp::ddp(&b.problem, s.clone(), exact).unwrap();
+    let c = counts(|obs| {
+        dd.solve_observed(&b.us_init, obs).unwrap();
+    });
+    assert_flat("ddp-exact", &c);
+    let mut dd = ddp::ddp(&b.problem, s, DdpOptions::default()).unwrap();
+    let c = counts(|obs| {
+        dd.solve_observed(&b.us_init, obs).unwrap();
+    });
+    assert_flat("ddp", &c);
+}
