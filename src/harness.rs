@@ -48,12 +48,21 @@ impl SolverKind {
         }
     }
 
-    /// Parse a comma-separated list (`ilqr,ddp`).
+    /// Parse a comma-separated, non-empty list (`ilqr,ddp`).
     pub fn parse_list(list: &str) -> Result<Vec<Self>, Error> {
-        list.split(',')
+        let v: Vec<Self> = list
+            .split(',')
             .filter(|s| !s.trim().is_empty())
             .map(Self::parse)
-            .collect()
+            .collect::<Result<_, _>>()?;
+        if v.is_empty() {
+            return Err(Error::UnknownName {
+                kind: "solver",
+                name: list.to_string(),
+                expected: "a non-empty list of ilqr, ddp, ddp-exact".into(),
+            });
+        }
+        Ok(v)
     }
 }
 

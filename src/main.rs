@@ -286,7 +286,7 @@ fn write_solution(path: &PathBuf, c: &Comparison) -> Result<(), Error> {
         })
         .collect();
     let text = to_json(&serde_json::json!({ "problem": c.problem, "solutions": sols }))?;
-    std::fs::write(path, text).map_err(|e| Error::Io {
+    std::fs::write(path, text).map_err(|e| Error::Output {
         path: path.clone(),
         message: e.to_string(),
     })

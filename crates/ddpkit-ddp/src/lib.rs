@@ -9,7 +9,7 @@
 //!
 //! Far from the optimum the exact expansion makes `Q_uu` indefinite and λ fights it. The default
 //! [`Strategy::Globalized`] takes Gauss–Newton (iLQR) steps while the Gauss–Newton step's
-//! predicted reduction exceeds `τ·|J|`, then switches to the exact expansion for good;
+//! predicted reduction exceeds `τ·max(1, |J|)`, then switches to the exact expansion for good;
 //! [`Strategy::Exact`] is pure DDP from the first iteration.
 #![warn(missing_docs)]
 

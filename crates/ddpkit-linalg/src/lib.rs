@@ -163,8 +163,17 @@ impl RegularizedCholesky {
     }
 }
 
+/// Products with at most this many multiply-adds (`m·n·k`) use the small fixed-loop kernel
+/// [`gemm_small`]; larger ones go to faer. Chosen from `benches/linalg.rs` (see
+/// `docs/benchmarks.md`): below it faer's dispatch overhead dominates.
+pub const SMALL_GEMM_FLOPS: usize = 64;
+
 /// `dst = beta·dst + alpha · lhs · rhs`, where `accum` chooses whether `dst` is replaced
 /// (`Accum::Replace`, beta = 0) or accumulated into (`Accum::Add`, beta = 1).
+///
+/// Tiny products (the pendulum's 2×2 blocks) use [`gemm_small`]; from about 4×4×4 on faer's
+/// `matmul` (nano-gemm kernels) is faster — 74 ns against 312 ns at 7×7×14, 265 ns against
+/// 1.1 µs at 14×14×14 (`benches/linalg.rs`).
 #[inline]
 pub fn gemm(
     dst: MatMut<'_, f64>,
@@ -173,7 +182,65 @@ pub fn gemm(
     rhs: MatRef<'_, f64>,
     alpha: f64,
 ) {
+    if dst.nrows() * dst.ncols() * lhs.ncols() <= SMALL_GEMM_FLOPS {
+        gemm_small(dst, accum, lhs, rhs, alpha);
+    } else {
+        gemm_faer(dst, accum, lhs, rhs, alpha);
+    }
+}
+
+/// [`gemm`] through faer's `matmul`, whatever the size.
+#[inline]
+pub fn gemm_faer(
+    dst: MatMut<'_, f64>,
+    accum: Accum,
+    lhs: MatRef<'_, f64>,
+    rhs: MatRef<'_, f64>,
+    alpha: f64,
+) {
     faer::linalg::matmul::matmul(dst, accum, lhs, rhs, alpha, Par::Seq);
+}
+
+/// [`gemm`] by plain loops over strided views (no dispatch, no packing): the kernel for small
+/// blocks. `dst(i, j) = beta·dst(i, j) + alpha · Σ_p lhs(i, p)·rhs(p, j)`.
+///
+/// # Panics
+/// If the shapes do not conform.
+#[inline]
+pub fn gemm_small(
+    dst: MatMut<'_, f64>,
+    accum: Accum,
+    lhs: MatRef<'_, f64>,
+    rhs: MatRef<'_, f64>,
+    alpha: f64,
+) {
+    let (m, n, k) = (dst.nrows(), dst.ncols(), lhs.ncols());
+    assert!(
+        lhs.nrows() == m && rhs.nrows() == k && rhs.ncols() == n,
+        "gemm_small: shapes do not conform"
+    );
+    let add = matches!(accum, Accum::Add);
+    let (lp, lrs, lcs) = (lhs.as_ptr(), lhs.row_stride(), lhs.col_stride());
+    let (rp, rrs, rcs) = (rhs.as_ptr(), rhs.row_stride(), rhs.col_stride());
+    let (dp, drs, dcs) = (dst.as_ptr_mut(), dst.row_stride(), dst.col_stride());
+    for j in 0..n {
+        for i in 0..m {
+            let mut s = 0.0;
+            for p in 0..k {
+                // SAFETY: i < m, p < k, j < n are within the views' shapes checked above, and
+                // the strides are the views' own.
+                unsafe {
+                    s += *lp.offset(i as isize * lrs + p as isize * lcs)
+                        * *rp.offset(p as isize * rrs + j as isize * rcs);
+                }
+            }
+            // SAFETY: (i, j) is inside `dst`.
+            unsafe {
+                let d = dp.offset(i as isize * drs + j as isize * dcs);
+                *d = if add { *d + alpha * s } else { alpha * s };
+            }
+        }
+    }
 }
 
 /// `y (+)= alpha · Aᵀ x` for a column vector `x` given as a slice (a thin `gemm`).

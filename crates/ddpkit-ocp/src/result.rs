@@ -25,8 +25,9 @@ pub enum Status {
     },
     /// `max_iterations` reached first.
     IterationLimit,
-    /// The line search found no acceptable step although the model predicts only a reduction
-    /// at the level of rounding (`ΔJ_exp < 1e-14·max(1, |J|)`): no further progress possible.
+    /// The line search found no acceptable step and the model's predicted reduction is already
+    /// negligible (`ΔJ_exp(1) ≤ 10³·reduction_tolerance·max(1, |J|)`): the remaining decrease is
+    /// below what the cost evaluation resolves; no further progress possible.
     StepTooSmall,
     /// λ exceeded `lambda_max` without an acceptable step or a positive-definite `Q_uu`.
     RegularizationLimit,

@@ -317,7 +317,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                     (alpha, expected, actual)
                 }
                 None => {
-                    if expected_full < 1e-14 * scale {
+                    if expected_full <= 1e3 * s.reduction_tolerance * scale {
                         status = Status::StepTooSmall;
                     } else {
                         increase(&mut lambda, &mut delta);
