@@ -61,13 +61,16 @@ pub fn median(v: &mut [f64]) -> f64 {
     }
 }
 
+/// Per-trial `[iteration, derivatives, backward, forward]` times, full-solve times, last solve.
+type Timings = (Vec<[f64; 4]>, Vec<f64>, SolveResult);
+
 fn time_solver<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
     mut one: Solver<'_, D, C, CT, S>,
     mut full: Solver<'_, D, C, CT, S>,
     us: &[Vec<f64>],
     trials: usize,
     solve_trials: usize,
-) -> Result<(Vec<[f64; 4]>, Vec<f64>, SolveResult), Error> {
+) -> Result<Timings, Error> {
     // Warm-up (page faults, thread pool start-up).
     one.solve(us)?;
     let mut parts = Vec::with_capacity(trials);

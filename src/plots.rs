@@ -205,6 +205,9 @@ fn range_of(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     (lo - pad)..(hi + pad)
 }
 
+/// Polylines of one panel.
+type Lines = Vec<Vec<(f64, f64)>>;
+
 /// One panel of time series: for every solver, one line per component.
 fn time_panel(
     area: &DrawingArea<SVGBackend<'_>, Shift>,
@@ -212,7 +215,7 @@ fn time_panel(
     caption: &str,
     ydesc: &str,
     c: &Comparison,
-    series: &dyn Fn(&SolverRun) -> Vec<Vec<(f64, f64)>>,
+    series: &dyn Fn(&SolverRun) -> Lines,
 ) -> Result<(), Error> {
     let all: Vec<Vec<Vec<(f64, f64)>>> = c.solvers.iter().map(series).collect();
     let t_end = all
