@@ -13,6 +13,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // Any URDF arm works: Model::from_urdf_file("my_arm.urdf")?. This is the bundled Panda.
     let model = Model::panda();
     let (dt, n) = (0.01, 100);
+    // The problem's rounded angles (shared with the reference solver), not approximations of π.
+    #[allow(clippy::approx_constant)]
     let q0 = vec![0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398];
     let x0: Vec<f64> = q0.iter().copied().chain([0.0; 7]).collect();
     let target = [0.45, 0.3, 0.35];
