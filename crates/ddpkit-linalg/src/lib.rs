@@ -11,12 +11,16 @@
 //!   factorization (`[k K] = −Q_uu⁻¹ [Q_u Q_ux]`);
 //! * [`sandwich`]: the symmetric congruence products `Aᵀ P B` (e.g. `f_xᵀ V_xx f_x`,
 //!   `f_uᵀ V_xx f_x`) with a caller-provided scratch;
-//! * [`gemm`], [`gemv_t`], [`symmetrize`]: thin wrappers with explicit accumulation.
+//! * [`gemm`], [`gemv_t`], [`symmetrize`]: thin wrappers with explicit accumulation;
+//! * [`BoxQp`]: box-constrained QPs by projected Newton for control-limited DDP.
 //!
 //! The crate re-exports the faer types it speaks in ([`Mat`], [`MatRef`], [`MatMut`]).
 #![warn(missing_docs)]
 
 pub use faer::{Accum, Mat, MatMut, MatRef, Par};
+
+mod boxqp;
+pub use boxqp::{BoxQp, BoxQpStatus};
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;

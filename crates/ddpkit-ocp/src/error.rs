@@ -33,6 +33,18 @@ pub enum ProblemError {
         /// The value.
         value: f64,
     },
+    /// A control bound is NaN or its lower bound exceeds the upper one.
+    #[error("control bounds at knot {knot}, control {index}: lower {lower} / upper {upper}: expected lower ≤ upper, no NaN")]
+    InvalidBounds {
+        /// Knot.
+        knot: usize,
+        /// Control index.
+        index: usize,
+        /// Lower bound given.
+        lower: f64,
+        /// Upper bound given.
+        upper: f64,
+    },
     /// The horizon has no knots.
     #[error("horizon N = 0: a problem needs at least one control knot")]
     EmptyHorizon,

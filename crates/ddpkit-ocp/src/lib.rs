@@ -21,7 +21,7 @@ mod solver;
 
 pub use costs::QuadraticCost;
 pub use error::{check_finite, check_len, check_weights, ProblemError};
-pub use problem::Problem;
+pub use problem::{ControlBounds, Problem};
 pub use result::{ConvergenceTest, IterationRecord, Observer, Phase, SolveResult, Status};
 pub use settings::Settings;
 pub use solver::{Curvature, Solver};

@@ -13,6 +13,46 @@ pub struct Problem<D, C, CT> {
     terminal: CT,
     x0: Vec<f64>,
     horizon: usize,
+    bounds: Option<ControlBounds>,
+}
+
+/// Box bounds on the controls, `lower_k ≤ u_k ≤ upper_k` at every knot `k`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlBounds {
+    lower: Vec<Vec<f64>>,
+    upper: Vec<Vec<f64>>,
+}
+
+impl ControlBounds {
+    /// The same bounds at every knot of a horizon `N`.
+    pub fn uniform(lower: Vec<f64>, upper: Vec<f64>, horizon: usize) -> Self {
+        Self {
+            lower: vec![lower; horizon],
+            upper: vec![upper; horizon],
+        }
+    }
+    /// Symmetric bounds `−limit ≤ u ≤ limit` at every knot.
+    pub fn symmetric(limit: &[f64], horizon: usize) -> Self {
+        Self::uniform(limit.iter().map(|l| -l).collect(), limit.to_vec(), horizon)
+    }
+    /// Bounds given per knot (`lower[k]`, `upper[k]` for k = 0 … N−1).
+    pub fn per_knot(lower: Vec<Vec<f64>>, upper: Vec<Vec<f64>>) -> Self {
+        Self { lower, upper }
+    }
+    /// Lower bound at knot `k`.
+    pub fn lower(&self, k: usize) -> &[f64] {
+        &self.lower[k]
+    }
+    /// Upper bound at knot `k`.
+    pub fn upper(&self, k: usize) -> &[f64] {
+        &self.upper[k]
+    }
+    /// Clamp `u` into the bounds of knot `k`.
+    pub fn clamp(&self, k: usize, u: &mut [f64]) {
+        for ((ui, lo), hi) in u.iter_mut().zip(&self.lower[k]).zip(&self.upper[k]) {
+            *ui = ui.clamp(*lo, *hi);
+        }
+    }
 }
 
 impl<D: Dynamics, C: Cost, CT: Cost> Problem<D, C, CT> {
@@ -67,7 +107,44 @@ impl<D: Dynamics, C: Cost, CT: Cost> Problem<D, C, CT> {
             terminal,
             x0,
             horizon,
+            bounds: None,
         })
+    }
+
+    /// Add control bounds (control-limited DDP/iLQR). Errors: not `N` knots, a bound of the
+    /// wrong length, a NaN, or `lower > upper` (infinite bounds are allowed).
+    pub fn with_control_bounds(mut self, bounds: ControlBounds) -> Result<Self, ProblemError> {
+        for (what, v) in [("lower", &bounds.lower), ("upper", &bounds.upper)] {
+            if v.len() != self.horizon {
+                return Err(ProblemError::Dimension {
+                    what: format!("control bounds ({what}, number of knots)"),
+                    expected: self.horizon,
+                    got: v.len(),
+                });
+            }
+        }
+        for k in 0..self.horizon {
+            let (lo, hi) = (&bounds.lower[k], &bounds.upper[k]);
+            check_len(&format!("lower control bound[{k}]"), lo, self.nu())?;
+            check_len(&format!("upper control bound[{k}]"), hi, self.nu())?;
+            for i in 0..self.nu() {
+                if lo[i].is_nan() || hi[i].is_nan() || lo[i] > hi[i] {
+                    return Err(ProblemError::InvalidBounds {
+                        knot: k,
+                        index: i,
+                        lower: lo[i],
+                        upper: hi[i],
+                    });
+                }
+            }
+        }
+        self.bounds = Some(bounds);
+        Ok(self)
+    }
+
+    /// The control bounds, if any.
+    pub fn control_bounds(&self) -> Option<&ControlBounds> {
+        self.bounds.as_ref()
     }
 
     /// The dynamics `f`.

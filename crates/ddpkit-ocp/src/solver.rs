@@ -10,7 +10,9 @@ use crate::problem::Problem;
 use crate::result::{ConvergenceTest, IterationRecord, Observer, Phase, SolveResult, Status};
 use crate::settings::Settings;
 use ddpkit_ad::{Cost, CostDerivatives, CostExpansion, CostHessian, Dynamics, DynamicsDerivatives};
-use ddpkit_linalg::{gemm, gemv_t, sandwich, symmetrize, Accum, Mat, MatMut, RegularizedCholesky};
+use ddpkit_linalg::{
+    gemm, gemv_t, sandwich, symmetrize, Accum, BoxQp, BoxQpStatus, Mat, MatMut, RegularizedCholesky,
+};
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -88,6 +90,9 @@ pub struct Solver<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
     tmp_u: Vec<f64>,
     rhs: Mat<f64>,
     chol: RegularizedCholesky,
+    boxqp: BoxQp,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
     p: Vec<f64>,
     p_next: Vec<f64>,
     dx: Vec<f64>,
@@ -156,6 +161,9 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             tmp_u: vec![0.0; nu],
             rhs: Mat::zeros(nu, nx + 1),
             chol: RegularizedCholesky::new(nu),
+            boxqp: BoxQp::new(nu),
+            lo: vec![0.0; nu],
+            hi: vec![0.0; nu],
             p: vec![0.0; nx],
             p_next: vec![0.0; nx],
             dx: vec![0.0; nx],
@@ -190,8 +198,11 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         self.log.clear();
         let s = self.settings.clone();
         // Initial rollout: zero gains, α = 0 relative to the initial controls.
-        for (u, ui) in self.us.iter_mut().zip(us_init) {
+        for (k, (u, ui)) in self.us.iter_mut().zip(us_init).enumerate() {
             u.copy_from_slice(ui);
+            if let Some(b) = self.problem.control_bounds() {
+                b.clamp(k, u);
+            }
         }
         for kn in &mut self.knots {
             kn.k.iter_mut().for_each(|v| *v = 0.0);
@@ -446,7 +457,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
     }
 
     /// `‖∇_u J‖_∞` from the costate recursion `p_N = φ_x`, `p_k = ℓ_x + f_xᵀ p_{k+1}`,
-    /// `∇_{u_k} J = ℓ_u + f_uᵀ p_{k+1}`.
+    /// `∇_{u_k} J = ℓ_u + f_uᵀ p_{k+1}`; with control bounds the projected gradient.
     fn gradient_norm(&mut self) -> f64 {
         self.p_next.copy_from_slice(&self.term.lx);
         let mut gmax = 0.0_f64;
@@ -527,24 +538,45 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 symmetrize(self.qxx.as_mut());
                 symmetrize(self.quu.as_mut());
             }
-            // [k K] = −(Q_uu + λI)⁻¹ [Q_u Q_ux]
-            if self.chol.factor(self.quu.as_ref(), lambda).is_err() {
-                return Err(k);
-            }
-            for (i, q) in self.qu.iter().enumerate() {
-                self.rhs[(i, 0)] = *q;
-            }
-            self.rhs
-                .as_mut()
-                .subcols_mut(1, nx)
-                .copy_from(self.qux.as_ref());
-            self.chol.solve_in_place(self.rhs.as_mut());
-            for (i, kv) in kn.k.iter_mut().enumerate() {
-                *kv = -self.rhs[(i, 0)];
-            }
-            for j in 0..nx {
+            if let Some(b) = self.problem.control_bounds() {
+                // Control-limited DDP (Tassa, Mansard & Todorov 2014): k from the box-QP
+                // min ½ δuᵀ(Q_uu + λI)δu + Q_uᵀδu s.t. lower ≤ ū + δu ≤ upper, warm-started at the
+                // previous k; K_F = −(Q_uu + λI)_FF⁻¹ Q_ux,F on the free set, K_C = 0.
                 for i in 0..kn.k.len() {
-                    kn.gain[(i, j)] = -self.rhs[(i, j + 1)];
+                    self.lo[i] = b.lower(k)[i] - self.us[k][i];
+                    self.hi[i] = b.upper(k)[i] - self.us[k][i];
+                }
+                let quu = &self.quu;
+                let h = |i: usize, j: usize| quu[(i, j)] + if i == j { lambda } else { 0.0 };
+                let status = self.boxqp.solve(&h, &self.qu, &self.lo, &self.hi, &kn.k);
+                if status == BoxQpStatus::NotPositiveDefinite {
+                    return Err(k);
+                }
+                kn.k.copy_from_slice(self.boxqp.solution());
+                let qux = &self.qux;
+                let gain = &mut kn.gain;
+                self.boxqp
+                    .solve_free_rows(nx, &|i, c| qux[(i, c)], &mut |i, c, v| gain[(i, c)] = -v);
+            } else {
+                // [k K] = −(Q_uu + λI)⁻¹ [Q_u Q_ux]
+                if self.chol.factor(self.quu.as_ref(), lambda).is_err() {
+                    return Err(k);
+                }
+                for (i, q) in self.qu.iter().enumerate() {
+                    self.rhs[(i, 0)] = *q;
+                }
+                self.rhs
+                    .as_mut()
+                    .subcols_mut(1, nx)
+                    .copy_from(self.qux.as_ref());
+                self.chol.solve_in_place(self.rhs.as_mut());
+                for (i, kv) in kn.k.iter_mut().enumerate() {
+                    *kv = -self.rhs[(i, 0)];
+                }
+                for j in 0..nx {
+                    for i in 0..kn.k.len() {
+                        kn.gain[(i, j)] = -self.rhs[(i, j + 1)];
+                    }
                 }
             }
             // Expected-reduction terms.
@@ -614,8 +646,11 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             for (i, ui) in u.iter_mut().enumerate() {
                 *ui = self.us[k][i] + alpha * kn.k[i];
             }
-            // u += K dx
+            // u += K dx, then clamp into the bounds (control-limited forward pass).
             crate::solver::gemv(u, kn.gain.as_ref(), &self.dx);
+            if let Some(b) = problem.control_bounds() {
+                b.clamp(k, u);
+            }
             let (head, tail) = self.xs_trial.split_at_mut(k + 1);
             kn.dyn_ad
                 .eval(problem.dynamics(), &head[k], u, &mut tail[0]);

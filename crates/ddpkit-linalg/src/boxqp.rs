@@ -1,0 +1,433 @@
+//! Box-constrained quadratic programs by projected Newton, for control-limited DDP
+//! (Tassa, Mansard & Todorov, "Control-limited differential dynamic programming", ICRA 2014).
+//!
+//! `min_x ½ xᵀ H x + qᵀ x  subject to  lower ≤ x ≤ upper`, with `H` symmetric positive definite
+//! (at least on the free subspace). Each iteration splits the variables into the *clamped* set
+//! (at a bound with the gradient `g = q + Hx` pointing out of the box) and the *free* set,
+//! takes the Newton step on the free set with the clamped ones fixed,
+//! `Δx_F = −H_FF⁻¹ (q_F + H_FC x_C) − x_F`, and backtracks along the projected path
+//! `x(s) = clamp(x + sΔx)` with an Armijo test (factor 0.1, step ratio 0.6).
+
+/// Outcome of a box-QP solve.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BoxQpStatus {
+    /// The projected gradient on the free set is below the tolerance.
+    Converged,
+    /// Every variable is clamped.
+    AllClamped,
+    /// No descent direction remains (step below the minimum, or zero improvement).
+    NoDescent,
+    /// Iteration limit reached (the current iterate is still feasible and returned).
+    IterationLimit,
+    /// `H_FF` is not positive definite.
+    NotPositiveDefinite,
+}
+
+/// Workspace for box-QPs of a fixed dimension (allocated once).
+#[derive(Debug, Clone)]
+pub struct BoxQp {
+    n: usize,
+    x: Vec<f64>,
+    g: Vec<f64>,
+    search: Vec<f64>,
+    trial: Vec<f64>,
+    free: Vec<bool>,
+    idx: Vec<usize>,
+    /// Cholesky factor of `H_FF` (lower, `nf × nf`, row-major in the first `nf²` entries).
+    l: Vec<f64>,
+    nf: usize,
+    rhs: Vec<f64>,
+    /// Iteration cap (default 100).
+    pub max_iterations: usize,
+    /// Tolerance on the free-set gradient norm (default 1e-12 relative to `‖q‖`, plus 1e-14).
+    pub tolerance: f64,
+}
+
+impl BoxQp {
+    /// Workspace for dimension `n`.
+    pub fn new(n: usize) -> Self {
+        Self {
+            n,
+            x: vec![0.0; n],
+            g: vec![0.0; n],
+            search: vec![0.0; n],
+            trial: vec![0.0; n],
+            free: vec![true; n],
+            idx: vec![0; n],
+            l: vec![0.0; n * n],
+            nf: 0,
+            rhs: vec![0.0; n],
+            max_iterations: 100,
+            tolerance: 1e-12,
+        }
+    }
+
+    /// The solution of the last [`solve`](Self::solve).
+    pub fn solution(&self) -> &[f64] {
+        &self.x
+    }
+
+    /// Which variables are free (not clamped) at the solution.
+    pub fn free(&self) -> &[bool] {
+        &self.free
+    }
+
+    fn value(h: &dyn Fn(usize, usize) -> f64, q: &[f64], x: &[f64]) -> f64 {
+        let n = x.len();
+        let mut v = 0.0;
+        for i in 0..n {
+            let mut hx = 0.0;
+            for j in 0..n {
+                hx += h(i, j) * x[j];
+            }
+            v += x[i] * (0.5 * hx + q[i]);
+        }
+        v
+    }
+
+    /// Factor `H_FF` of the current free set into `self.l`; false when not positive definite.
+    fn factor_free(&mut self, h: &dyn Fn(usize, usize) -> f64) -> bool {
+        let mut nf = 0;
+        for i in 0..self.n {
+            if self.free[i] {
+                self.idx[nf] = i;
+                nf += 1;
+            }
+        }
+        self.nf = nf;
+        for a in 0..nf {
+            for b in 0..=a {
+                let mut s = h(self.idx[a], self.idx[b]);
+                for c in 0..b {
+                    s -= self.l[a * nf + c] * self.l[b * nf + c];
+                }
+                if a == b {
+                    if !(s > 0.0 && s.is_finite()) {
+                        return false;
+                    }
+                    self.l[a * nf + a] = s.sqrt();
+                } else {
+                    self.l[a * nf + b] = s / self.l[b * nf + b];
+                }
+            }
+        }
+        true
+    }
+
+    /// Solve `H_FF y = r` in place on the compressed free-set vector `r` (length `nf`).
+    fn solve_free(l: &[f64], nf: usize, r: &mut [f64]) {
+        for a in 0..nf {
+            let mut s = r[a];
+            for c in 0..a {
+                s -= l[a * nf + c] * r[c];
+            }
+            r[a] = s / l[a * nf + a];
+        }
+        for a in (0..nf).rev() {
+            let mut s = r[a];
+            for c in (a + 1)..nf {
+                s -= l[c * nf + a] * r[c];
+            }
+            r[a] = s / l[a * nf + a];
+        }
+    }
+
+    /// Solve the box-QP with Hessian entries `h(i, j)`, linear term `q` and bounds, starting
+    /// from `x0` (clamped into the box). Afterwards [`solution`](Self::solution),
+    /// [`free`](Self::free) and [`solve_free_rows`](Self::solve_free_rows) refer to it.
+    ///
+    /// Bounds may be infinite; `lower ≤ upper` is required (not checked here: the problem
+    /// validates its bounds).
+    pub fn solve(
+        &mut self,
+        h: &dyn Fn(usize, usize) -> f64,
+        q: &[f64],
+        lower: &[f64],
+        upper: &[f64],
+        x0: &[f64],
+    ) -> BoxQpStatus {
+        let n = self.n;
+        for i in 0..n {
+            self.x[i] = x0[i].clamp(lower[i], upper[i]);
+        }
+        let qnorm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let tol = self.tolerance * qnorm + 1e-14;
+        let mut value = Self::value(h, q, &self.x);
+        let mut status = BoxQpStatus::IterationLimit;
+        let mut old_free_valid = false;
+        for _ in 0..self.max_iterations {
+            for i in 0..n {
+                let mut s = q[i];
+                for j in 0..n {
+                    s += h(i, j) * self.x[j];
+                }
+                self.g[i] = s;
+            }
+            // Clamped set: at a bound with the gradient pushing outward.
+            let mut changed = !old_free_valid;
+            let mut any_free = false;
+            for i in 0..n {
+                let clamped = (self.x[i] <= lower[i] && self.g[i] > 0.0)
+                    || (self.x[i] >= upper[i] && self.g[i] < 0.0);
+                if self.free[i] == clamped {
+                    changed = true;
+                }
+                self.free[i] = !clamped;
+                any_free |= !clamped;
+            }
+            if !any_free {
+                self.nf = 0;
+                status = BoxQpStatus::AllClamped;
+                break;
+            }
+            if changed && !self.factor_free(h) {
+                status = BoxQpStatus::NotPositiveDefinite;
+                break;
+            }
+            old_free_valid = true;
+            let gnorm = (0..n)
+                .filter(|&i| self.free[i])
+                .map(|i| self.g[i] * self.g[i])
+                .sum::<f64>()
+                .sqrt();
+            if gnorm <= tol {
+                status = BoxQpStatus::Converged;
+                break;
+            }
+            // Newton step on the free set with the clamped variables fixed:
+            // Δx_F = −H_FF⁻¹ (q_F + H_FC x_C) − x_F.
+            let nf = self.nf;
+            for a in 0..nf {
+                let i = self.idx[a];
+                let mut s = q[i];
+                for j in 0..n {
+                    if !self.free[j] {
+                        s += h(i, j) * self.x[j];
+                    }
+                }
+                self.rhs[a] = s;
+            }
+            Self::solve_free(&self.l, nf, &mut self.rhs[..nf]);
+            self.search.iter_mut().for_each(|v| *v = 0.0);
+            for a in 0..nf {
+                let i = self.idx[a];
+                self.search[i] = -self.rhs[a] - self.x[i];
+            }
+            let sdotg: f64 = self.search.iter().zip(&self.g).map(|(s, g)| s * g).sum();
+            if sdotg >= 0.0 {
+                status = BoxQpStatus::NoDescent;
+                break;
+            }
+            // Projected Armijo line search.
+            let mut step = 1.0;
+            let mut accepted = false;
+            while step > 1e-22 {
+                for i in 0..n {
+                    self.trial[i] = (self.x[i] + step * self.search[i]).clamp(lower[i], upper[i]);
+                }
+                let vt = Self::value(h, q, &self.trial);
+                if (vt - value) / (step * sdotg) >= 0.1 {
+                    value = vt;
+                    accepted = true;
+                    break;
+                }
+                step *= 0.6;
+            }
+            if !accepted {
+                status = BoxQpStatus::NoDescent;
+                break;
+            }
+            std::mem::swap(&mut self.x, &mut self.trial);
+        }
+        // Make sure the free-set factor matches the final free set (for the feedback gains).
+        if status != BoxQpStatus::AllClamped && status != BoxQpStatus::NotPositiveDefinite {
+            let n = self.n;
+            for i in 0..n {
+                let mut s = q[i];
+                for j in 0..n {
+                    s += h(i, j) * self.x[j];
+                }
+                self.g[i] = s;
+                let clamped = (self.x[i] <= lower[i] && self.g[i] > 0.0)
+                    || (self.x[i] >= upper[i] && self.g[i] < 0.0);
+                self.free[i] = !clamped;
+            }
+            if !self.factor_free(h) {
+                return BoxQpStatus::NotPositiveDefinite;
+            }
+        }
+        status
+    }
+
+    /// For the free set of the last solve, overwrite `rows(i, ·)` for free `i` by
+    /// `H_FF⁻¹ rows_F` (column by column; `ncols` columns, `get`/`set` access the matrix), and set
+    /// the rows of clamped variables to 0. Used for `K_F = −H_FF⁻¹ Q_ux,F`, `K_C = 0`.
+    pub fn solve_free_rows(
+        &mut self,
+        ncols: usize,
+        get: &dyn Fn(usize, usize) -> f64,
+        set: &mut dyn FnMut(usize, usize, f64),
+    ) {
+        let nf = self.nf;
+        for c in 0..ncols {
+            for a in 0..nf {
+                self.rhs[a] = get(self.idx[a], c);
+            }
+            Self::solve_free(&self.l, nf, &mut self.rhs[..nf]);
+            for i in 0..self.n {
+                set(i, c, 0.0);
+            }
+            for a in 0..nf {
+                set(self.idx[a], c, self.rhs[a]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// Exhaustive reference: every assignment of {free, lower, upper} to the variables; solve
+    /// the equality-constrained QP on the free set; keep the feasible one with the lowest value.
+    fn exhaustive(h: &[Vec<f64>], q: &[f64], lo: &[f64], hi: &[f64]) -> (Vec<f64>, f64) {
+        let n = q.len();
+        let mut best = (vec![0.0; n], f64::INFINITY);
+        for code in 0..3usize.pow(n as u32) {
+            let mut c = code;
+            let mut x = vec![0.0; n];
+            let mut free = vec![];
+            for i in 0..n {
+                match c % 3 {
+                    0 => free.push(i),
+                    1 => x[i] = lo[i],
+                    _ => x[i] = hi[i],
+                }
+                c /= 3;
+            }
+            // H_FF x_F = −(q_F + H_FC x_C) by Gaussian elimination.
+            let nf = free.len();
+            let mut a = vec![vec![0.0; nf + 1]; nf];
+            for (r, &i) in free.iter().enumerate() {
+                for (s, &j) in free.iter().enumerate() {
+                    a[r][s] = h[i][j];
+                }
+                let mut b = -q[i];
+                for j in 0..n {
+                    if !free.contains(&j) {
+                        b -= h[i][j] * x[j];
+                    }
+                }
+                a[r][nf] = b;
+            }
+            for p in 0..nf {
+                let piv = (p..nf)
+                    .max_by(|&r, &s| a[r][p].abs().total_cmp(&a[s][p].abs()))
+                    .unwrap();
+                a.swap(p, piv);
+                for r in 0..nf {
+                    if r != p {
+                        let f = a[r][p] / a[p][p];
+                        for s in p..=nf {
+                            a[r][s] -= f * a[p][s];
+                        }
+                    }
+                }
+            }
+            for (r, &i) in free.iter().enumerate() {
+                x[i] = a[r][nf] / a[r][r];
+            }
+            if (0..n).all(|i| x[i] >= lo[i] - 1e-12 && x[i] <= hi[i] + 1e-12) {
+                let v = BoxQp::value(&|i, j| h[i][j], q, &x);
+                if v < best.1 {
+                    best = (x, v);
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn random_qps_match_exhaustive_enumeration() {
+        let mut rng = Rng(0x9E3779B97F4A7C15);
+        for trial in 0..400 {
+            let n = 1 + trial % 5;
+            let b: Vec<Vec<f64>> = (0..n)
+                .map(|_| (0..n).map(|_| rng.next() - 0.5).collect())
+                .collect();
+            let h: Vec<Vec<f64>> = (0..n)
+                .map(|i| {
+                    (0..n)
+                        .map(|j| {
+                            (0..n).map(|k| b[i][k] * b[j][k]).sum::<f64>()
+                                + if i == j { 0.05 } else { 0.0 }
+                        })
+                        .collect()
+                })
+                .collect();
+            let q: Vec<f64> = (0..n).map(|_| 4.0 * (rng.next() - 0.5)).collect();
+            let lo: Vec<f64> = (0..n).map(|_| -rng.next()).collect();
+            let hi: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+            let x0: Vec<f64> = (0..n).map(|_| 2.0 * (rng.next() - 0.5)).collect();
+            let mut qp = BoxQp::new(n);
+            let status = qp.solve(&|i, j| h[i][j], &q, &lo, &hi, &x0);
+            assert!(
+                matches!(status, BoxQpStatus::Converged | BoxQpStatus::AllClamped),
+                "trial {trial}: {status:?}"
+            );
+            let (xr, vr) = exhaustive(&h, &q, &lo, &hi);
+            let v = BoxQp::value(&|i, j| h[i][j], &q, qp.solution());
+            assert!(
+                (v - vr).abs() <= 1e-10 * (1.0 + vr.abs()),
+                "trial {trial}: {v} vs {vr}"
+            );
+            for i in 0..n {
+                assert!(
+                    (qp.solution()[i] - xr[i]).abs() <= 1e-7,
+                    "trial {trial} x[{i}]"
+                );
+                assert!(qp.solution()[i] >= lo[i] && qp.solution()[i] <= hi[i]);
+            }
+        }
+    }
+
+    #[test]
+    fn unconstrained_interior_is_the_newton_step_and_rows_solve() {
+        let h = [[4.0, 1.0], [1.0, 3.0]];
+        let q = [1.0, -2.0];
+        let mut qp = BoxQp::new(2);
+        let inf = [f64::INFINITY; 2];
+        let st = qp.solve(&|i, j| h[i][j], &q, &[-f64::INFINITY; 2], &inf, &[0.0; 2]);
+        assert_eq!(st, BoxQpStatus::Converged);
+        // x = −H⁻¹q = −[3 −1; −1 4]/11 · [1, −2] = [−5/11, 9/11]
+        assert!((qp.solution()[0] + 5.0 / 11.0).abs() < 1e-15);
+        assert!((qp.solution()[1] - 9.0 / 11.0).abs() < 1e-15);
+        let m = [[1.0, 0.0], [0.0, 1.0]];
+        let mut out = [[0.0; 2]; 2];
+        qp.solve_free_rows(2, &|i, c| m[i][c], &mut |i, c, v| out[i][c] = v);
+        assert!((out[0][0] - 3.0 / 11.0).abs() < 1e-15 && (out[1][0] + 1.0 / 11.0).abs() < 1e-15);
+        // Clamp the first variable: its rows become 0.
+        let st = qp.solve(
+            &|i, j| h[i][j],
+            &[10.0, 0.0],
+            &[-0.5, -5.0],
+            &[5.0, 5.0],
+            &[0.0; 2],
+        );
+        assert_eq!(st, BoxQpStatus::Converged);
+        assert_eq!(qp.free(), &[false, true]);
+        qp.solve_free_rows(2, &|i, c| m[i][c], &mut |i, c, v| out[i][c] = v);
+        assert_eq!(out[0], [0.0, 0.0]);
+        assert!((out[1][1] - 1.0 / 3.0).abs() < 1e-15);
+    }
+}
