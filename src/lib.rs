@@ -33,5 +33,6 @@ pub mod harness;
 pub mod plots;
 pub mod problem_file;
 pub mod problems;
+pub mod tracking;
 
 pub use error::Error;

@@ -9,6 +9,7 @@ use ddpkit::ocp::Settings;
 use ddpkit::plots;
 use ddpkit::problem_file::ProblemFile;
 use ddpkit::problems::{PendulumSpec, ReachSpec};
+use ddpkit::tracking::{self, CircleTracking};
 use ddpkit::Error;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -69,6 +70,25 @@ enum Command {
         /// Print JSON.
         #[arg(long)]
         json: bool,
+    },
+    /// Receding-horizon tracking: the end effector follows a circle under torque limits
+    /// (built-in Panda run, or a problem file with an `[mpc]` table); reports solve times per
+    /// step and the tracking error, and writes a plot.
+    Mpc {
+        /// Problem file with an `[mpc]` table; omit for the built-in Panda circle.
+        file: Option<PathBuf>,
+        /// Solver: ilqr or ddp.
+        #[arg(long, default_value = "ilqr")]
+        solver: String,
+        /// Override the simulated time [s].
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        /// Folder for the plot.
+        #[arg(long, default_value = "target/ddpkit/mpc")]
+        out: PathBuf,
     },
     /// Solve a TOML problem file (see docs/problems.md).
     Solve {
@@ -207,6 +227,58 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 println!("{}", to_json(&r)?);
             } else {
                 println!("{}", r.describe());
+            }
+            Ok(0)
+        }
+        Command::Mpc {
+            file,
+            solver,
+            duration,
+            json,
+            out,
+        } => {
+            let mut spec = CircleTracking::panda();
+            if let Some(f) = &file {
+                let pf = ProblemFile::load(f)?;
+                let m = pf.mpc.ok_or_else(|| Error::ProblemFile {
+                    path: f.clone(),
+                    message: "no [mpc] table (center, radius, frequency, duration)".into(),
+                })?;
+                spec.reach = pf.spec;
+                spec.center = m.center;
+                spec.radius = m.radius;
+                spec.frequency = m.frequency;
+                spec.duration = m.duration;
+                spec.iterations_per_step = m.iterations_per_step;
+            }
+            spec.solver = SolverKind::parse(&solver)?;
+            if let Some(d) = duration {
+                if !(d.is_finite() && d > 0.0) {
+                    return Err(Error::Field {
+                        field: "--duration",
+                        message: format!("{d} is not a positive time"),
+                    });
+                }
+                spec.duration = d;
+            }
+            let r = tracking::run(&spec)?;
+            let plot = plots::tracking_svg(&out, &format!("mpc_{}.svg", r.solver), &r)?;
+            if json {
+                println!("{}", to_json(&r)?);
+            } else {
+                println!(
+                    "{}: {} steps at {:.0} ms; solve per step median {:.2} ms, worst {:.2} ms; tracking error RMS {:.2} mm (after 1 s: RMS {:.2} mm, max {:.2} mm); max |u|/limit {:.3}\nplot: {}",
+                    r.solver,
+                    r.steps,
+                    r.period_ms,
+                    r.solve_ms_median,
+                    r.solve_ms_max,
+                    1e3 * r.error_rms,
+                    1e3 * r.error_rms_after_1s,
+                    1e3 * r.error_max_after_1s,
+                    r.max_torque_ratio,
+                    plot.display()
+                );
             }
             Ok(0)
         }

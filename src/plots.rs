@@ -388,3 +388,104 @@ pub fn trajectory_svg(path: &Path, c: &Comparison) -> Result<(), Error> {
         .map_err(|e| out_err(path, e))?;
     root.present().map_err(|e| out_err(path, e))
 }
+
+/// Target against end-effector path of a tracking run (top view, and height over time), as
+/// `dir/name`.
+pub fn tracking_svg(
+    dir: &Path,
+    name: &str,
+    r: &crate::tracking::TrackingReport,
+) -> Result<PathBuf, Error> {
+    std::fs::create_dir_all(dir).map_err(|e| out_err(dir, e))?;
+    let file = dir.join(name);
+    let path = file.as_path();
+    let root = SVGBackend::new(path, (1100, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| out_err(path, e))?;
+    let root = root
+        .titled(
+            &format!(
+                "MPC ({}): tracking error RMS {:.1} mm after 1 s, solve median {:.2} ms",
+                r.solver,
+                1e3 * r.error_rms_after_1s,
+                r.solve_ms_median
+            ),
+            ("sans-serif", 18),
+        )
+        .map_err(|e| out_err(path, e))?;
+    let panels = root.split_evenly((1, 2));
+    let xs = r.ee_path.iter().chain(&r.targets).map(|p| p[0]);
+    let ys = r.ee_path.iter().chain(&r.targets).map(|p| p[1]);
+    let mut chart = ChartBuilder::on(&panels[0])
+        .caption("top view (x–y)", ("sans-serif", 16))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(range_of(xs), range_of(ys))
+        .map_err(|e| out_err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("x [m]")
+        .y_desc("y [m]")
+        .draw()
+        .map_err(|e| out_err(path, e))?;
+    let series: [(&str, &Vec<[f64; 3]>, RGBColor); 2] = [
+        ("target p*(t)", &r.targets, COLORS[1]),
+        ("end effector p(q(t))", &r.ee_path, COLORS[0]),
+    ];
+    for (label, pts, color) in series {
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|p| (p[0], p[1])),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| out_err(path, e))?
+            .label(label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| out_err(path, e))?;
+    let period = r.period_ms * 1e-3;
+    let t_end = r.steps as f64 * period;
+    let zs = r.ee_path.iter().chain(&r.targets).map(|p| p[2]);
+    let mut chart = ChartBuilder::on(&panels[1])
+        .caption("height z over time", ("sans-serif", 16))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..t_end.max(1e-9), range_of(zs))
+        .map_err(|e| out_err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("time [s]")
+        .y_desc("z [m]")
+        .draw()
+        .map_err(|e| out_err(path, e))?;
+    for (label, pts, color) in series {
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter()
+                    .enumerate()
+                    .map(|(k, p)| (k as f64 * period, p[2])),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| out_err(path, e))?
+            .label(label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| out_err(path, e))?;
+    root.present().map_err(|e| out_err(path, e))?;
+    Ok(dir.join(name))
+}

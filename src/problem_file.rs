@@ -50,6 +50,7 @@ struct FileSpec {
     weights: WeightsSpec,
     #[serde(default)]
     solver: SolverSpec,
+    mpc: Option<MpcSpec>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -57,6 +58,36 @@ struct FileSpec {
 struct RobotSpec {
     urdf: PathBuf,
     frame: String,
+    /// `"urdf"` (the URDF's effort limits) or a list of symmetric torque limits.
+    limits: Option<LimitsSpec>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum LimitsSpec {
+    Named(String),
+    Values(Vec<f64>),
+}
+
+/// The `[mpc]` table: a circle for the end effector to follow in a receding-horizon loop.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MpcSpec {
+    /// Circle centre.
+    pub center: [f64; 3],
+    /// Radius [m].
+    pub radius: f64,
+    /// Revolutions per second.
+    pub frequency: f64,
+    /// Simulated time [s].
+    pub duration: f64,
+    /// Iterations per control step (default 2).
+    #[serde(default = "default_iterations")]
+    pub iterations_per_step: usize,
+}
+
+fn default_iterations() -> usize {
+    2
 }
 
 #[derive(Debug, Deserialize)]
@@ -121,6 +152,8 @@ pub struct ProblemFile {
     pub solvers: Vec<SolverKind>,
     /// Solver settings.
     pub settings: Settings,
+    /// The `[mpc]` table, if present.
+    pub mpc: Option<MpcSpec>,
 }
 
 impl ProblemFile {
@@ -273,7 +306,47 @@ impl ProblemFile {
             scale_running_by_dt: w.scale_running_by_dt,
             integrator,
             initial_guess: guess,
+            torque_limits: None,
         };
+        let mut reach = reach;
+        reach.torque_limits = match &spec.robot.limits {
+            None => None,
+            Some(LimitsSpec::Named(n)) if n == "urdf" => Some(reach.model.effort_limits().to_vec()),
+            Some(LimitsSpec::Named(n)) => {
+                return Err(field(
+                    "robot.limits",
+                    format!("unknown limits '{n}'; expected \"urdf\" or a list of torques"),
+                ))
+            }
+            Some(LimitsSpec::Values(v)) => {
+                vector("robot.limits", v, nq)?;
+                if let Some(i) = v.iter().position(|l| *l <= 0.0) {
+                    return Err(field(
+                        "robot.limits",
+                        format!("limit {i} = {} must be > 0", v[i]),
+                    ));
+                }
+                Some(v.clone())
+            }
+        };
+        if let Some(m) = &spec.mpc {
+            vector("mpc.center", &m.center, 3)?;
+            for (name, v) in [
+                ("mpc.radius", m.radius),
+                ("mpc.frequency", m.frequency),
+                ("mpc.duration", m.duration),
+            ] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(field(name, format!("{v} is not a finite number ≥ 0")));
+                }
+            }
+            if m.iterations_per_step == 0 {
+                return Err(field(
+                    "mpc.iterations_per_step",
+                    "expected at least 1".into(),
+                ));
+            }
+        }
         // Surface frame errors (and any other construction error) at load time.
         reach
             .model
@@ -284,6 +357,7 @@ impl ProblemFile {
             spec: reach,
             solvers,
             settings,
+            mpc: spec.mpc.clone(),
         })
     }
 }

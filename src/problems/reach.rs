@@ -3,7 +3,7 @@
 use crate::problems::BuiltProblem;
 use crate::Error;
 use ddpkit_ad::{Discretized, Integrator};
-use ddpkit_ocp::Problem;
+use ddpkit_ocp::{ControlBounds, Problem};
 use ddpkit_rbd::ocp::{ArmDynamics, ReachCost, ReachWeights};
 use ddpkit_rbd::{gravity_torque, Model};
 
@@ -55,6 +55,8 @@ pub struct ReachSpec {
     pub integrator: Integrator,
     /// Initial controls.
     pub initial_guess: InitialGuess,
+    /// Symmetric torque limits `|u_i| ≤ limit_i` at every knot (control-limited solve), if any.
+    pub torque_limits: Option<Vec<f64>>,
 }
 
 impl ReachSpec {
@@ -81,6 +83,7 @@ impl ReachSpec {
             scale_running_by_dt: true,
             integrator: Integrator::SemiImplicitEuler,
             initial_guess: InitialGuess::Gravity,
+            torque_limits: None,
         }
     }
 
@@ -149,7 +152,22 @@ impl ReachSpec {
             }
             InitialGuess::Zero => vec![0.0; nq],
         };
-        let problem = Problem::new(dynamics, running, terminal, x0, self.horizon)?;
+        let mut problem = Problem::new(dynamics, running, terminal, x0, self.horizon)?;
+        if let Some(lim) = &self.torque_limits {
+            if lim.len() != nq {
+                return Err(Error::Field {
+                    field: "torque_limits",
+                    message: format!("expected {nq} limits (one per joint), got {}", lim.len()),
+                });
+            }
+            if let Some(i) = lim.iter().position(|l| l.is_nan() || *l <= 0.0) {
+                return Err(Error::Field {
+                    field: "torque_limits",
+                    message: format!("limit {i} = {} must be > 0 (or +inf)", lim[i]),
+                });
+            }
+            problem = problem.with_control_bounds(ControlBounds::symmetric(lim, self.horizon))?;
+        }
         Ok(BuiltProblem {
             problem,
             us_init: vec![u0; self.horizon],

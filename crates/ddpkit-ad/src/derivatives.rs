@@ -10,6 +10,7 @@
 //! All buffers live in the engine, created once per model; evaluation does not allocate.
 
 use crate::model::{cost_value, AdWorkspace, Cost, Dynamics};
+use crate::DenseDualWs;
 use ddpkit_linalg::{Mat, MatMut, MatRef};
 use num_dual::{Dual64, HyperDual64};
 
@@ -121,6 +122,7 @@ pub struct DynamicsDerivatives<D: Dynamics> {
     d0: D::Data<f64>,
     d1: D::Data<Dual64>,
     d2: D::Data<HyperDual64>,
+    d3: D::Data<DenseDualWs>,
     x1: Vec<Dual64>,
     u1: Vec<Dual64>,
     o1: Vec<Dual64>,
@@ -139,6 +141,7 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
             d0: model.create_data(),
             d1: model.create_data(),
             d2: model.create_data(),
+            d3: model.create_data(),
             x1: vec![Dual64::from(0.0); nx],
             u1: vec![Dual64::from(0.0); nu],
             o1: vec![Dual64::from(0.0); nx],
@@ -170,6 +173,7 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
             real: &mut self.d0,
             dual: &mut self.d1,
             hyper: &mut self.d2,
+            dense: &mut self.d3,
         };
         if !model.jacobians_structured(ws, x, u, fx.as_mut(), fu.as_mut()) {
             self.jacobians_reference(model, x, u, fx, fu);
@@ -261,6 +265,7 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
             real: &mut self.d0,
             dual: &mut self.d1,
             hyper: &mut self.d2,
+            dense: &mut self.d3,
         };
         if !model.contracted_hessian_structured(
             ws,
@@ -386,6 +391,7 @@ pub struct CostDerivatives<C: Cost> {
     d0: C::Data<f64>,
     d1: C::Data<Dual64>,
     d2: C::Data<HyperDual64>,
+    d3: C::Data<DenseDualWs>,
     r0: Vec<f64>,
     r1: Vec<Dual64>,
     r2: Vec<HyperDual64>,
@@ -414,6 +420,7 @@ impl<C: Cost> CostDerivatives<C> {
             d0: cost.create_data(),
             d1: cost.create_data(),
             d2: cost.create_data(),
+            d3: cost.create_data(),
             r0: vec![0.0; nr],
             r1: vec![Dual64::from(0.0); nr],
             r2: vec![HyperDual64::from(0.0); nr],
@@ -458,6 +465,7 @@ impl<C: Cost> CostDerivatives<C> {
             real: &mut self.d0,
             dual: &mut self.d1,
             hyper: &mut self.d2,
+            dense: &mut self.d3,
         };
         if !cost.residual_jacobian(ws, k, x, u, self.jac.as_mut()) {
             self.expand_reference(cost, k, x, u, hessian, out);
@@ -524,6 +532,7 @@ impl<C: Cost> CostDerivatives<C> {
                 real: &mut self.d0,
                 dual: &mut self.d1,
                 hyper: &mut self.d2,
+                dense: &mut self.d3,
             };
             self.curv.fill(0.0);
             if cost.residual_curvature(ws, k, x, u, &self.c, self.curv.as_mut()) {

@@ -21,10 +21,12 @@
 //! [`HyperDual64`]: num_dual::HyperDual64
 #![warn(missing_docs)]
 
+mod dense;
 mod derivatives;
 mod model;
 mod scalar;
 
+pub use dense::DenseDual;
 pub use derivatives::{
     CostDerivatives, CostExpansion, CostHessian, DynamicsDerivatives, SecondOrderTensors, Tensor3,
 };
@@ -34,6 +36,14 @@ pub use model::{
 };
 pub use num_dual;
 pub use scalar::Scalar;
+
+/// Number of directions of the dense dual number kept in every derivative workspace
+/// ([`AdWorkspace::dense`]): `2·7` covers the `(q, v)` directions of a 7-joint arm in one pass;
+/// larger direction sets are processed in chunks of this width.
+pub const DENSE_WIDTH: usize = 14;
+
+/// The dense dual number of the derivative workspaces, [`DenseDual`]`<`[`DENSE_WIDTH`]`>`.
+pub type DenseDualWs = DenseDual<DENSE_WIDTH>;
 
 /// Errors of model construction in this crate.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

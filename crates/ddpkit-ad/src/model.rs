@@ -4,22 +4,24 @@
 //! `Sync`; [`Dynamics::create_data`] (and its siblings) allocate a workspace per scalar type, once,
 //! which the evaluation functions then use without allocating.
 
-use crate::{AdError, Scalar};
+use crate::{AdError, DenseDualWs, Scalar, DENSE_WIDTH};
 use ddpkit_linalg::{Mat, MatMut};
 use num_dual::{Dual64, HyperDual64};
 
-/// Mutable access to one model's workspaces at the three scalar types the derivative engines
-/// keep (`f64`, [`Dual64`], [`HyperDual64`]), handed to the structure-exploiting hooks
-/// ([`Dynamics::jacobians_structured`], [`SecondOrderSystem::acceleration_jacobian`],
-/// [`Cost::residual_jacobian`], …) so that they can run the model on any of them without
-/// allocating.
-pub struct AdWorkspace<'a, D0, D1, D2> {
+/// Mutable access to one model's workspaces at the four scalar types the derivative engines
+/// keep (`f64`, [`Dual64`], [`HyperDual64`], [`DenseDualWs`]), handed to the
+/// structure-exploiting hooks ([`Dynamics::jacobians_structured`],
+/// [`SecondOrderSystem::acceleration_jacobian`], [`Cost::residual_jacobian`], …) so that they can
+/// run the model on any of them without allocating.
+pub struct AdWorkspace<'a, D0, D1, D2, D3> {
     /// The `f64` workspace.
     pub real: &'a mut D0,
-    /// The [`Dual64`] workspace (first-order directional passes).
+    /// The [`Dual64`] workspace (first-order directional passes, one direction per pass).
     pub dual: &'a mut D1,
     /// The [`HyperDual64`] workspace (second-order directional passes).
     pub hyper: &'a mut D2,
+    /// The [`DenseDualWs`] workspace (first order, [`DENSE_WIDTH`] directions per pass).
+    pub dense: &'a mut D3,
 }
 
 /// The workspaces of a [`Dynamics`] model, see [`AdWorkspace`].
@@ -28,6 +30,7 @@ pub type DynamicsWorkspace<'a, D> = AdWorkspace<
     <D as Dynamics>::Data<f64>,
     <D as Dynamics>::Data<Dual64>,
     <D as Dynamics>::Data<HyperDual64>,
+    <D as Dynamics>::Data<DenseDualWs>,
 >;
 
 /// The workspaces of a [`SecondOrderSystem`], see [`AdWorkspace`].
@@ -36,6 +39,7 @@ pub type SystemWorkspace<'a, S> = AdWorkspace<
     <S as SecondOrderSystem>::Data<f64>,
     <S as SecondOrderSystem>::Data<Dual64>,
     <S as SecondOrderSystem>::Data<HyperDual64>,
+    <S as SecondOrderSystem>::Data<DenseDualWs>,
 >;
 
 /// The workspaces of a [`Cost`], see [`AdWorkspace`].
@@ -44,6 +48,7 @@ pub type CostWorkspace<'a, C> = AdWorkspace<
     <C as Cost>::Data<f64>,
     <C as Cost>::Data<Dual64>,
     <C as Cost>::Data<HyperDual64>,
+    <C as Cost>::Data<DenseDualWs>,
 >;
 
 /// Discrete-time dynamics `x_{k+1} = f(x_k, u_k)`, written once, generic over the scalar.
@@ -122,8 +127,8 @@ pub trait SecondOrderSystem: Sync {
 
     /// Optional fast path for the acceleration Jacobian `jac = ∂a/∂(q, v, u)`
     /// (nq × (2·nq + nu), columns ordered `q`, `v`, `u`). Return `false` (the default) to get
-    /// generic [`Dual64`] AD through [`acceleration`](SecondOrderSystem::acceleration), one pass
-    /// per input direction; an override must agree with it to rounding.
+    /// generic [`DenseDualWs`] AD through [`acceleration`](SecondOrderSystem::acceleration),
+    /// [`DENSE_WIDTH`] input directions per pass; an override must agree with it to rounding.
     fn acceleration_jacobian(
         &self,
         _ws: SystemWorkspace<'_, Self>,
@@ -268,11 +273,12 @@ impl<S: SecondOrderSystem> Discretized<S> {
     }
 }
 
-/// `jac = ∂a/∂(q, v, u)` by one [`Dual64`] pass of the acceleration per input direction (the
-/// default of [`SecondOrderSystem::acceleration_jacobian`]).
+/// `jac = ∂a/∂(q, v, u)` by [`DenseDualWs`] passes of the acceleration, [`DENSE_WIDTH`] input
+/// directions per pass (the last chunk zero-padded) — the default of
+/// [`SecondOrderSystem::acceleration_jacobian`].
 fn acceleration_jacobian_ad<S: SecondOrderSystem>(
     sys: &S,
-    d: &mut DiscretizedData<S::Data<Dual64>, Dual64>,
+    d: &mut DiscretizedData<S::Data<DenseDualWs>, DenseDualWs>,
     q: &[f64],
     v: &[f64],
     u: &[f64],
@@ -280,32 +286,22 @@ fn acceleration_jacobian_ad<S: SecondOrderSystem>(
 ) {
     let n = sys.nq();
     let nz = 2 * n + sys.nu();
-    let re = |b: &mut [Dual64], s: &[f64]| {
-        b.iter_mut()
-            .zip(s)
-            .for_each(|(d, &x)| *d = Dual64::new(x, 0.0))
-    };
-    re(&mut d.qs, q);
-    re(&mut d.vs, v);
-    re(&mut d.us, u);
-    for j in 0..nz {
-        set_eps(&mut d.qs, &mut d.vs, &mut d.us, n, j, 1.0);
+    for start in (0..nz).step_by(DENSE_WIDTH) {
+        // Input z_j is seeded along direction j − start of this chunk.
+        let seed = |b: &mut [DenseDualWs], s: &[f64], off: usize| {
+            for (i, (d, &x)) in b.iter_mut().zip(s).enumerate() {
+                *d = DenseDualWs::variable(x, (i + off).wrapping_sub(start));
+            }
+        };
+        seed(&mut d.qs, q, 0);
+        seed(&mut d.vs, v, n);
+        seed(&mut d.us, u, 2 * n);
         sys.acceleration(&mut d.system, &d.qs, &d.vs, &d.us, &mut d.acc);
-        for i in 0..n {
-            jac[(i, j)] = d.acc[i].eps;
+        for j in start..nz.min(start + DENSE_WIDTH) {
+            for i in 0..n {
+                jac[(i, j)] = d.acc[i].eps[j - start];
+            }
         }
-        set_eps(&mut d.qs, &mut d.vs, &mut d.us, n, j, 0.0);
-    }
-}
-
-#[inline]
-fn set_eps(q: &mut [Dual64], v: &mut [Dual64], u: &mut [Dual64], n: usize, j: usize, e: f64) {
-    if j < n {
-        q[j].eps = e;
-    } else if j < 2 * n {
-        v[j - n].eps = e;
-    } else {
-        u[j - 2 * n].eps = e;
     }
 }
 
@@ -394,18 +390,24 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         let m = self.system.nu();
         let (q, v) = x.split_at(n);
         let dt = self.dt;
-        let AdWorkspace { real, dual, hyper } = ws;
+        let AdWorkspace {
+            real,
+            dual,
+            hyper,
+            dense,
+        } = ws;
         let jac = &mut real.ajac;
         let sws = AdWorkspace {
             real: &mut real.system,
             dual: &mut dual.system,
             hyper: &mut hyper.system,
+            dense: &mut dense.system,
         };
         if !self
             .system
             .acceleration_jacobian(sws, q, v, u, jac.as_mut())
         {
-            acceleration_jacobian_ad(&self.system, dual, q, v, u, jac.as_mut());
+            acceleration_jacobian_ad(&self.system, dense, q, v, u, jac.as_mut());
         }
         let semi = matches!(self.integrator, Integrator::SemiImplicitEuler);
         let c = if semi { dt * dt } else { 0.0 };
@@ -449,7 +451,12 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         let nx = 2 * n;
         let m = self.system.nu();
         let (q, v) = x.split_at(n);
-        let AdWorkspace { real, dual, hyper } = ws;
+        let AdWorkspace {
+            real,
+            dual,
+            hyper,
+            dense,
+        } = ws;
         let h = &mut real.ahess;
         let mu = &mut real.mu;
         self.contraction_weights(lambda, mu);
@@ -457,6 +464,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
             real: &mut real.system,
             dual: &mut dual.system,
             hyper: &mut hyper.system,
+            dense: &mut dense.system,
         };
         if !self
             .system

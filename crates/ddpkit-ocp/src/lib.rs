@@ -14,6 +14,7 @@
 
 mod costs;
 mod error;
+mod mpc;
 mod problem;
 mod result;
 mod settings;
@@ -21,6 +22,7 @@ mod solver;
 
 pub use costs::QuadraticCost;
 pub use error::{check_finite, check_len, check_weights, ProblemError};
+pub use mpc::{Mpc, MpcStep};
 pub use problem::{ControlBounds, Problem};
 pub use result::{ConvergenceTest, IterationRecord, Observer, Phase, SolveResult, Status};
 pub use settings::Settings;

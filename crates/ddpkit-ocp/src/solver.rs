@@ -97,6 +97,8 @@ pub struct Solver<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
     p_next: Vec<f64>,
     dx: Vec<f64>,
     log: Vec<IterationRecord>,
+    x0: Vec<f64>,
+    offset: usize,
 }
 
 impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S> {
@@ -168,8 +170,26 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             p_next: vec![0.0; nx],
             dx: vec![0.0; nx],
             log: Vec::with_capacity(log_capacity),
+            x0: problem.x0().to_vec(),
+            offset: 0,
             settings,
         })
+    }
+
+    /// Replace the initial state (receding-horizon use: the measured state). Default: the
+    /// problem's `x0`.
+    pub fn set_initial_state(&mut self, x0: &[f64]) -> Result<(), ProblemError> {
+        crate::error::check_len("x0", x0, self.problem.nx())?;
+        crate::error::check_finite("x0", x0)?;
+        self.x0.copy_from_slice(x0);
+        Ok(())
+    }
+
+    /// Offset added to the knot index passed to the costs (`ℓ(k + offset, x, u)`,
+    /// `φ(N + offset, x)`): a receding-horizon driver sets it to the current time step so that
+    /// time-indexed references move with the window. Default 0.
+    pub fn set_knot_offset(&mut self, offset: usize) {
+        self.offset = offset;
     }
 
     /// The settings in use.
@@ -417,6 +437,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         };
         let xs = &self.xs;
         let us = &self.us;
+        let offset = self.offset;
         let work = |(k, kn): (usize, &mut Knot<D, C>)| {
             let (x, u) = (&xs[k], &us[k]);
             if dynamics {
@@ -424,7 +445,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                     .jacobians(problem.dynamics(), x, u, kn.fx.as_mut(), kn.fu.as_mut());
             }
             kn.cost_ad
-                .expand(problem.running(), k, x, u, hess, &mut kn.cost);
+                .expand(problem.running(), k + offset, x, u, hess, &mut kn.cost);
             kn.finite = all_finite_mat(&kn.fx)
                 && all_finite_mat(&kn.fu)
                 && kn.cost.l.is_finite()
@@ -440,7 +461,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         let n = problem.horizon();
         self.term_ad.expand(
             problem.terminal(),
-            n,
+            n + offset,
             &self.xs[n],
             &[],
             hess,
@@ -461,7 +482,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
     fn gradient_norm(&mut self) -> f64 {
         self.p_next.copy_from_slice(&self.term.lx);
         let mut gmax = 0.0_f64;
-        for kn in self.knots.iter().rev() {
+        let bounds = self.problem.control_bounds();
+        for (k, kn) in self.knots.iter().enumerate().rev() {
             self.tmp_u.copy_from_slice(&kn.cost.lu);
             gemv_t(
                 &mut self.tmp_u,
@@ -470,8 +492,16 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 &self.p_next,
                 1.0,
             );
-            for g in &self.tmp_u {
-                gmax = gmax.max(g.abs());
+            for (i, g) in self.tmp_u.iter().enumerate() {
+                // With bounds, the projected gradient: a control at a bound with the gradient
+                // pointing out of the box is stationary in that component.
+                let blocked = bounds.is_some_and(|b| {
+                    let u = self.us[k][i];
+                    (u <= b.lower(k)[i] && *g > 0.0) || (u >= b.upper(k)[i] && *g < 0.0)
+                });
+                if !blocked {
+                    gmax = gmax.max(g.abs());
+                }
             }
             self.p.copy_from_slice(&kn.cost.lx);
             gemv_t(&mut self.p, Accum::Add, kn.fx.as_ref(), &self.p_next, 1.0);
@@ -635,7 +665,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
     fn forward(&mut self, alpha: f64) -> f64 {
         let problem = self.problem;
         let n = problem.horizon();
-        self.xs_trial[0].copy_from_slice(problem.x0());
+        self.xs_trial[0].copy_from_slice(&self.x0);
         let mut total = 0.0;
         for k in 0..n {
             let kn = &mut self.knots[k];
@@ -654,14 +684,16 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             let (head, tail) = self.xs_trial.split_at_mut(k + 1);
             kn.dyn_ad
                 .eval(problem.dynamics(), &head[k], u, &mut tail[0]);
-            total += kn.cost_ad.value(problem.running(), k, &head[k], u);
+            total += kn
+                .cost_ad
+                .value(problem.running(), k + self.offset, &head[k], u);
             if !(total.is_finite() && tail[0].iter().all(|v| v.is_finite())) {
                 return f64::INFINITY;
             }
         }
         total += self
             .term_ad
-            .value(problem.terminal(), n, &self.xs_trial[n], &[]);
+            .value(problem.terminal(), n + self.offset, &self.xs_trial[n], &[]);
         if total.is_finite() {
             total
         } else {

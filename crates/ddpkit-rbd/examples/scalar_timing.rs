@@ -2,6 +2,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
+use ddpkit_ad::DenseDual;
 use ddpkit_rbd::{aba, rnea, Model};
 use nalgebra::{RealField, SMatrix, SVector};
 use num_dual::{Derivative, Dual2SVec64, DualSVec64, HyperDualSVec64};
@@ -30,6 +31,9 @@ fn time<T: RealField + Copy>(label: &str, model: &Model, to_t: impl Fn(f64) -> T
     });
 }
 
+fn dd<const N: usize>(x: f64) -> DenseDual<N> {
+    DenseDual::new(x, [0.5; N])
+}
 fn dv<const N: usize>(x: f64) -> DualSVec64<N> {
     DualSVec64::new(x, Derivative::some(SVector::from_element(0.5)))
 }
@@ -60,6 +64,10 @@ fn main() {
         |x| num_dual::HyperDual64::new(x, 1.0, 1.0, 0.0),
         it,
     );
+    time("DenseDual<7>", &model, dd::<7>, it);
+    time("DenseDual<8>", &model, dd::<8>, it);
+    time("DenseDual<14>", &model, dd::<14>, it);
+    time("DenseDual<21>", &model, dd::<21>, it);
     time("DualSVec<4>", &model, dv::<4>, it);
     time("DualSVec<7>", &model, dv::<7>, it);
     time("DualSVec<8>", &model, dv::<8>, it);

@@ -16,7 +16,7 @@ use nalgebra::{DMatrix, Matrix3, RealField, Vector3, Vector6};
 use crate::data::Data;
 use crate::error::RbdError;
 use crate::model::{FrameId, Model};
-use crate::spatial::{axis_angle, force_cross, motion_cross, SE3};
+use crate::spatial::{axis_angle, cross3, force_cross, mm3, motion_cross, mv3, mv6, SE3};
 
 #[inline]
 fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), RbdError> {
@@ -62,9 +62,12 @@ fn joint_transform<T: RealField + Copy>(data: &Data<T>, i: usize, qi: T) -> SE3<
     let pl = &data.placements[i];
     let axis = &data.axes[i];
     if data.revolute[i] {
-        SE3::new(pl.rotation * axis_angle(axis, qi), pl.translation)
+        SE3::new(mm3(&pl.rotation, &axis_angle(axis, qi)), pl.translation)
     } else {
-        SE3::new(pl.rotation, pl.translation + pl.rotation * (axis * qi))
+        SE3::new(
+            pl.rotation,
+            pl.translation + mv3(&pl.rotation, &(axis * qi)),
+        )
     }
 }
 
@@ -134,9 +137,9 @@ pub fn frame_position_jacobian<T: RealField + Copy>(
     let mut j = data.frame_bodies[frame.0];
     while let Some(k) = j {
         let m = &data.o_m_i[k];
-        let w = m.rotation * data.axes[k];
+        let w = mv3(&m.rotation, &data.axes[k]);
         let col = if data.revolute[k] {
-            w.cross(&(pf - m.translation))
+            cross3(&w, &(pf - m.translation))
         } else {
             w
         };
@@ -187,7 +190,7 @@ pub(crate) fn rnea_core_g<T: RealField + Copy>(
             ai += s * a[i];
         }
         let inertia = &data.inertias[i];
-        data.f[i] = inertia * ai + force_cross(&vi, &(inertia * vi));
+        data.f[i] = mv6(inertia, &ai) + force_cross(&vi, &mv6(inertia, &vi));
         data.v[i] = vi;
         data.a[i] = ai;
     }
@@ -335,7 +338,7 @@ pub fn aba<'d, T: RealField + Copy>(
         data.v[i] = vi;
         data.c[i] = motion_cross(&vi, &vj);
         let inertia = data.inertias[i];
-        data.pa[i] = force_cross(&vi, &(inertia * vi));
+        data.pa[i] = force_cross(&vi, &mv6(&inertia, &vi));
         data.ia[i] = inertia;
     }
     // Pass 2.

@@ -8,7 +8,9 @@ use crate::{
     RbdError,
 };
 use ddpkit_ad::num_dual::{Dual64, HyperDual64};
-use ddpkit_ad::{Cost, CostWorkspace, Scalar, SecondOrderSystem, SystemWorkspace};
+use ddpkit_ad::{
+    Cost, CostWorkspace, DenseDualWs, Scalar, SecondOrderSystem, SystemWorkspace, DENSE_WIDTH,
+};
 use ddpkit_linalg::MatMut;
 use nalgebra::DMatrix;
 
@@ -61,8 +63,10 @@ impl SecondOrderSystem for ArmDynamics {
     ///
     /// `∂a/∂q = −M⁻¹ ∂RNEA/∂q`, `∂a/∂v = −M⁻¹ ∂RNEA/∂v` (at `(q, v, a)`), `∂a/∂τ = M⁻¹`,
     ///
-    /// with `M = CRBA(q)` factored once (Cholesky) and `∂RNEA/∂(q, v)` by `2·nq` [`Dual64`]
-    /// RNEA passes (RNEA costs about half of ABA).
+    /// with `M = CRBA(q)` factored once (Cholesky) and `∂RNEA/∂(q, v)` by one
+    /// [`DenseDualWs`] RNEA pass carrying all `2·nq` directions when `2·nq ≤` [`DENSE_WIDTH`]
+    /// (zero-padded), else by chunks of [`DENSE_WIDTH`] directions. The reference with one
+    /// [`Dual64`] pass per direction is [`ArmDynamics::acceleration_jacobian_reference`].
     fn acceleration_jacobian(
         &self,
         ws: SystemWorkspace<'_, Self>,
@@ -71,13 +75,8 @@ impl SecondOrderSystem for ArmDynamics {
         u: &[f64],
         mut jac: MatMut<'_, f64>,
     ) -> bool {
-        arm_acceleration_jacobian(&self.model, ws.real, ws.dual, q, v, u);
-        let n = self.model.nv();
-        for j in 0..3 * n {
-            for i in 0..n {
-                jac[(i, j)] = ws.real.dd_jac[(i, j)];
-            }
-        }
+        arm_acceleration_jacobian(&self.model, ws.real, RneaPasses::Dense(ws.dense), q, v, u);
+        copy_jacobian(ws.real, self.model.nv(), jac.as_mut());
         true
     }
 
@@ -102,17 +101,49 @@ impl SecondOrderSystem for ArmDynamics {
         mu: &[f64],
         hess: MatMut<'_, f64>,
     ) -> bool {
-        arm_acceleration_jacobian(&self.model, ws.real, ws.dual, q, v, u);
+        arm_acceleration_jacobian(&self.model, ws.real, RneaPasses::Dense(ws.dense), q, v, u);
         arm_contracted_hessian(&self.model, ws.real, ws.dual, ws.hyper, q, v, mu, hess);
         true
     }
+}
+
+impl ArmDynamics {
+    /// The reference for [`SecondOrderSystem::acceleration_jacobian`]: the same RNEA route, with
+    /// `∂RNEA/∂(q, v)` by `2·nq` [`Dual64`] RNEA passes, one direction each.
+    pub fn acceleration_jacobian_reference(
+        &self,
+        ws: SystemWorkspace<'_, Self>,
+        q: &[f64],
+        v: &[f64],
+        u: &[f64],
+        jac: MatMut<'_, f64>,
+    ) {
+        arm_acceleration_jacobian(&self.model, ws.real, RneaPasses::Dual(ws.dual), q, v, u);
+        copy_jacobian(ws.real, self.model.nv(), jac);
+    }
+}
+
+fn copy_jacobian(d0: &Data<f64>, n: usize, mut jac: MatMut<'_, f64>) {
+    for j in 0..3 * n {
+        for i in 0..n {
+            jac[(i, j)] = d0.dd_jac[(i, j)];
+        }
+    }
+}
+
+/// How [`arm_acceleration_jacobian`] differentiates RNEA along the `2·nq` directions of `(q, v)`.
+enum RneaPasses<'a> {
+    /// One [`Dual64`] pass per direction (the reference).
+    Dual(&'a mut Data<Dual64>),
+    /// [`DENSE_WIDTH`] directions per [`DenseDualWs`] pass.
+    Dense(&'a mut Data<DenseDualWs>),
 }
 
 /// Fills `d0.dd_acc = ABA(q, v, τ)`, `d0.dd_chol = chol(M(q))`, `d0.dd_jac = ∂a/∂(q, v, τ)`.
 fn arm_acceleration_jacobian(
     model: &Model,
     d0: &mut Data<f64>,
-    d1: &mut Data<Dual64>,
+    passes: RneaPasses<'_>,
     q: &[f64],
     v: &[f64],
     tau: &[f64],
@@ -132,24 +163,63 @@ fn arm_acceleration_jacobian(
         d0.dd_jac.fill(f64::NAN);
         return;
     }
-    let (mut qd, mut vd, mut ad) = (
-        std::mem::take(&mut d1.ad_q),
-        std::mem::take(&mut d1.ad_v),
-        std::mem::take(&mut d1.ad_a),
-    );
-    for i in 0..n {
-        qd[i] = Dual64::new(q[i], 0.0);
-        vd[i] = Dual64::new(v[i], 0.0);
-        ad[i] = Dual64::new(d0.dd_acc[i], 0.0);
+    // Columns j < 2n of dd_jac first hold −∂RNEA/∂(q, v)_j, then M⁻¹ times that.
+    match passes {
+        RneaPasses::Dual(d1) => {
+            let (mut qd, mut vd, mut ad) = (
+                std::mem::take(&mut d1.ad_q),
+                std::mem::take(&mut d1.ad_v),
+                std::mem::take(&mut d1.ad_a),
+            );
+            for i in 0..n {
+                qd[i] = Dual64::new(q[i], 0.0);
+                vd[i] = Dual64::new(v[i], 0.0);
+                ad[i] = Dual64::new(d0.dd_acc[i], 0.0);
+            }
+            for j in 0..2 * n {
+                let slot = if j < n { &mut qd[j] } else { &mut vd[j - n] };
+                slot.eps = 1.0;
+                rnea_core_g(model, d1, &qd, Some(&vd), Some(&ad), true);
+                let slot = if j < n { &mut qd[j] } else { &mut vd[j - n] };
+                slot.eps = 0.0;
+                for i in 0..n {
+                    d0.dd_jac[(i, j)] = -d1.scratch[i].eps;
+                }
+            }
+            d1.ad_q = qd;
+            d1.ad_v = vd;
+            d1.ad_a = ad;
+        }
+        RneaPasses::Dense(dd) => {
+            let (mut qd, mut vd, mut ad) = (
+                std::mem::take(&mut dd.ad_q),
+                std::mem::take(&mut dd.ad_v),
+                std::mem::take(&mut dd.ad_a),
+            );
+            for i in 0..n {
+                ad[i] = DenseDualWs::constant(d0.dd_acc[i]);
+            }
+            for start in (0..2 * n).step_by(DENSE_WIDTH) {
+                // Direction j of (q, v) is lane j − start of this chunk (none outside it).
+                for i in 0..n {
+                    qd[i] = DenseDualWs::variable(q[i], i.wrapping_sub(start));
+                    vd[i] = DenseDualWs::variable(v[i], (n + i).wrapping_sub(start));
+                }
+                rnea_core_g(model, dd, &qd, Some(&vd), Some(&ad), true);
+                for j in start..(2 * n).min(start + DENSE_WIDTH) {
+                    for i in 0..n {
+                        d0.dd_jac[(i, j)] = -dd.scratch[i].eps[j - start];
+                    }
+                }
+            }
+            dd.ad_q = qd;
+            dd.ad_v = vd;
+            dd.ad_a = ad;
+        }
     }
     for j in 0..2 * n {
-        let slot = if j < n { &mut qd[j] } else { &mut vd[j - n] };
-        slot.eps = 1.0;
-        rnea_core_g(model, d1, &qd, Some(&vd), Some(&ad), true);
-        let slot = if j < n { &mut qd[j] } else { &mut vd[j - n] };
-        slot.eps = 0.0;
         for i in 0..n {
-            d0.dd_col[i] = -d1.scratch[i].eps;
+            d0.dd_col[i] = d0.dd_jac[(i, j)];
         }
         cholesky_solve(&d0.dd_chol, &mut d0.dd_col);
         for i in 0..n {
@@ -166,9 +236,6 @@ fn arm_acceleration_jacobian(
             d0.dd_jac[(i, 2 * n + j)] = d0.dd_col[i];
         }
     }
-    d1.ad_q = qd;
-    d1.ad_v = vd;
-    d1.ad_a = ad;
 }
 
 /// See [`ArmDynamics::acceleration_contracted_hessian`]; needs [`arm_acceleration_jacobian`]
@@ -347,6 +414,7 @@ pub struct ReachCost {
     model: Model,
     frame: FrameId,
     target: [f64; 3],
+    schedule: Vec<[f64; 3]>,
     x_ref: Vec<f64>,
     u_ref: Vec<f64>,
     weights: Vec<f64>,
@@ -416,6 +484,7 @@ impl ReachCost {
             model: model.clone(),
             frame: frame_id,
             target,
+            schedule: Vec::new(),
             x_ref,
             u_ref,
             weights: w,
@@ -427,9 +496,48 @@ impl ReachCost {
         self.frame
     }
 
-    /// The target position `p*`.
+    /// The (constant) target position `p*`.
     pub fn target(&self) -> [f64; 3] {
         self.target
+    }
+
+    /// A moving target: `p*_k = targets[min(k, len − 1)]`, indexed by the knot index the solver
+    /// passes (which a receding-horizon driver offsets to absolute time). Errors on an empty or
+    /// non-finite schedule.
+    pub fn with_target_schedule(mut self, targets: Vec<[f64; 3]>) -> Result<Self, RbdError> {
+        if targets.is_empty() {
+            return Err(RbdError::Dimension {
+                what: "target schedule",
+                expected: 1,
+                got: 0,
+            });
+        }
+        if let Some((k, t)) = targets
+            .iter()
+            .enumerate()
+            .find(|(_, t)| t.iter().any(|v| !v.is_finite()))
+        {
+            return Err(RbdError::NonFinite {
+                element: "cost",
+                name: format!("target schedule[{k}]"),
+                field: "target",
+                value: t
+                    .iter()
+                    .copied()
+                    .find(|v| !v.is_finite())
+                    .unwrap_or(f64::NAN),
+            });
+        }
+        self.schedule = targets;
+        Ok(self)
+    }
+
+    /// The target at knot `k`.
+    pub fn target_at(&self, k: usize) -> [f64; 3] {
+        match self.schedule.len() {
+            0 => self.target,
+            n => self.schedule[k.min(n - 1)],
+        }
     }
 }
 
@@ -450,14 +558,15 @@ impl Cost for ReachCost {
     fn weights(&self) -> &[f64] {
         &self.weights
     }
-    fn residuals<T: Scalar>(&self, data: &mut Data<T>, _k: usize, x: &[T], u: &[T], r: &mut [T]) {
+    fn residuals<T: Scalar>(&self, data: &mut Data<T>, k: usize, x: &[T], u: &[T], r: &mut [T]) {
         let nq = self.model.nq();
+        let target = self.target_at(k);
         let p = forward_kinematics(&self.model, data, &x[..nq])
             .and_then(|_| frame_placement(&self.model, data, self.frame));
         match p {
             Ok((_, p)) => {
                 for i in 0..3 {
-                    r[i] = p[i] - self.target[i];
+                    r[i] = p[i] - target[i];
                 }
             }
             // Only reachable with a wrong-length state, which the solver never passes.

@@ -23,38 +23,104 @@ pub fn skew<T: RealField + Copy>(a: &Vector3<T>) -> Matrix3<T> {
     Matrix3::new(z, -a.z, a.y, a.z, z, -a.x, -a.y, a.x, z)
 }
 
+// Explicit small products: nalgebra's generic fixed-size products go through its gemv/gemm
+// kernels (`y = a·x·c + β·y`, three multiplications per term and transposes copied), which
+// is cheap for `f64` but costs several times the necessary work on wide dual numbers.
+
+/// `m·x` for a 3×3 matrix.
+#[inline(always)]
+pub fn mv3<T: RealField + Copy>(m: &Matrix3<T>, x: &Vector3<T>) -> Vector3<T> {
+    Vector3::new(
+        m[(0, 0)] * x[0] + m[(0, 1)] * x[1] + m[(0, 2)] * x[2],
+        m[(1, 0)] * x[0] + m[(1, 1)] * x[1] + m[(1, 2)] * x[2],
+        m[(2, 0)] * x[0] + m[(2, 1)] * x[1] + m[(2, 2)] * x[2],
+    )
+}
+
+/// `mᵀ·x` for a 3×3 matrix, without forming `mᵀ`.
+#[inline(always)]
+pub fn mtv3<T: RealField + Copy>(m: &Matrix3<T>, x: &Vector3<T>) -> Vector3<T> {
+    Vector3::new(
+        m[(0, 0)] * x[0] + m[(1, 0)] * x[1] + m[(2, 0)] * x[2],
+        m[(0, 1)] * x[0] + m[(1, 1)] * x[1] + m[(2, 1)] * x[2],
+        m[(0, 2)] * x[0] + m[(1, 2)] * x[1] + m[(2, 2)] * x[2],
+    )
+}
+
+/// `a·b` for 3×3 matrices.
+#[inline(always)]
+pub fn mm3<T: RealField + Copy>(a: &Matrix3<T>, b: &Matrix3<T>) -> Matrix3<T> {
+    let e =
+        |i: usize, j: usize| a[(i, 0)] * b[(0, j)] + a[(i, 1)] * b[(1, j)] + a[(i, 2)] * b[(2, j)];
+    Matrix3::new(
+        e(0, 0),
+        e(0, 1),
+        e(0, 2),
+        e(1, 0),
+        e(1, 1),
+        e(1, 2),
+        e(2, 0),
+        e(2, 1),
+        e(2, 2),
+    )
+}
+
+/// `a × b`.
+#[inline(always)]
+pub fn cross3<T: RealField + Copy>(a: &Vector3<T>, b: &Vector3<T>) -> Vector3<T> {
+    Vector3::new(
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    )
+}
+
+/// `m·x` for a 6×6 matrix.
+#[inline(always)]
+pub fn mv6<T: RealField + Copy>(m: &Matrix6<T>, x: &Vector6<T>) -> Vector6<T> {
+    let r = |i: usize| {
+        m[(i, 0)] * x[0]
+            + m[(i, 1)] * x[1]
+            + m[(i, 2)] * x[2]
+            + m[(i, 3)] * x[3]
+            + m[(i, 4)] * x[4]
+            + m[(i, 5)] * x[5]
+    };
+    Vector6::new(r(0), r(1), r(2), r(3), r(4), r(5))
+}
+
 /// Linear (first three) components of a spatial vector.
-#[inline]
+#[inline(always)]
 pub fn lin<T: RealField + Copy>(m: &Vector6<T>) -> Vector3<T> {
     Vector3::new(m[0], m[1], m[2])
 }
 
 /// Angular (last three) components of a spatial vector.
-#[inline]
+#[inline(always)]
 pub fn ang<T: RealField + Copy>(m: &Vector6<T>) -> Vector3<T> {
     Vector3::new(m[3], m[4], m[5])
 }
 
 /// Stacks `[l; a]` into a spatial vector.
-#[inline]
+#[inline(always)]
 pub fn stack<T: RealField + Copy>(l: &Vector3<T>, a: &Vector3<T>) -> Vector6<T> {
     Vector6::new(l.x, l.y, l.z, a.x, a.y, a.z)
 }
 
 /// Spatial motion cross product `v ×ₘ m = [ω×m_v + v×m_ω; ω×m_ω]` (Featherstone eq. 2.31).
-#[inline]
+#[inline(always)]
 pub fn motion_cross<T: RealField + Copy>(v: &Vector6<T>, m: &Vector6<T>) -> Vector6<T> {
     let (vl, w) = (lin(v), ang(v));
     let (ml, mw) = (lin(m), ang(m));
-    stack(&(w.cross(&ml) + vl.cross(&mw)), &w.cross(&mw))
+    stack(&(cross3(&w, &ml) + cross3(&vl, &mw)), &cross3(&w, &mw))
 }
 
 /// Spatial force cross product `v ×* f = [ω×f; ω×n + v×f]` (Featherstone eq. 2.32).
-#[inline]
+#[inline(always)]
 pub fn force_cross<T: RealField + Copy>(v: &Vector6<T>, f: &Vector6<T>) -> Vector6<T> {
     let (vl, w) = (lin(v), ang(v));
     let (fl, n) = (lin(f), ang(f));
-    stack(&w.cross(&fl), &(w.cross(&n) + vl.cross(&fl)))
+    stack(&cross3(&w, &fl), &(cross3(&w, &n) + cross3(&vl, &fl)))
 }
 
 /// Spatial inertia matrix from mass `m`, centre of mass `c` and rotational inertia `I_c`
@@ -116,32 +182,31 @@ impl<T: RealField + Copy> SE3<T> {
     #[inline]
     pub fn compose(&self, other: &Self) -> Self {
         Self {
-            rotation: self.rotation * other.rotation,
-            translation: self.rotation * other.translation + self.translation,
+            rotation: mm3(&self.rotation, &other.rotation),
+            translation: mv3(&self.rotation, &other.translation) + self.translation,
         }
     }
 
     /// Inverse `bMa = (Rᵀ, −Rᵀp)`.
     #[inline]
     pub fn inverse(&self) -> Self {
-        let rt = self.rotation.transpose();
         Self {
-            rotation: rt,
-            translation: -(rt * self.translation),
+            rotation: self.rotation.transpose(),
+            translation: -mtv3(&self.rotation, &self.translation),
         }
     }
 
     /// Maps a point of `b` into `a`: `R x + p`.
     #[inline]
     pub fn transform_point(&self, x: &Vector3<T>) -> Vector3<T> {
-        self.rotation * x + self.translation
+        mv3(&self.rotation, x) + self.translation
     }
 
     /// Motion from `b` to `a` coordinates (`ᵃXᵦ m`): `[R v + p × (R ω); R ω]`.
     #[inline]
     pub fn act_motion(&self, m: &Vector6<T>) -> Vector6<T> {
-        let w = self.rotation * ang(m);
-        let v = self.rotation * lin(m) + self.translation.cross(&w);
+        let w = mv3(&self.rotation, &ang(m));
+        let v = mv3(&self.rotation, &lin(m)) + cross3(&self.translation, &w);
         stack(&v, &w)
     }
 
@@ -149,15 +214,15 @@ impl<T: RealField + Copy> SE3<T> {
     #[inline]
     pub fn act_inv_motion(&self, m: &Vector6<T>) -> Vector6<T> {
         let (v, w) = (lin(m), ang(m));
-        let rt = self.rotation.transpose();
-        stack(&(rt * (v - self.translation.cross(&w))), &(rt * w))
+        let r = &self.rotation;
+        stack(&mtv3(r, &(v - cross3(&self.translation, &w))), &mtv3(r, &w))
     }
 
     /// Force from `b` to `a` coordinates (`ᵃXᵦ* f`): `[R f; R n + p × (R f)]`.
     #[inline]
     pub fn act_force(&self, f: &Vector6<T>) -> Vector6<T> {
-        let fl = self.rotation * lin(f);
-        let n = self.rotation * ang(f) + self.translation.cross(&fl);
+        let fl = mv3(&self.rotation, &lin(f));
+        let n = mv3(&self.rotation, &ang(f)) + cross3(&self.translation, &fl);
         stack(&fl, &n)
     }
 
@@ -165,8 +230,11 @@ impl<T: RealField + Copy> SE3<T> {
     #[inline]
     pub fn act_inv_force(&self, f: &Vector6<T>) -> Vector6<T> {
         let (fl, n) = (lin(f), ang(f));
-        let rt = self.rotation.transpose();
-        stack(&(rt * fl), &(rt * (n - self.translation.cross(&fl))))
+        let r = &self.rotation;
+        stack(
+            &mtv3(r, &fl),
+            &mtv3(r, &(n - cross3(&self.translation, &fl))),
+        )
     }
 
     /// Spatial inertia from `b` to `a` coordinates: `I_a = ᵃXᵦ* I_b ᵇXₐ`
@@ -199,9 +267,24 @@ impl<T: RealField + Copy> SE3<T> {
 /// `R = 1 + sin θ [a]× + (1 − cos θ)[a]×²`.
 #[inline]
 pub fn axis_angle<T: RealField + Copy>(axis: &Vector3<T>, theta: T) -> Matrix3<T> {
+    // Rodrigues, I + s·K + (1 − c)·K² with K = [axis]× and K² = a·aᵀ − |a|²·I, entrywise.
     let (s, c) = theta.sin_cos();
-    let k = skew(axis);
-    Matrix3::identity() + k * s + (k * k) * (T::one() - c)
+    let omc = T::one() - c;
+    let (x, y, z) = (axis.x, axis.y, axis.z);
+    let n2 = x * x + y * y + z * z;
+    let d = |a: T| T::one() + (a * a - n2) * omc;
+    let o = |a: T, b: T| a * b * omc;
+    Matrix3::new(
+        d(x),
+        o(x, y) - z * s,
+        o(x, z) + y * s,
+        o(x, y) + z * s,
+        d(y),
+        o(y, z) - x * s,
+        o(x, z) - y * s,
+        o(y, z) + x * s,
+        d(z),
+    )
 }
 
 /// URDF roll-pitch-yaw rotation `R = Rz(yaw) · Ry(pitch) · Rx(roll)`.

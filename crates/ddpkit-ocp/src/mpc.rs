@@ -1,0 +1,87 @@
+//! A receding-horizon (MPC) driver over any solver: at each control step, solve from the
+//! measured state with the previous solution shifted by one knot as the warm start, a few
+//! iterations per step, and return the first control and the local feedback policy.
+
+use crate::error::ProblemError;
+use crate::result::Status;
+use crate::solver::{Curvature, Solver};
+use ddpkit_ad::{Cost, Dynamics};
+use ddpkit_linalg::{Accum, Mat};
+use std::time::Duration;
+
+/// The outcome of one MPC step.
+#[derive(Debug, Clone)]
+pub struct MpcStep {
+    /// The control to apply now, `ū_0`.
+    pub u: Vec<f64>,
+    /// The nominal initial state of the solved window (the measured state).
+    pub x_nominal: Vec<f64>,
+    /// The feedback gain `K_0` of the window's first knot: between solves apply
+    /// `u = ū_0 + K_0 (x − x̄_0)` ([`MpcStep::policy`]).
+    pub gain: Mat<f64>,
+    /// Solver status of the window (usually the iteration limit: MPC runs few iterations).
+    pub status: Status,
+    /// Iterations used.
+    pub iterations: usize,
+    /// Cost of the window's trajectory.
+    pub cost: f64,
+    /// Wall time of the solve.
+    pub solve_time: Duration,
+}
+
+impl MpcStep {
+    /// The local policy `u = ū_0 + K_0 (x − x̄_0)`, written into `u`.
+    pub fn policy(&self, x: &[f64], u: &mut [f64]) {
+        u.copy_from_slice(&self.u);
+        let dx: Vec<f64> = x.iter().zip(&self.x_nominal).map(|(a, b)| a - b).collect();
+        ddpkit_linalg::gemv(u, Accum::Add, self.gain.as_ref(), &dx, 1.0);
+    }
+}
+
+/// Receding-horizon driver. The window is the solver's problem (horizon N); step `s` passes
+/// knot indices `s + k` to the costs, so time-indexed references move with the window.
+pub struct Mpc<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
+    solver: Solver<'p, D, C, CT, S>,
+    warm: Vec<Vec<f64>>,
+    step: usize,
+}
+
+impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
+    /// Start from a solver (its settings' `max_iterations` is the per-step iteration budget)
+    /// and the initial control guess of the first window.
+    pub fn new(solver: Solver<'p, D, C, CT, S>, us_init: Vec<Vec<f64>>) -> Self {
+        Self {
+            solver,
+            warm: us_init,
+            step: 0,
+        }
+    }
+
+    /// The step index (number of [`step`](Self::step) calls so far).
+    pub fn time_step(&self) -> usize {
+        self.step
+    }
+
+    /// Solve the window starting at the measured state `x`, then shift the solution by one
+    /// knot (the last control repeated) as the next warm start.
+    pub fn step(&mut self, x: &[f64]) -> Result<MpcStep, ProblemError> {
+        self.solver.set_initial_state(x)?;
+        self.solver.set_knot_offset(self.step);
+        let r = self.solver.solve(&self.warm)?;
+        let n = self.warm.len();
+        for k in 0..n {
+            let src = &r.us[(k + 1).min(n - 1)];
+            self.warm[k].copy_from_slice(src);
+        }
+        self.step += 1;
+        Ok(MpcStep {
+            u: r.us[0].clone(),
+            x_nominal: r.xs[0].clone(),
+            gain: r.gains[0].clone(),
+            status: r.status,
+            iterations: r.iterations,
+            cost: r.cost,
+            solve_time: r.solve_time,
+        })
+    }
+}

@@ -1,0 +1,213 @@
+//! Receding-horizon tracking of a moving end-effector target with torque limits: the Panda
+//! following a circle, solved by iLQR or DDP in an MPC loop at the control rate.
+
+use crate::harness::SolverKind;
+use crate::problems::ReachSpec;
+use crate::Error;
+use ddpkit_ad::{Discretized, Dynamics};
+use ddpkit_ddp::DdpOptions;
+use ddpkit_ocp::{ControlBounds, Mpc, Problem, Settings};
+use ddpkit_rbd::ocp::{ArmDynamics, ReachCost, ReachWeights};
+use ddpkit_rbd::{forward_kinematics, frame_placement, gravity_torque};
+use serde::Serialize;
+
+/// A circle-tracking MPC run.
+#[derive(Debug, Clone)]
+pub struct CircleTracking {
+    /// Arm, frame, q0, integrator and `dt` (= the control period), torque limits. Its weights
+    /// are the tracking weights: running `dt·(w_goal/2 ‖p − p*(t)‖² + w_x/2 ‖x − x0‖² +
+    /// w_u/2 ‖u − g(q0)‖²)`, terminal `w_term/2 ‖p − p*(t_N)‖²`.
+    pub reach: ReachSpec,
+    /// Circle centre.
+    pub center: [f64; 3],
+    /// Circle radius [m] (in the horizontal x–y plane).
+    pub radius: f64,
+    /// Revolutions per second.
+    pub frequency: f64,
+    /// Simulated time [s].
+    pub duration: f64,
+    /// Solver iterations per control step.
+    pub iterations_per_step: usize,
+    /// `ilqr` or `ddp`.
+    pub solver: SolverKind,
+}
+
+impl CircleTracking {
+    /// The Panda following a circle of radius 5 cm (10 cm across) at 0.5 Hz for 5 s at 100 Hz,
+    /// a 0.3 s window (N = 30), 2 iterations per step, torque limits from the URDF.
+    pub fn panda() -> Self {
+        let mut reach = ReachSpec::panda();
+        reach.horizon = 30;
+        reach.w_goal = 1e5;
+        reach.w_state = 1.0;
+        reach.w_control = 0.01;
+        reach.w_terminal = 1000.0;
+        reach.torque_limits = Some(reach.model.effort_limits().to_vec());
+        Self {
+            reach,
+            center: [0.45, 0.0, 0.45],
+            radius: 0.05,
+            frequency: 0.5,
+            duration: 5.0,
+            iterations_per_step: 2,
+            solver: SolverKind::Ilqr,
+        }
+    }
+
+    /// The target at time `t`: `c + r (cos 2πft, sin 2πft, 0)`.
+    pub fn target(&self, t: f64) -> [f64; 3] {
+        let w = 2.0 * std::f64::consts::PI * self.frequency;
+        [
+            self.center[0] + self.radius * (w * t).cos(),
+            self.center[1] + self.radius * (w * t).sin(),
+            self.center[2],
+        ]
+    }
+}
+
+/// What a tracking run reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrackingReport {
+    /// Solver.
+    pub solver: &'static str,
+    /// Control steps simulated.
+    pub steps: usize,
+    /// Control period [ms].
+    pub period_ms: f64,
+    /// Median solve time per step [ms].
+    pub solve_ms_median: f64,
+    /// Worst solve time per step [ms].
+    pub solve_ms_max: f64,
+    /// RMS end-effector tracking error over the whole run [m].
+    pub error_rms: f64,
+    /// RMS tracking error after the first second (the approach transient) [m].
+    pub error_rms_after_1s: f64,
+    /// Largest tracking error after the first second [m].
+    pub error_max_after_1s: f64,
+    /// Largest `|u_i| / limit_i` applied (≤ 1 with limits).
+    pub max_torque_ratio: f64,
+    /// End-effector positions `p(q_t)`, t = 0 … steps.
+    #[serde(skip)]
+    pub ee_path: Vec<[f64; 3]>,
+    /// Targets `p*(t)`, t = 0 … steps.
+    #[serde(skip)]
+    pub targets: Vec<[f64; 3]>,
+}
+
+/// Run the MPC loop: plant = the same discrete arm dynamics, state measured exactly.
+pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
+    let r = &spec.reach;
+    let model = &r.model;
+    let nq = model.nq();
+    let dt = r.dt;
+    let steps = (spec.duration / dt).round() as usize;
+    if steps == 0 || spec.iterations_per_step == 0 {
+        return Err(Error::Field {
+            field: "mpc",
+            message: "duration and iterations per step must be positive".into(),
+        });
+    }
+    let n = r.horizon;
+    let targets: Vec<[f64; 3]> = (0..=steps + n)
+        .map(|k| spec.target(k as f64 * dt))
+        .collect();
+    let mut x0 = r.q0.clone();
+    x0.extend_from_slice(&r.v0);
+    let mut data = model.create_data::<f64>();
+    let g0 = gravity_torque(model, &mut data, &r.q0)?.to_vec();
+    let dynamics = Discretized::new(ArmDynamics::new(model.clone()), r.integrator, dt)?;
+    let w = |goal, state, control| ReachWeights {
+        goal,
+        state,
+        control,
+    };
+    let running = ReachCost::new(
+        model,
+        &r.frame,
+        targets[0],
+        w(r.w_goal, r.w_state, r.w_control),
+        x0.clone(),
+        Some(g0.clone()),
+        dt,
+    )?
+    .with_target_schedule(targets.clone())?;
+    let terminal = ReachCost::new(
+        model,
+        &r.frame,
+        targets[0],
+        w(r.w_terminal, 0.0, 0.0),
+        x0.clone(),
+        None,
+        1.0,
+    )?
+    .with_target_schedule(targets.clone())?;
+    let mut problem = Problem::new(dynamics, running, terminal, x0.clone(), n)?;
+    let limits = r.torque_limits.clone();
+    if let Some(lim) = &limits {
+        problem = problem.with_control_bounds(ControlBounds::symmetric(lim, n))?;
+    }
+    let settings = Settings::default()
+        .with_max_iterations(spec.iterations_per_step)
+        .with_final_gradient(false);
+    let us0 = vec![g0; n];
+    let frame = model.frame_id(&r.frame)?;
+    let mut ee = |q: &[f64]| -> Result<[f64; 3], Error> {
+        forward_kinematics(model, &mut data, q)?;
+        let (_, p) = frame_placement(model, &data, frame)?;
+        Ok([p[0], p[1], p[2]])
+    };
+    let mut plant = problem.dynamics().create_data::<f64>();
+    let mut x = x0.clone();
+    let mut xn = x.clone();
+    let mut solve_ms = Vec::with_capacity(steps);
+    let mut path = vec![ee(&x[..nq])?];
+    let mut max_ratio = 0.0_f64;
+    macro_rules! run_loop {
+        ($mpc:expr) => {{
+            let mut mpc = $mpc;
+            for _ in 0..steps {
+                let s = mpc.step(&x)?;
+                solve_ms.push(s.solve_time.as_secs_f64() * 1e3);
+                if let Some(lim) = &limits {
+                    for (ui, li) in s.u.iter().zip(lim) {
+                        max_ratio = max_ratio.max(ui.abs() / li);
+                    }
+                }
+                problem.dynamics().step(&mut plant, &x, &s.u, &mut xn);
+                std::mem::swap(&mut x, &mut xn);
+                path.push(ee(&x[..nq])?);
+            }
+        }};
+    }
+    match spec.solver {
+        SolverKind::Ilqr => run_loop!(Mpc::new(ddpkit_ilqr::ilqr(&problem, settings)?, us0)),
+        SolverKind::Ddp | SolverKind::DdpExact => run_loop!(Mpc::new(
+            ddpkit_ddp::ddp(&problem, settings, DdpOptions::default())?,
+            us0
+        )),
+    }
+    let errors: Vec<f64> = path
+        .iter()
+        .zip(&targets)
+        .map(|(p, t)| {
+            ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt()
+        })
+        .collect();
+    let rms = |e: &[f64]| (e.iter().map(|v| v * v).sum::<f64>() / e.len().max(1) as f64).sqrt();
+    let after = ((1.0 / dt).round() as usize).min(errors.len() - 1);
+    let mut sorted = solve_ms.clone();
+    let median = crate::bench::median(&mut sorted);
+    Ok(TrackingReport {
+        solver: spec.solver.name(),
+        steps,
+        period_ms: dt * 1e3,
+        solve_ms_median: median,
+        solve_ms_max: solve_ms.iter().copied().fold(0.0, f64::max),
+        error_rms: rms(&errors),
+        error_rms_after_1s: rms(&errors[after..]),
+        error_max_after_1s: errors[after..].iter().copied().fold(0.0, f64::max),
+        max_torque_ratio: max_ratio,
+        ee_path: path,
+        targets: targets[..=steps].to_vec(),
+    })
+}
