@@ -106,6 +106,21 @@ enum Command {
     },
 }
 
+/// Write to stdout, ignoring a closed pipe (`ddpkit compare | head` must not panic).
+fn emit(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = out.write_all(text.as_bytes()).and_then(|_| out.flush());
+}
+
+macro_rules! out {
+    ($($t:tt)*) => { emit(&format!($($t)*)) };
+}
+
+macro_rules! outln {
+    ($($t:tt)*) => { emit(&format!("{}\n", format_args!($($t)*))) };
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
@@ -155,13 +170,13 @@ fn run(cli: Cli) -> Result<u8, Error> {
             progress.done();
             if json {
                 if comparisons.len() == 1 {
-                    println!("{}", to_json(&comparisons[0])?);
+                    outln!("{}", to_json(&comparisons[0])?);
                 } else {
-                    println!("{}", to_json(&comparisons)?);
+                    outln!("{}", to_json(&comparisons)?);
                 }
             } else if comparisons.len() > 1 {
-                println!("== summary ==");
-                print!("{}", harness::summary_table(&comparisons));
+                outln!("== summary ==");
+                out!("{}", harness::summary_table(&comparisons));
             }
             Ok(harness::exit_code(&comparisons) as u8)
         }
@@ -224,9 +239,9 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 }
             };
             if json {
-                println!("{}", to_json(&r)?);
+                outln!("{}", to_json(&r)?);
             } else {
-                println!("{}", r.describe());
+                outln!("{}", r.describe());
             }
             Ok(0)
         }
@@ -264,9 +279,9 @@ fn run(cli: Cli) -> Result<u8, Error> {
             let r = tracking::run(&spec)?;
             let plot = plots::tracking_svg(&out, &format!("mpc_{}.svg", r.solver), &r)?;
             if json {
-                println!("{}", to_json(&r)?);
+                outln!("{}", to_json(&r)?);
             } else {
-                println!(
+                outln!(
                     "{}: {} steps at {:.0} ms; solve per step median {:.2} ms, worst {:.2} ms; tracking error RMS {:.2} mm (after 1 s: RMS {:.2} mm, max {:.2} mm); max |u|/limit {:.3}\nplot: {}",
                     r.solver,
                     r.steps,
@@ -299,9 +314,9 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 .unwrap_or_else(|| "problem".into());
             let c = harness::compare_reach(&name, &pf.spec, &solvers, &pf.settings, |_, _| {})?;
             if json {
-                println!("{}", to_json(&c)?);
+                outln!("{}", to_json(&c)?);
             } else {
-                print!("{}", c.tables());
+                out!("{}", c.tables());
             }
             if let Some(out) = out {
                 write_solution(&out, &c)?;
@@ -397,8 +412,8 @@ impl Progress {
     }
     fn println(&self, text: &str) {
         match &self.bar {
-            Some(b) => b.suspend(|| print!("{text}")),
-            None => print!("{text}"),
+            Some(b) => b.suspend(|| out!("{text}")),
+            None => out!("{text}"),
         }
     }
     fn done(&self) {

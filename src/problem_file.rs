@@ -160,6 +160,17 @@ impl ProblemFile {
     /// Read and validate a problem file. Errors name the file and the field.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, Error> {
         let path = path.as_ref();
+        // Refuse FIFOs and devices before opening: opening a FIFO blocks until a writer
+        // appears, and reading `/dev/zero` never ends.
+        match std::fs::metadata(path) {
+            Ok(meta) if !meta.is_file() => {
+                return Err(Error::Io {
+                    path: path.to_path_buf(),
+                    message: "not a regular file".into(),
+                })
+            }
+            _ => {}
+        }
         let bytes = std::fs::read(path).map_err(|e| Error::Io {
             path: path.to_path_buf(),
             message: e.to_string(),

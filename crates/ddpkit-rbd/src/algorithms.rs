@@ -16,7 +16,7 @@ use nalgebra::{DMatrix, Matrix3, RealField, Vector3, Vector6};
 use crate::data::Data;
 use crate::error::RbdError;
 use crate::model::{FrameId, Model};
-use crate::spatial::{axis_angle, cross3, force_cross, mm3, motion_cross, mv3, mv6, SE3};
+use crate::spatial::{axis_angle, cross3, force_cross, inertia_mul, mm3, motion_cross, mv3, SE3};
 
 #[inline]
 fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), RbdError> {
@@ -190,7 +190,7 @@ pub(crate) fn rnea_core_g<T: RealField + Copy>(
             ai += s * a[i];
         }
         let inertia = &data.inertias[i];
-        data.f[i] = mv6(inertia, &ai) + force_cross(&vi, &mv6(inertia, &vi));
+        data.f[i] = inertia_mul(inertia, &ai) + force_cross(&vi, &inertia_mul(inertia, &vi));
         data.v[i] = vi;
         data.a[i] = ai;
     }
@@ -338,7 +338,7 @@ pub fn aba<'d, T: RealField + Copy>(
         data.v[i] = vi;
         data.c[i] = motion_cross(&vi, &vj);
         let inertia = data.inertias[i];
-        data.pa[i] = force_cross(&vi, &mv6(&inertia, &vi));
+        data.pa[i] = force_cross(&vi, &inertia_mul(&inertia, &vi));
         data.ia[i] = inertia;
     }
     // Pass 2.
@@ -449,6 +449,38 @@ pub(crate) fn cholesky_in_place<T: RealField + Copy>(l: &mut DMatrix<T>) -> Resu
 }
 
 /// Solve `L Lᵀ x = b` in place (`x` overwrites `b`) with the factor of [`cholesky_in_place`].
+/// [`cholesky_solve`] for `w` right-hand sides at once, stored row-major in `b`
+/// (`b[i·w + j]` is row `i` of right-hand side `j`); same operations per column, so the same
+/// results, with the inner loops running along the right-hand sides.
+pub(crate) fn cholesky_solve_rows(l: &DMatrix<f64>, b: &mut [f64], w: usize) {
+    let n = l.nrows();
+    for i in 0..n {
+        let (done, rest) = b.split_at_mut(i * w);
+        let bi = &mut rest[..w];
+        for k in 0..i {
+            let lik = l[(i, k)];
+            for (x, y) in bi.iter_mut().zip(&done[k * w..(k + 1) * w]) {
+                *x -= lik * *y;
+            }
+        }
+        let d = l[(i, i)];
+        bi.iter_mut().for_each(|x| *x /= d);
+    }
+    for i in (0..n).rev() {
+        let (head, tail) = b.split_at_mut((i + 1) * w);
+        let bi = &mut head[i * w..];
+        for k in (i + 1)..n {
+            let lki = l[(k, i)];
+            let off = (k - i - 1) * w;
+            for (x, y) in bi.iter_mut().zip(&tail[off..off + w]) {
+                *x -= lki * *y;
+            }
+        }
+        let d = l[(i, i)];
+        bi.iter_mut().for_each(|x| *x /= d);
+    }
+}
+
 pub(crate) fn cholesky_solve(l: &DMatrix<f64>, b: &mut [f64]) {
     let n = l.nrows();
     for i in 0..n {

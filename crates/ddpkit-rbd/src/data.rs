@@ -83,6 +83,8 @@ pub struct Data<T: RealField + Copy> {
     pub(crate) dd_h: [DMatrix<f64>; 4],
     pub(crate) dd_nu: Vec<f64>,
     pub(crate) dd_col: Vec<f64>,
+    /// Right-hand sides `[−∂RNEA/∂(q, v) | I]` (nv × 3nv), row-major, for one blocked solve.
+    pub(crate) dd_rows: Vec<f64>,
 }
 
 impl<T: RealField + Copy> Data<T> {
@@ -163,6 +165,7 @@ impl<T: RealField + Copy> Data<T> {
             dd_h: std::array::from_fn(|_| DMatrix::zeros(nv, nv)),
             dd_nu: vec![0.0; nv],
             dd_col: vec![0.0; nv],
+            dd_rows: vec![0.0; 3 * nv * nv],
         }
     }
 

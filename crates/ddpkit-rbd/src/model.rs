@@ -282,6 +282,17 @@ impl Model {
     /// Reads and parses a URDF file; I/O and XML errors name the file.
     pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Model, RbdError> {
         let path = path.as_ref();
+        // Refuse FIFOs and devices before opening: opening a FIFO blocks until a writer
+        // appears, and reading `/dev/zero` never ends.
+        match std::fs::metadata(path) {
+            Ok(meta) if !meta.is_file() => {
+                return Err(RbdError::Io {
+                    path: path.display().to_string(),
+                    message: "not a regular file".into(),
+                })
+            }
+            _ => {}
+        }
         let text = std::fs::read_to_string(path).map_err(|e| RbdError::Io {
             path: path.display().to_string(),
             message: e.to_string(),
@@ -296,6 +307,7 @@ impl Model {
     /// The built-in Franka Panda arm (7 revolute joints, hand and fingers frozen and merged
     /// into `panda_link7`; frames include `panda_hand` and `panda_hand_tcp`).
     pub fn panda() -> Model {
+        // Invariant: the bundled file is fixed at compile time and loads (tested).
         Self::from_urdf_str(PANDA_URDF).expect("built-in Panda URDF is valid")
     }
 
@@ -385,6 +397,8 @@ impl Model {
             let j = &robot.joints[jk];
             let p = link_index[j.parent.link.as_str()];
             let c = link_index[j.child.link.as_str()];
+            // Invariant: the depth-first traversal from the root pushes a joint only after its
+            // parent link was placed, so `link_body[p]` is set.
             let (pbody, pplace) = link_body[p].expect("parent visited first");
             let origin = pose_to_se3("joint", &j.name, "origin", &j.origin)?;
             let placement = pplace.compose(&origin);
@@ -458,6 +472,8 @@ impl Model {
         // Frames in traversal-independent (declaration) order.
         for (k, link) in robot.links.iter().enumerate() {
             let inertia = link_inertia(link)?;
+            // Invariant: unreachable links (cycles, several roots) were rejected above with a
+            // typed error, so the traversal placed every link.
             let (body, placement) = link_body[k].expect("all links reached");
             if let Some(b) = body {
                 let merged = joints[b].inertia.add(&inertia.transformed(&placement));

@@ -2,7 +2,7 @@
 //! manipulator costs, so that `f_x`, `f_u`, the second-order terms and every cost derivative of
 //! a discretized arm come from `ddpkit-ad` with no hand-written derivative.
 
-use crate::algorithms::{cholesky_in_place, cholesky_solve, rnea_core_g};
+use crate::algorithms::{cholesky_in_place, cholesky_solve, cholesky_solve_rows, rnea_core_g};
 use crate::{
     aba, crba, forward_kinematics, frame_placement, frame_position_jacobian, Data, FrameId, Model,
     RbdError,
@@ -217,25 +217,24 @@ fn arm_acceleration_jacobian(
             dd.ad_a = ad;
         }
     }
-    for j in 0..2 * n {
-        for i in 0..n {
-            d0.dd_col[i] = d0.dd_jac[(i, j)];
+    // Solve M·X = [−∂RNEA/∂(q, v) | I] for all 3n columns at once.
+    let w = 3 * n;
+    let mut rows = std::mem::take(&mut d0.dd_rows);
+    for i in 0..n {
+        for j in 0..2 * n {
+            rows[i * w + j] = d0.dd_jac[(i, j)];
         }
-        cholesky_solve(&d0.dd_chol, &mut d0.dd_col);
-        for i in 0..n {
-            d0.dd_jac[(i, j)] = d0.dd_col[i];
-        }
-    }
-    for j in 0..n {
-        d0.dd_col
-            .iter_mut()
-            .enumerate()
-            .for_each(|(i, c)| *c = f64::from(i == j));
-        cholesky_solve(&d0.dd_chol, &mut d0.dd_col);
-        for i in 0..n {
-            d0.dd_jac[(i, 2 * n + j)] = d0.dd_col[i];
+        for j in 0..n {
+            rows[i * w + 2 * n + j] = f64::from(i == j);
         }
     }
+    cholesky_solve_rows(&d0.dd_chol, &mut rows, w);
+    for j in 0..w {
+        for i in 0..n {
+            d0.dd_jac[(i, j)] = rows[i * w + j];
+        }
+    }
+    d0.dd_rows = rows;
 }
 
 /// See [`ArmDynamics::acceleration_contracted_hessian`]; needs [`arm_acceleration_jacobian`]

@@ -89,6 +89,21 @@ pub fn mv6<T: RealField + Copy>(m: &Matrix6<T>, x: &Vector6<T>) -> Vector6<T> {
     Vector6::new(r(0), r(1), r(2), r(3), r(4), r(5))
 }
 
+/// `I·x` for a spatial inertia `I` as built by [`spatial_inertia`], skipping its structural
+/// zeros (the off-diagonal of the `m·1` block, the diagonals of the `∓m[c]×` blocks): 24 of the
+/// 36 products. Equal to the full product for finite `x` (the skipped terms are exact zeros).
+#[inline(always)]
+pub fn inertia_mul<T: RealField + Copy>(i: &Matrix6<T>, x: &Vector6<T>) -> Vector6<T> {
+    Vector6::new(
+        i[(0, 0)] * x[0] + i[(0, 4)] * x[4] + i[(0, 5)] * x[5],
+        i[(1, 1)] * x[1] + i[(1, 3)] * x[3] + i[(1, 5)] * x[5],
+        i[(2, 2)] * x[2] + i[(2, 3)] * x[3] + i[(2, 4)] * x[4],
+        i[(3, 1)] * x[1] + i[(3, 2)] * x[2] + i[(3, 3)] * x[3] + i[(3, 4)] * x[4] + i[(3, 5)] * x[5],
+        i[(4, 0)] * x[0] + i[(4, 2)] * x[2] + i[(4, 3)] * x[3] + i[(4, 4)] * x[4] + i[(4, 5)] * x[5],
+        i[(5, 0)] * x[0] + i[(5, 1)] * x[1] + i[(5, 3)] * x[3] + i[(5, 4)] * x[4] + i[(5, 5)] * x[5],
+    )
+}
+
 /// Linear (first three) components of a spatial vector.
 #[inline(always)]
 pub fn lin<T: RealField + Copy>(m: &Vector6<T>) -> Vector3<T> {
@@ -331,6 +346,8 @@ mod tests {
             &Vector3::new(0.1, 0.2, -0.3),
             &Matrix3::new(0.3, 0.01, 0.02, 0.01, 0.4, 0.03, 0.02, 0.03, 0.5),
         );
+        assert!((inertia_mul(&inertia, &v) - inertia * v).norm() < 1e-15);
+        assert!((mv6(&inertia, &v) - inertia * v).norm() < 1e-15);
         let full = xf * inertia * xf.transpose();
         assert!((m.act_inertia(&inertia) - full).norm() < 1e-13);
         // Power is frame invariant: (X* f)·(X m) = f·m.
