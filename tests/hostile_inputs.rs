@@ -22,7 +22,10 @@ const PANDA_URDF_PATH: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/crates/ddpkit-rbd/models/panda_arm.urdf"
 );
-const PANDA_TOML_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/problems/panda_reach.toml");
+const PANDA_TOML_PATH: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/examples/problems/panda_reach.toml"
+);
 
 /// Mutation budget: at least this many per loader, stopping early only past the time cap.
 const MIN_MUTATIONS: usize = 5000;
@@ -203,7 +206,12 @@ fn try_toml(what: &str, text: &str, base: &Path, current: &Current) -> Result<Ou
     })
 }
 
-fn try_toml_file(what: &str, bytes: &[u8], dir: &Path, current: &Current) -> Result<Outcome, String> {
+fn try_toml_file(
+    what: &str,
+    bytes: &[u8],
+    dir: &Path,
+    current: &Current,
+) -> Result<Outcome, String> {
     let path = dir.join("hostile_bytes.toml");
     std::fs::write(&path, bytes).unwrap();
     if let Ok(mut c) = current.lock() {
@@ -245,7 +253,10 @@ fn panda_toml() -> String {
         "urdf = \"../../crates/ddpkit-rbd/models/panda_arm.urdf\"",
         &format!("urdf = \"{PANDA_URDF_PATH}\""),
     );
-    assert_ne!(out, text, "the example's urdf line changed; update the test");
+    assert_ne!(
+        out, text,
+        "the example's urdf line changed; update the test"
+    );
     out
 }
 
@@ -279,9 +290,28 @@ fn number_spans(s: &str) -> Vec<(usize, usize)> {
 }
 
 const HOSTILE_NUMBERS: &[&str] = &[
-    "1e308", "-1e308", "1e400", "-1e400", "NaN", "nan", "inf", "-inf", "+inf", "0", "-0",
-    "1e-320", "-1", "18446744073709551616", "9223372036854775807", "1.7976931348623157e308",
-    "4.9e-324", "", "1e", "--1", "0x10", "1_000",
+    "1e308",
+    "-1e308",
+    "1e400",
+    "-1e400",
+    "NaN",
+    "nan",
+    "inf",
+    "-inf",
+    "+inf",
+    "0",
+    "-0",
+    "1e-320",
+    "-1",
+    "18446744073709551616",
+    "9223372036854775807",
+    "1.7976931348623157e308",
+    "4.9e-324",
+    "",
+    "1e",
+    "--1",
+    "0x10",
+    "1_000",
 ];
 
 const SNIPPETS: &[&str] = &[
@@ -362,7 +392,11 @@ fn mutate_once(rng: &mut Rng, bytes: &mut Vec<u8>) {
                 if s2 == s {
                     return;
                 }
-                let (first, second) = if s < s2 { ((s, e), (s2, e2)) } else { ((s2, e2), (s, e)) };
+                let (first, second) = if s < s2 {
+                    ((s, e), (s2, e2))
+                } else {
+                    ((s2, e2), (s, e))
+                };
                 let mut out = text[..first.0].to_string();
                 out.push_str(&text[second.0..second.1]);
                 out.push_str(&text[first.1..second.0]);
@@ -416,7 +450,12 @@ fn urdf_cases() -> Vec<(String, String, Option<Outcome>)> {
         let mut s = link("l0", "1");
         for i in 1..=n {
             s += &link(&format!("l{i}"), "1");
-            s += &joint(&format!("j{i}"), "revolute", &format!("l{}", i - 1), &format!("l{i}"));
+            s += &joint(
+                &format!("j{i}"),
+                "revolute",
+                &format!("l{}", i - 1),
+                &format!("l{i}"),
+            );
         }
         robot(&s)
     };
@@ -427,7 +466,11 @@ fn urdf_cases() -> Vec<(String, String, Option<Outcome>)> {
     add("only whitespace", "   \n\t ".into(), Some(Rejected));
     add("not xml", "hello world".into(), Some(Rejected));
     add("single link, no joints", robot(&link("base", "1")), None);
-    add("single massless link", robot("<link name=\"base\"/>\n"), None);
+    add(
+        "single massless link",
+        robot("<link name=\"base\"/>\n"),
+        None,
+    );
     // Cycles.
     add(
         "cycle l1→l2→l3→l1 beside a root",
@@ -466,7 +509,11 @@ fn urdf_cases() -> Vec<(String, String, Option<Outcome>)> {
     );
     add(
         "self loop on the root",
-        robot(&format!("{}{}", link("root", "1"), joint("a", "fixed", "root", "root"))),
+        robot(&format!(
+            "{}{}",
+            link("root", "1"),
+            joint("a", "fixed", "root", "root")
+        )),
         Some(Rejected),
     );
     add(
@@ -514,7 +561,11 @@ fn urdf_cases() -> Vec<(String, String, Option<Outcome>)> {
     );
     add(
         "unknown link",
-        robot(&format!("{}{}", link("r", "1"), joint("j", "revolute", "r", "ghost"))),
+        robot(&format!(
+            "{}{}",
+            link("r", "1"),
+            joint("j", "revolute", "r", "ghost")
+        )),
         Some(Rejected),
     );
     add(
@@ -524,22 +575,43 @@ fn urdf_cases() -> Vec<(String, String, Option<Outcome>)> {
     );
     add(
         "empty names",
-        robot(&format!("{}{}{}", link("", "1"), link("a", "1"), joint("", "revolute", "", "a"))),
+        robot(&format!(
+            "{}{}{}",
+            link("", "1"),
+            link("a", "1"),
+            joint("", "revolute", "", "a")
+        )),
         None,
     );
     // Wrong types and unsupported joints.
     for kind in ["floating", "planar", "spherical", "ball", "", "REVOLUTE"] {
         add(
             &format!("joint type '{kind}'"),
-            robot(&format!("{}{}{}", link("r", "1"), link("a", "1"), joint("j", kind, "r", "a"))),
+            robot(&format!(
+                "{}{}{}",
+                link("r", "1"),
+                link("a", "1"),
+                joint("j", kind, "r", "a")
+            )),
             Some(Rejected),
         );
     }
-    for mass in ["abc", "", "1 2", "1e400", "-1e400", "NaN", "inf", "-1", "-0", "0", "1e308", "1e-320"] {
+    for mass in [
+        "abc", "", "1 2", "1e400", "-1e400", "NaN", "inf", "-1", "-0", "0", "1e308", "1e-320",
+    ] {
         add(
             &format!("mass '{mass}'"),
-            robot(&format!("{}{}{}", link("r", "1"), link("a", mass), joint("j", "revolute", "r", "a"))),
-            if matches!(mass, "1e308" | "1e-320" | "-0" | "0") { None } else { Some(Rejected) },
+            robot(&format!(
+                "{}{}{}",
+                link("r", "1"),
+                link("a", mass),
+                joint("j", "revolute", "r", "a")
+            )),
+            if matches!(mass, "1e308" | "1e-320" | "-0" | "0") {
+                None
+            } else {
+                Some(Rejected)
+            },
         );
     }
     for (field, value) in [
@@ -555,7 +627,11 @@ fn urdf_cases() -> Vec<(String, String, Option<Outcome>)> {
         ("rpy", "1e18 -1e18 1e18"),
     ] {
         let j = joint("j", "revolute", "r", "a").replace(
-            if field == "xyz" { "xyz=\"0 0 0.1\"" } else { "rpy=\"0 0 0\"" },
+            if field == "xyz" {
+                "xyz=\"0 0 0.1\""
+            } else {
+                "rpy=\"0 0 0\""
+            },
             &format!("{field}=\"{value}\""),
         );
         add(
@@ -564,8 +640,18 @@ fn urdf_cases() -> Vec<(String, String, Option<Outcome>)> {
             None,
         );
     }
-    for axis in ["0 0 0", "1e-300 0 0", "1e308 1e308 1e308", "1e400 0 0", "NaN 0 1", "1 0", "x y z", "1e-200 1e-200 1e-200"] {
-        let j = joint("j", "revolute", "r", "a").replace("<axis xyz=\"0 0 1\"/>", &format!("<axis xyz=\"{axis}\"/>"));
+    for axis in [
+        "0 0 0",
+        "1e-300 0 0",
+        "1e308 1e308 1e308",
+        "1e400 0 0",
+        "NaN 0 1",
+        "1 0",
+        "x y z",
+        "1e-200 1e-200 1e-200",
+    ] {
+        let j = joint("j", "revolute", "r", "a")
+            .replace("<axis xyz=\"0 0 1\"/>", &format!("<axis xyz=\"{axis}\"/>"));
         add(
             &format!("axis '{axis}'"),
             robot(&format!("{}{}{}", link("r", "1"), link("a", "1"), j)),
@@ -607,7 +693,12 @@ fn urdf_cases() -> Vec<(String, String, Option<Outcome>)> {
         );
         add(
             &format!("inertia '{inertia}'"),
-            robot(&format!("{}{}{}", link("r", "1"), l, joint("j", "revolute", "r", "a"))),
+            robot(&format!(
+                "{}{}{}",
+                link("r", "1"),
+                l,
+                joint("j", "revolute", "r", "a")
+            )),
             None,
         );
     }
@@ -626,7 +717,11 @@ fn urdf_cases() -> Vec<(String, String, Option<Outcome>)> {
     );
     add(
         "deep nesting",
-        format!("<robot name=\"r\">{}{}</robot>", "<link name=\"a\">".repeat(5000), "</link>".repeat(5000)),
+        format!(
+            "<robot name=\"r\">{}{}</robot>",
+            "<link name=\"a\">".repeat(5000),
+            "</link>".repeat(5000)
+        ),
         None,
     );
     add(
@@ -699,7 +794,12 @@ fn urdf_2000_link_chain_loads_quickly() {
         for i in 1..=n {
             s += &link(&format!("l{i}"), "0.5");
             let kind = if i % 2 == 0 { "revolute" } else { "fixed" };
-            s += &joint(&format!("j{i}"), kind, &format!("l{}", i - 1), &format!("l{i}"));
+            s += &joint(
+                &format!("j{i}"),
+                kind,
+                &format!("l{}", i - 1),
+                &format!("l{i}"),
+            );
         }
         let text = robot(&s);
         let t = Instant::now();
@@ -717,7 +817,12 @@ fn urdf_2000_link_chain_loads_quickly() {
         let mut s = link("l0", "1");
         for i in 1..=n {
             s += &link(&format!("l{i}"), "0.5");
-            s += &joint(&format!("j{i}"), "continuous", &format!("l{}", i - 1), &format!("l{i}"));
+            s += &joint(
+                &format!("j{i}"),
+                "continuous",
+                &format!("l{}", i - 1),
+                &format!("l{i}"),
+            );
         }
         if let Err(p) = try_urdf("2000 movable joints", &robot(&s), cur) {
             failures.push(p);
@@ -737,7 +842,10 @@ fn urdf_non_utf8_and_non_regular_files() {
     std::fs::write(&bad, &bytes).unwrap();
     assert!(Model::from_urdf_file(&bad).is_err());
     assert!(Model::from_urdf_file(dir.join("missing.urdf")).is_err());
-    assert!(Model::from_urdf_file(&dir).is_err(), "a directory is not a URDF");
+    assert!(
+        Model::from_urdf_file(&dir).is_err(),
+        "a directory is not a URDF"
+    );
     // A FIFO with no writer: opening it blocks forever unless the loader refuses
     // non-regular files first.
     let fifo = dir.join("fifo.urdf");
@@ -797,7 +905,10 @@ fn urdf_random_mutations() {
             MUTATION_TIME_CAP
         );
         // The mix must exercise both outcomes.
-        assert!(loaded > 100 && rejected > 100, "loaded {loaded}, rejected {rejected}");
+        assert!(
+            loaded > 100 && rejected > 100,
+            "loaded {loaded}, rejected {rejected}"
+        );
         failures
     });
 }
@@ -824,52 +935,133 @@ fn toml_every_prefix_and_hostile_values() {
         for (s, e) in number_spans(&text) {
             for h in HOSTILE_NUMBERS {
                 let t = format!("{}{}{}", &text[..s], h, &text[e..]);
-                if let Err(p) = try_toml(&format!("number at {s} replaced by '{h}'"), &t, &base, cur) {
+                if let Err(p) =
+                    try_toml(&format!("number at {s} replaced by '{h}'"), &t, &base, cur)
+                {
                     failures.push(p);
                 }
             }
         }
         // Wrong types / hostile values, field by field.
         let replacements: &[(&str, &[&str])] = &[
-            ("horizon = 100", &[
-                "horizon = \"100\"", "horizon = -1", "horizon = 1.5", "horizon = 0",
-                "horizon = 18446744073709551616", "horizon = 1e308", "horizon = nan",
-                "horizon = [100]", "horizon = {}", "horizon = true",
-            ]),
-            ("dt = 0.01", &[
-                "dt = \"0.01\"", "dt = 0", "dt = -0.01", "dt = nan", "dt = inf", "dt = -inf",
-                "dt = 1e308", "dt = 5e-324", "dt = 1e400", "dt = []",
-            ]),
-            ("target = [0.45, 0.3, 0.35]", &[
-                "target = []", "target = [1e308, 1e308, 1e308]", "target = [nan, 0, 0]",
-                "target = [inf, 0, 0]", "target = [1, 2]", "target = [1, 2, 3, 4]",
-                "target = \"up\"", "target = [\"a\", 0, 0]", "target = [[1], 0, 0]",
-                "target = [-1e308, 1e308, -1e308]",
-            ]),
-            ("q0 = [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398]", &[
-                "q0 = []", "q0 = [1e308, 1e308, 1e308, 1e308, 1e308, 1e308, 1e308]",
-                "q0 = [nan, 0, 0, 0, 0, 0, 0]", "q0 = [0, 0, 0, 0, 0, 0]", "q0 = 0",
-                "q0 = [inf, -inf, 0, 0, 0, 0, 0]", "q0 = [0, 0, 0, 0, 0, 0, 0, 0]",
-            ]),
-            ("integrator = \"semi-implicit-euler\"", &[
-                "integrator = \"\"", "integrator = \"rk5\"", "integrator = 4",
-                "integrator = \"SEMI_IMPLICIT_EULER\"", "integrator = \"é😀\"",
-            ]),
-            ("guess = \"gravity\"", &["guess = \"\"", "guess = 1", "guess = \"GRAVITY\""]),
-            ("goal = 1.0", &["goal = -1", "goal = nan", "goal = inf", "goal = 1e308", "goal = \"x\""]),
-            ("terminal = 1000.0", &["terminal = 1e308", "terminal = -0.0", "terminal = -inf"]),
-            ("solvers = [\"ilqr\", \"ddp\"]", &[
-                "solvers = []", "solvers = \"ilqr\"", "solvers = [\"ilqr\", 3]",
-                "solvers = [\"sqp\"]", "solvers = [\"\"]",
-            ]),
-            ("max_iterations = 500", &[
-                "max_iterations = 0", "max_iterations = -5", "max_iterations = 1e10",
-                "max_iterations = 18446744073709551615", "max_iterations = \"many\"",
-            ]),
-            ("frame = \"panda_hand_tcp\"", &[
-                "frame = \"\"", "frame = \"nope\"", "frame = 7", "frame = \"panda_link0\"",
-            ]),
-            ("scale_running_by_dt = true", &["scale_running_by_dt = 1", "scale_running_by_dt = \"yes\""]),
+            (
+                "horizon = 100",
+                &[
+                    "horizon = \"100\"",
+                    "horizon = -1",
+                    "horizon = 1.5",
+                    "horizon = 0",
+                    "horizon = 18446744073709551616",
+                    "horizon = 1e308",
+                    "horizon = nan",
+                    "horizon = [100]",
+                    "horizon = {}",
+                    "horizon = true",
+                ],
+            ),
+            (
+                "dt = 0.01",
+                &[
+                    "dt = \"0.01\"",
+                    "dt = 0",
+                    "dt = -0.01",
+                    "dt = nan",
+                    "dt = inf",
+                    "dt = -inf",
+                    "dt = 1e308",
+                    "dt = 5e-324",
+                    "dt = 1e400",
+                    "dt = []",
+                ],
+            ),
+            (
+                "target = [0.45, 0.3, 0.35]",
+                &[
+                    "target = []",
+                    "target = [1e308, 1e308, 1e308]",
+                    "target = [nan, 0, 0]",
+                    "target = [inf, 0, 0]",
+                    "target = [1, 2]",
+                    "target = [1, 2, 3, 4]",
+                    "target = \"up\"",
+                    "target = [\"a\", 0, 0]",
+                    "target = [[1], 0, 0]",
+                    "target = [-1e308, 1e308, -1e308]",
+                ],
+            ),
+            (
+                "q0 = [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398]",
+                &[
+                    "q0 = []",
+                    "q0 = [1e308, 1e308, 1e308, 1e308, 1e308, 1e308, 1e308]",
+                    "q0 = [nan, 0, 0, 0, 0, 0, 0]",
+                    "q0 = [0, 0, 0, 0, 0, 0]",
+                    "q0 = 0",
+                    "q0 = [inf, -inf, 0, 0, 0, 0, 0]",
+                    "q0 = [0, 0, 0, 0, 0, 0, 0, 0]",
+                ],
+            ),
+            (
+                "integrator = \"semi-implicit-euler\"",
+                &[
+                    "integrator = \"\"",
+                    "integrator = \"rk5\"",
+                    "integrator = 4",
+                    "integrator = \"SEMI_IMPLICIT_EULER\"",
+                    "integrator = \"é😀\"",
+                ],
+            ),
+            (
+                "guess = \"gravity\"",
+                &["guess = \"\"", "guess = 1", "guess = \"GRAVITY\""],
+            ),
+            (
+                "goal = 1.0",
+                &[
+                    "goal = -1",
+                    "goal = nan",
+                    "goal = inf",
+                    "goal = 1e308",
+                    "goal = \"x\"",
+                ],
+            ),
+            (
+                "terminal = 1000.0",
+                &["terminal = 1e308", "terminal = -0.0", "terminal = -inf"],
+            ),
+            (
+                "solvers = [\"ilqr\", \"ddp\"]",
+                &[
+                    "solvers = []",
+                    "solvers = \"ilqr\"",
+                    "solvers = [\"ilqr\", 3]",
+                    "solvers = [\"sqp\"]",
+                    "solvers = [\"\"]",
+                ],
+            ),
+            (
+                "max_iterations = 500",
+                &[
+                    "max_iterations = 0",
+                    "max_iterations = -5",
+                    "max_iterations = 1e10",
+                    "max_iterations = 18446744073709551615",
+                    "max_iterations = \"many\"",
+                ],
+            ),
+            (
+                "frame = \"panda_hand_tcp\"",
+                &[
+                    "frame = \"\"",
+                    "frame = \"nope\"",
+                    "frame = 7",
+                    "frame = \"panda_link0\"",
+                ],
+            ),
+            (
+                "scale_running_by_dt = true",
+                &["scale_running_by_dt = 1", "scale_running_by_dt = \"yes\""],
+            ),
         ];
         for (from, tos) in replacements {
             assert!(text.contains(from), "example lost '{from}'");
@@ -883,7 +1075,17 @@ fn toml_every_prefix_and_hostile_values() {
         // Hostile URDF paths (regular files and directories only; non-regular files in
         // `toml_non_utf8_and_non_regular_files`).
         let urdf_line = format!("urdf = \"{PANDA_URDF_PATH}\"");
-        for path in ["", "/", ".", "..", "missing.urdf", "/nonexistent/x.urdf", "\\u0000", "a\\u0000b", PANDA_TOML_PATH] {
+        for path in [
+            "",
+            "/",
+            ".",
+            "..",
+            "missing.urdf",
+            "/nonexistent/x.urdf",
+            "\\u0000",
+            "a\\u0000b",
+            PANDA_TOML_PATH,
+        ] {
             let t = text.replacen(&urdf_line, &format!("urdf = \"{path}\""), 1);
             if let Err(p) = try_toml(&format!("urdf path '{path}'"), &t, &base, cur) {
                 failures.push(p);
@@ -942,7 +1144,10 @@ fn toml_non_utf8_and_non_regular_files() {
         }
     }
     assert!(ProblemFile::load(dir.join("missing.toml")).is_err());
-    assert!(ProblemFile::load(&dir).is_err(), "a directory is not a problem file");
+    assert!(
+        ProblemFile::load(&dir).is_err(),
+        "a directory is not a problem file"
+    );
     assert!(failures.is_empty(), "{}", failures.join("\n\n"));
 
     // FIFOs with no writer, as the problem file and as the URDF it names: opening one
@@ -952,24 +1157,30 @@ fn toml_non_utf8_and_non_regular_files() {
     let made = std::process::Command::new("mkfifo").arg(&fifo).status();
     if made.map(|s| s.success()).unwrap_or(false) {
         let f = fifo.clone();
-        with_watchdog("toml fifo as the problem file", Duration::from_secs(5), move |cur| {
-            *cur.lock().unwrap() = format!("ProblemFile::load({})", f.display());
-            assert!(ProblemFile::load(&f).is_err());
-            Vec::new()
-        });
+        with_watchdog(
+            "toml fifo as the problem file",
+            Duration::from_secs(5),
+            move |cur| {
+                *cur.lock().unwrap() = format!("ProblemFile::load({})", f.display());
+                assert!(ProblemFile::load(&f).is_err());
+                Vec::new()
+            },
+        );
         let t = text.replacen(
             &format!("urdf = \"{PANDA_URDF_PATH}\""),
             &format!("urdf = \"{}\"", fifo.display()),
             1,
         );
         let d = dir.clone();
-        with_watchdog("toml naming a fifo as the urdf", Duration::from_secs(5), move |cur| {
-            match try_toml("urdf = fifo", &t, &d, cur) {
+        with_watchdog(
+            "toml naming a fifo as the urdf",
+            Duration::from_secs(5),
+            move |cur| match try_toml("urdf = fifo", &t, &d, cur) {
                 Ok(Outcome::Rejected) => Vec::new(),
                 Ok(Outcome::Loaded) => vec!["a FIFO was accepted as the URDF".into()],
                 Err(p) => vec![p],
-            }
-        });
+            },
+        );
     }
 }
 
@@ -1004,7 +1215,10 @@ fn toml_random_mutations() {
             "only {n} TOML mutations in {:?}",
             MUTATION_TIME_CAP
         );
-        assert!(loaded > 100 && rejected > 100, "loaded {loaded}, rejected {rejected}");
+        assert!(
+            loaded > 100 && rejected > 100,
+            "loaded {loaded}, rejected {rejected}"
+        );
         failures
     });
 }

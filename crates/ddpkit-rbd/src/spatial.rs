@@ -98,9 +98,21 @@ pub fn inertia_mul<T: RealField + Copy>(i: &Matrix6<T>, x: &Vector6<T>) -> Vecto
         i[(0, 0)] * x[0] + i[(0, 4)] * x[4] + i[(0, 5)] * x[5],
         i[(1, 1)] * x[1] + i[(1, 3)] * x[3] + i[(1, 5)] * x[5],
         i[(2, 2)] * x[2] + i[(2, 3)] * x[3] + i[(2, 4)] * x[4],
-        i[(3, 1)] * x[1] + i[(3, 2)] * x[2] + i[(3, 3)] * x[3] + i[(3, 4)] * x[4] + i[(3, 5)] * x[5],
-        i[(4, 0)] * x[0] + i[(4, 2)] * x[2] + i[(4, 3)] * x[3] + i[(4, 4)] * x[4] + i[(4, 5)] * x[5],
-        i[(5, 0)] * x[0] + i[(5, 1)] * x[1] + i[(5, 3)] * x[3] + i[(5, 4)] * x[4] + i[(5, 5)] * x[5],
+        i[(3, 1)] * x[1]
+            + i[(3, 2)] * x[2]
+            + i[(3, 3)] * x[3]
+            + i[(3, 4)] * x[4]
+            + i[(3, 5)] * x[5],
+        i[(4, 0)] * x[0]
+            + i[(4, 2)] * x[2]
+            + i[(4, 3)] * x[3]
+            + i[(4, 4)] * x[4]
+            + i[(4, 5)] * x[5],
+        i[(5, 0)] * x[0]
+            + i[(5, 1)] * x[1]
+            + i[(5, 3)] * x[3]
+            + i[(5, 4)] * x[4]
+            + i[(5, 5)] * x[5],
     )
 }
 
@@ -218,7 +230,7 @@ impl<T: RealField + Copy> SE3<T> {
     }
 
     /// Motion from `b` to `a` coordinates (`ᵃXᵦ m`): `[R v + p × (R ω); R ω]`.
-    #[inline]
+    #[inline(always)]
     pub fn act_motion(&self, m: &Vector6<T>) -> Vector6<T> {
         let w = mv3(&self.rotation, &ang(m));
         let v = mv3(&self.rotation, &lin(m)) + cross3(&self.translation, &w);
@@ -226,7 +238,7 @@ impl<T: RealField + Copy> SE3<T> {
     }
 
     /// Motion from `a` to `b` coordinates (`ᵇXₐ m`): `[Rᵀ(v − p × ω); Rᵀ ω]`.
-    #[inline]
+    #[inline(always)]
     pub fn act_inv_motion(&self, m: &Vector6<T>) -> Vector6<T> {
         let (v, w) = (lin(m), ang(m));
         let r = &self.rotation;
@@ -234,7 +246,7 @@ impl<T: RealField + Copy> SE3<T> {
     }
 
     /// Force from `b` to `a` coordinates (`ᵃXᵦ* f`): `[R f; R n + p × (R f)]`.
-    #[inline]
+    #[inline(always)]
     pub fn act_force(&self, f: &Vector6<T>) -> Vector6<T> {
         let fl = mv3(&self.rotation, &lin(f));
         let n = mv3(&self.rotation, &ang(f)) + cross3(&self.translation, &fl);
@@ -242,7 +254,7 @@ impl<T: RealField + Copy> SE3<T> {
     }
 
     /// Force from `a` to `b` coordinates (`ᵇXₐ* f`): `[Rᵀ f; Rᵀ(n − p × f)]`.
-    #[inline]
+    #[inline(always)]
     pub fn act_inv_force(&self, f: &Vector6<T>) -> Vector6<T> {
         let (fl, n) = (lin(f), ang(f));
         let r = &self.rotation;
@@ -280,7 +292,7 @@ impl<T: RealField + Copy> SE3<T> {
 
 /// Rotation matrix of angle `theta` about the unit axis `axis` (Rodrigues' formula):
 /// `R = 1 + sin θ [a]× + (1 − cos θ)[a]×²`.
-#[inline]
+#[inline(always)]
 pub fn axis_angle<T: RealField + Copy>(axis: &Vector3<T>, theta: T) -> Matrix3<T> {
     // Rodrigues, I + s·K + (1 − c)·K² with K = [axis]× and K² = a·aᵀ − |a|²·I, entrywise.
     let (s, c) = theta.sin_cos();
