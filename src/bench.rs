@@ -27,17 +27,17 @@ pub struct BenchResult {
     pub horizon: usize,
     /// Number of timed one-iteration trials.
     pub trials: usize,
-    /// Median wall time of one iteration [ms].
+    /// Median wall time of one iteration (ms).
     pub iter_ms_median: f64,
-    /// Fastest iteration [ms].
+    /// Fastest iteration (ms).
     pub iter_ms_min: f64,
-    /// Median time of the derivatives part [ms].
+    /// Median time of the derivatives part (ms).
     pub derivatives_ms_median: f64,
-    /// Median time of the backward pass [ms].
+    /// Median time of the backward pass (ms).
     pub backward_ms_median: f64,
-    /// Median time of the forward pass with line search [ms].
+    /// Median time of the forward pass with line search (ms).
     pub forward_ms_median: f64,
-    /// Median wall time of a full solve [ms].
+    /// Median wall time of a full solve (ms).
     pub solve_ms_median: f64,
     /// Iterations of the full solve.
     pub iterations: usize,

@@ -80,7 +80,7 @@ enum Command {
         /// Solver: ilqr or ddp.
         #[arg(long, default_value = "ilqr")]
         solver: String,
-        /// Override the simulated time [s].
+        /// Override the simulated time (s).
         #[arg(long)]
         duration: Option<f64>,
         /// Print JSON.

@@ -75,11 +75,11 @@ enum LimitsSpec {
 pub struct MpcSpec {
     /// Circle centre.
     pub center: [f64; 3],
-    /// Radius [m].
+    /// Radius (m).
     pub radius: f64,
     /// Revolutions per second.
     pub frequency: f64,
-    /// Simulated time [s].
+    /// Simulated time (s).
     pub duration: f64,
     /// Iterations per control step (default 2).
     #[serde(default = "default_iterations")]

@@ -20,11 +20,11 @@ pub struct CircleTracking {
     pub reach: ReachSpec,
     /// Circle centre.
     pub center: [f64; 3],
-    /// Circle radius [m] (in the horizontal x–y plane).
+    /// Circle radius (m) (in the horizontal x–y plane).
     pub radius: f64,
     /// Revolutions per second.
     pub frequency: f64,
-    /// Simulated time [s].
+    /// Simulated time (s).
     pub duration: f64,
     /// Solver iterations per control step.
     pub iterations_per_step: usize,
@@ -72,17 +72,17 @@ pub struct TrackingReport {
     pub solver: &'static str,
     /// Control steps simulated.
     pub steps: usize,
-    /// Control period [ms].
+    /// Control period (ms).
     pub period_ms: f64,
-    /// Median solve time per step [ms].
+    /// Median solve time per step (ms).
     pub solve_ms_median: f64,
-    /// Worst solve time per step [ms].
+    /// Worst solve time per step (ms).
     pub solve_ms_max: f64,
-    /// RMS end-effector tracking error over the whole run [m].
+    /// RMS end-effector tracking error over the whole run (m).
     pub error_rms: f64,
-    /// RMS tracking error after the first second (the approach transient) [m].
+    /// RMS tracking error after the first second (the approach transient) (m).
     pub error_rms_after_1s: f64,
-    /// Largest tracking error after the first second [m].
+    /// Largest tracking error after the first second (m).
     pub error_max_after_1s: f64,
     /// Largest `|u_i| / limit_i` applied (≤ 1 with limits).
     pub max_torque_ratio: f64,

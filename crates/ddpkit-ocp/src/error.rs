@@ -6,7 +6,7 @@ pub enum ProblemError {
     /// Two sizes that must agree do not.
     #[error("dimension mismatch for {what}: expected {expected}, got {got}")]
     Dimension {
-        /// Which quantity (e.g. "x0", "running cost state dimension", "u_init[3]").
+        /// Which quantity (e.g. "x0", "running cost state dimension", `u_init[3]`).
         what: String,
         /// The required size.
         expected: usize,

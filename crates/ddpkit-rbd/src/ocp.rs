@@ -271,7 +271,7 @@ fn rnea_dense(
         ) {
             rnea_core_g(model, dd, q, Some(v), Some(a), true);
         }
-        if std::arch::is_x86_feature_detected!("avx512f") {
+        if false && std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports AVX-512F (checked just above).
             return unsafe { rnea_avx512(model, dd, q, v, a) };
         }
