@@ -381,7 +381,7 @@ pub fn trajectory_svg(path: &Path, c: &Comparison) -> Result<(), Error> {
     }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
+        .position(SeriesLabelPosition::LowerRight)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .draw()

@@ -57,7 +57,7 @@ fn base_acceleration<T: RealField + Copy>(model: &Model) -> Vector6<T> {
 
 /// `pMi(qᵢ) = pMjoint · M_J(qᵢ)` with `M_J = (Rot(axis, qᵢ), 0)` (revolute) or
 /// `(1, axis·qᵢ)` (prismatic).
-#[inline(always)]
+#[inline]
 fn joint_transform<T: RealField + Copy>(data: &Data<T>, i: usize, qi: T) -> SE3<T> {
     let pl = &data.placements[i];
     let axis = &data.axes[i];
@@ -71,7 +71,7 @@ fn joint_transform<T: RealField + Copy>(data: &Data<T>, i: usize, qi: T) -> SE3<
     }
 }
 
-#[inline(always)]
+#[inline]
 fn update_joint_transforms<T: RealField + Copy>(data: &mut Data<T>, q: &[T]) {
     for (i, &qi) in q.iter().enumerate().take(data.nv) {
         data.li_m_i[i] = joint_transform(data, i, qi);
@@ -162,7 +162,6 @@ fn rnea_core<T: RealField + Copy>(
 
 /// [`rnea_core`] with gravity switched on or off: `rnea_core_g(q, None, Some(w), false)` is
 /// `M(q)·w`. No size checks (crate-internal; callers pass `nv`-length slices).
-#[inline(always)]
 pub(crate) fn rnea_core_g<T: RealField + Copy>(
     model: &Model,
     data: &mut Data<T>,

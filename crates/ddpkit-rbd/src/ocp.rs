@@ -205,7 +205,7 @@ fn arm_acceleration_jacobian(
                     qd[i] = DenseDualWs::variable(q[i], i.wrapping_sub(start));
                     vd[i] = DenseDualWs::variable(v[i], (n + i).wrapping_sub(start));
                 }
-                rnea_dense(model, dd, &qd, &vd, &ad);
+                rnea_core_g(model, dd, &qd, Some(&vd), Some(&ad), true);
                 for j in start..(2 * n).min(start + DENSE_WIDTH) {
                     for i in 0..n {
                         d0.dd_jac[(i, j)] = -dd.scratch[i].eps[j - start];
@@ -235,52 +235,6 @@ fn arm_acceleration_jacobian(
         }
     }
     d0.dd_rows = rows;
-}
-
-/// `RNEA(q, v, a)` on [`DenseDualWs`] into `dd.scratch`, compiled for the widest vector unit
-/// the CPU has (AVX-512 / AVX2, detected at run time): the derivative parts are
-/// [`DENSE_WIDTH`]-wide loops that the baseline x86-64 target runs two lanes at a time. Every
-/// lane does the same IEEE operations in every version (no FMA contraction), so the results
-/// are identical.
-fn rnea_dense(
-    model: &Model,
-    dd: &mut Data<DenseDualWs>,
-    q: &[DenseDualWs],
-    v: &[DenseDualWs],
-    a: &[DenseDualWs],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f")]
-        fn rnea_avx512(
-            model: &Model,
-            dd: &mut Data<DenseDualWs>,
-            q: &[DenseDualWs],
-            v: &[DenseDualWs],
-            a: &[DenseDualWs],
-        ) {
-            rnea_core_g(model, dd, q, Some(v), Some(a), true);
-        }
-        #[target_feature(enable = "avx2")]
-        fn rnea_avx2(
-            model: &Model,
-            dd: &mut Data<DenseDualWs>,
-            q: &[DenseDualWs],
-            v: &[DenseDualWs],
-            a: &[DenseDualWs],
-        ) {
-            rnea_core_g(model, dd, q, Some(v), Some(a), true);
-        }
-        if false && std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F (checked just above).
-            return unsafe { rnea_avx512(model, dd, q, v, a) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked just above).
-            return unsafe { rnea_avx2(model, dd, q, v, a) };
-        }
-    }
-    rnea_core_g(model, dd, q, Some(v), Some(a), true);
 }
 
 /// See [`ArmDynamics::acceleration_contracted_hessian`]; needs [`arm_acceleration_jacobian`]

@@ -230,7 +230,7 @@ impl<T: RealField + Copy> SE3<T> {
     }
 
     /// Motion from `b` to `a` coordinates (`ᵃXᵦ m`): `[R v + p × (R ω); R ω]`.
-    #[inline(always)]
+    #[inline]
     pub fn act_motion(&self, m: &Vector6<T>) -> Vector6<T> {
         let w = mv3(&self.rotation, &ang(m));
         let v = mv3(&self.rotation, &lin(m)) + cross3(&self.translation, &w);
@@ -238,7 +238,7 @@ impl<T: RealField + Copy> SE3<T> {
     }
 
     /// Motion from `a` to `b` coordinates (`ᵇXₐ m`): `[Rᵀ(v − p × ω); Rᵀ ω]`.
-    #[inline(always)]
+    #[inline]
     pub fn act_inv_motion(&self, m: &Vector6<T>) -> Vector6<T> {
         let (v, w) = (lin(m), ang(m));
         let r = &self.rotation;
@@ -246,7 +246,7 @@ impl<T: RealField + Copy> SE3<T> {
     }
 
     /// Force from `b` to `a` coordinates (`ᵃXᵦ* f`): `[R f; R n + p × (R f)]`.
-    #[inline(always)]
+    #[inline]
     pub fn act_force(&self, f: &Vector6<T>) -> Vector6<T> {
         let fl = mv3(&self.rotation, &lin(f));
         let n = mv3(&self.rotation, &ang(f)) + cross3(&self.translation, &fl);
@@ -254,7 +254,7 @@ impl<T: RealField + Copy> SE3<T> {
     }
 
     /// Force from `a` to `b` coordinates (`ᵇXₐ* f`): `[Rᵀ f; Rᵀ(n − p × f)]`.
-    #[inline(always)]
+    #[inline]
     pub fn act_inv_force(&self, f: &Vector6<T>) -> Vector6<T> {
         let (fl, n) = (lin(f), ang(f));
         let r = &self.rotation;
@@ -292,7 +292,7 @@ impl<T: RealField + Copy> SE3<T> {
 
 /// Rotation matrix of angle `theta` about the unit axis `axis` (Rodrigues' formula):
 /// `R = 1 + sin θ [a]× + (1 − cos θ)[a]×²`.
-#[inline(always)]
+#[inline]
 pub fn axis_angle<T: RealField + Copy>(axis: &Vector3<T>, theta: T) -> Matrix3<T> {
     // Rodrigues, I + s·K + (1 − c)·K² with K = [axis]× and K² = a·aᵀ − |a|²·I, entrywise.
     let (s, c) = theta.sin_cos();

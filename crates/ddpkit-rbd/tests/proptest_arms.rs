@@ -239,7 +239,7 @@ fn inf_norm(x: &[f64]) -> f64 {
 
 fn config() -> Config {
     Config {
-        cases: 48,
+        cases: 64,
         failure_persistence: None,
         ..Config::default()
     }

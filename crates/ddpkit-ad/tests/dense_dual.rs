@@ -1,0 +1,157 @@
+//! `DenseDual<N>`: all `N` directional derivatives of elementary-function expressions in one
+//! pass, against `N` `num_dual::Dual64` directional passes of the same expression.
+
+use ddpkit_ad::num_dual::Dual64;
+use ddpkit_ad::{DenseDual, Scalar};
+use nalgebra::{ComplexField, Matrix3, RealField, Vector3};
+
+const TOL: f64 = 1e-14;
+const N: usize = 3;
+
+/// The expressions, written once over any scalar: inputs `x` (each in a range where every
+/// function is smooth).
+fn exprs<T: Scalar>(x: &[T; N]) -> Vec<T> {
+    let [a, b, c] = *x; // a ∈ (0.1, 0.9), b ∈ (1.2, 2.5), c ∈ (−0.8, −0.1)
+    vec![
+        a + b,
+        a - c,
+        a * b * c,
+        a / b,
+        b / (a * c),
+        a * 2.5 + 1.0,
+        (b - 3.0) / 4.0,
+        -a,
+        a.sin() * c.cos(),
+        b.tan(),
+        a.asin(),
+        c.acos(),
+        (a * b).atan(),
+        a.sinh() + b.cosh(),
+        c.tanh(),
+        b.asinh(),
+        b.acosh(),
+        a.atanh(),
+        (a * c).exp(),
+        b.ln(),
+        a.log(b),
+        b.log2() + b.log10(),
+        a.ln_1p(),
+        a.exp2(),
+        c.exp_m1(),
+        b.sqrt(),
+        c.cbrt(),
+        a.powi(3),
+        c.powi(-2),
+        b.powi(2),
+        b.powi(0),
+        a.powf(b),
+        b.powf(T::from(2.5)),
+        c.abs(),
+        a.abs(),
+        a.signum() * b,
+        a.hypot(c),
+        c.atan2(a),
+        a.atan2(c),
+        b.recip(),
+        a.mul_add(b, c),
+        a.max(b),
+        a.min(c),
+        a.clamp(T::from(0.2), T::from(0.3)),
+        c.copysign(a),
+        a.sin_cos().0 * a.sin_cos().1,
+        a.sinh_cosh().1,
+        (a * b).modulus_squared(),
+        {
+            let mut s = a;
+            s += b;
+            s *= c;
+            s -= a;
+            s /= b;
+            s
+        },
+        // Through nalgebra: a rotation-like product and a norm.
+        {
+            let v = Vector3::new(a, b, c);
+            let m = Matrix3::new(a, b, c, c, a, b, b, c, a);
+            (m * v).norm() + v.dot(&v).sqrt()
+        },
+    ]
+}
+
+fn points() -> Vec<[f64; N]> {
+    vec![[0.3, 1.7, -0.4], [0.7, 1.3, -0.2], [0.15, 2.4, -0.75]]
+}
+
+#[test]
+fn dense_dual_matches_dual64_directional_passes() {
+    for p in points() {
+        let dense: [DenseDual<N>; N] = std::array::from_fn(|i| DenseDual::variable(p[i], i));
+        let fd = exprs(&dense);
+        let f0 = exprs(&p);
+        for j in 0..N {
+            let seeded: [Dual64; N] =
+                std::array::from_fn(|i| Dual64::new(p[i], f64::from(i == j)));
+            let fj = exprs(&seeded);
+            for (k, (d, r)) in fd.iter().zip(&fj).enumerate() {
+                let scale = 1.0f64.max(r.eps.abs());
+                assert!(
+                    (d.eps[j] - r.eps).abs() <= TOL * scale,
+                    "expr {k} at {p:?}, direction {j}: dense {} vs Dual64 {}",
+                    d.eps[j],
+                    r.eps
+                );
+                assert!((d.re - r.re).abs() <= TOL * 1.0f64.max(r.re.abs()));
+                assert!((d.re - f0[k]).abs() <= TOL * 1.0f64.max(f0[k].abs()));
+            }
+        }
+    }
+}
+
+#[test]
+fn zero_padded_directions_stay_zero() {
+    // Seed 2 of 8 directions: the other 6 derivative parts stay exactly 0.
+    let p = points()[0];
+    let x: [DenseDual<8>; N] = std::array::from_fn(|i| DenseDual::variable(p[i], i + 5));
+    for (k, d) in exprs(&x).iter().enumerate() {
+        assert!(d.eps[..5].iter().all(|&e| e == 0.0), "expr {k}: {d:?}");
+    }
+    // Out-of-range seed: a constant.
+    assert_eq!(DenseDual::<4>::variable(1.0, 4).eps, [0.0; 4]);
+}
+
+#[test]
+fn traits_and_comparisons() {
+    let a = DenseDual::<2>::new(1.5, [1.0, 2.0]);
+    let b = DenseDual::<2>::new(1.5, [0.0, -1.0]);
+    // Comparisons look at the real part only.
+    assert!(a == b);
+    assert!(a <= b && !(a < b));
+    assert!(approx::relative_eq!(a, b));
+    assert_eq!(a.re(), 1.5);
+    assert_eq!(DenseDual::<2>::from(3.0).eps, [0.0; 2]);
+    assert_eq!(<DenseDual<2> as RealField>::pi().re, std::f64::consts::PI);
+    assert_eq!(nalgebra::convert::<f64, DenseDual<2>>(2.0).re, 2.0);
+    let s: DenseDual<2> = [a, b].iter().sum();
+    assert_eq!(s.eps, [1.0, 1.0]);
+    let p = 2.0 * a - 1.0 / b;
+    assert!((p.eps[1] - (4.0 - 1.0 / 2.25)).abs() < 1e-15);
+    assert_eq!(format!("{}", DenseDual::<1>::new(1.0, [2.0])), "1 + [2.0]ε");
+    assert_eq!(a.try_sqrt().map(|r| r.re), Some(1.5f64.sqrt()));
+    assert!((-a).try_sqrt().is_none());
+    // Piecewise-constant functions: derivative 0; fract keeps the derivative of x.
+    let x = DenseDual::<2>::new(2.75, [1.0, -3.0]);
+    assert_eq!((x.floor().re, x.floor().eps), (2.0, [0.0; 2]));
+    assert_eq!((x.ceil().re, x.round().re, x.trunc().re), (3.0, 3.0, 2.0));
+    assert_eq!((x.fract().re, x.fract().eps), (0.75, [1.0, -3.0]));
+    // a % b = a − b·trunc(a/b).
+    let (a, b) = (
+        DenseDual::<2>::new(1.7, [1.0, 0.0]),
+        DenseDual::<2>::new(0.3, [0.0, 1.0]),
+    );
+    let r = a % b;
+    assert!((r.re - 1.7 % 0.3).abs() < 1e-15);
+    assert_eq!(r.eps, [1.0, -5.0]);
+    assert_eq!((a % 0.5).eps, [1.0, 0.0]);
+    fn send_sync<T: Send + Sync + Copy>() {}
+    send_sync::<DenseDual<14>>();
+}
