@@ -188,3 +188,60 @@ fn invalid_settings() {
         ));
     }
 }
+
+#[test]
+fn non_finite_rollout_is_a_numerical_failure_with_the_knot() {
+    let built = PendulumSpec::lesson().built().unwrap();
+    let mut us = built.us_init.clone();
+    us[7] = vec![1e200]; // ½·R·u² overflows at knot 7
+    let r = ilqr::solve(&built.problem, Settings::default(), &us).unwrap();
+    assert_eq!(r.status, ddpkit::ocp::Status::NumericalFailure { knot: 7 });
+    assert_eq!(r.iterations, 0);
+    assert!(!r.status.converged());
+    // The trajectory handed back is the one evaluated, with the controls as given.
+    assert_eq!(r.us[7], vec![1e200]);
+    assert_eq!(r.xs.len(), 301);
+}
+
+/// x⁺ = x + dt·(u + ln(2 − u)): NaN for u > 2, so a long step produces NaN states.
+struct LogBarrier;
+
+impl ddpkit::ad::Dynamics for LogBarrier {
+    type Data<T: ddpkit::ad::Scalar> = ();
+    fn nx(&self) -> usize {
+        1
+    }
+    fn nu(&self) -> usize {
+        1
+    }
+    fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+    fn step<T: ddpkit::ad::Scalar>(&self, _: &mut (), x: &[T], u: &[T], xn: &mut [T]) {
+        xn[0] = x[0] + (u[0] + (-u[0] + 2.0).ln()) * 0.1;
+    }
+}
+
+#[test]
+fn steps_into_non_finite_territory_are_rejected() {
+    // The target is far away and control is cheap: the first Newton step overshoots into
+    // u > 2, where the dynamics return NaN. The line search must reject it and shrink α.
+    let running = QuadraticCost::new(vec![0.0], vec![1e-3], vec![0.0], vec![0.0]).unwrap();
+    let terminal = QuadraticCost::terminal(vec![10.0], vec![5.0]).unwrap();
+    let p = Problem::new(LogBarrier, running, terminal, vec![0.0], 10).unwrap();
+    // The optimum sits where f_u = 0 (u = 1, the most x⁺ can grow), which only the exact
+    // second-order model sees: DDP.
+    let r = ddpkit::ddp::solve(
+        &p,
+        Settings::default(),
+        ddpkit::ddp::DdpOptions::default(),
+        &vec![vec![0.0]; 10],
+    )
+    .unwrap();
+    assert!(r.cost.is_finite());
+    assert!(r.us.iter().all(|u| u[0] < 2.0 && u[0].is_finite()));
+    assert!(
+        r.log.iter().any(|l| l.accepted && l.alpha < 1.0),
+        "some full step must have been rejected: {:?}",
+        r.log.iter().map(|l| l.alpha).collect::<Vec<_>>()
+    );
+    assert!(r.status.converged(), "{:?}", r.status);
+}

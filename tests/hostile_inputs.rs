@@ -1222,3 +1222,53 @@ fn toml_random_mutations() {
         failures
     });
 }
+
+/// Known bug (reported, not fixed here: not a panic or hang): the loader validates each
+/// link's numbers but not the merged body parameters, so finite but huge inputs overflow
+/// into a model with an infinite mass or a non-finite inertia, which then loads and makes
+/// every algorithm return NaN. Run with `--ignored` to see it.
+#[test]
+#[ignore = "known bug: merged inertias can overflow to non-finite values and still load"]
+fn urdf_loaded_models_have_finite_parameters() {
+    let cases = [
+        (
+            "two 1e308 kg links merged by a fixed joint",
+            robot(&format!(
+                "{}{}{}{}{}",
+                link("r", "1"),
+                link("a", "1e308"),
+                link("b", "1e308"),
+                joint("j", "revolute", "r", "a"),
+                joint("f", "fixed", "a", "b"),
+            )),
+        ),
+        (
+            "a fixed child 1e200 m away (parallel-axis term overflows)",
+            robot(&format!(
+                "{}{}{}{}{}",
+                link("r", "1"),
+                link("a", "1"),
+                link("b", "1"),
+                joint("j", "revolute", "r", "a"),
+                joint("f", "fixed", "a", "b").replace("xyz=\"0 0 0.1\"", "xyz=\"1e200 0 0\""),
+            )),
+        ),
+    ];
+    let mut bad = Vec::new();
+    for (what, text) in cases {
+        if let Ok(model) = Model::from_urdf_str(&text) {
+            let finite = model.joints().iter().all(|j| {
+                j.inertia.mass.is_finite()
+                    && j.inertia.com.iter().all(|x| x.is_finite())
+                    && j.inertia.inertia.iter().all(|x| x.is_finite())
+            });
+            if !finite {
+                let masses: Vec<f64> = model.joints().iter().map(|j| j.inertia.mass).collect();
+                bad.push(format!(
+                    "{what}: loaded with non-finite body parameters (masses {masses:?})"
+                ));
+            }
+        }
+    }
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+}

@@ -56,7 +56,11 @@ fn check_honest<D: Dynamics, C: Cost, CT: Cost>(
         sol.status
     );
     assert!(
-        sol.xs.iter().chain(&sol.us).flatten().all(|v| v.is_finite()),
+        sol.xs
+            .iter()
+            .chain(&sol.us)
+            .flatten()
+            .all(|v| v.is_finite()),
         "{label}: non-finite trajectory"
     );
     assert!(
@@ -87,9 +91,15 @@ fn check_honest<D: Dynamics, C: Cost, CT: Cost>(
             r.cost_before
         );
         if r.accepted {
-            assert!(r.cost < r.cost_before, "{label}: accepted a non-decrease: {r:?}");
+            assert!(
+                r.cost < r.cost_before,
+                "{label}: accepted a non-decrease: {r:?}"
+            );
         } else {
-            assert_eq!(r.cost, r.cost_before, "{label}: rejected step changed the cost");
+            assert_eq!(
+                r.cost, r.cost_before,
+                "{label}: rejected step changed the cost"
+            );
         }
         prev = r.cost;
     }
@@ -128,6 +138,13 @@ fn check_honest<D: Dynamics, C: Cost, CT: Cost>(
             panic!("{label}: numerical failure at knot {knot} on a finite problem")
         }
     }
+    eprintln!(
+        "{label}: {} after {} iterations, J0 = {j0:e}, J = {:e}, |grad J| = {:e}",
+        sol.status.describe(),
+        sol.iterations,
+        sol.cost,
+        sol.gradient_norm
+    );
     j0
 }
 
@@ -145,11 +162,23 @@ fn pendulum_horizon_5000_converges() {
         &built.us_init,
     )
     .unwrap();
-    check_honest("ddp N=5000", &built.problem, &settings, &built.us_init, &sol);
+    check_honest(
+        "ddp N=5000",
+        &built.problem,
+        &settings,
+        &built.us_init,
+        &sol,
+    );
     assert!(sol.status.converged(), "ddp N=5000: {:?}", sol.status);
     let ddp_cost = sol.cost;
     let sol = ilqr::solve(&built.problem, settings.clone(), &built.us_init).unwrap();
-    check_honest("ilqr N=5000", &built.problem, &settings, &built.us_init, &sol);
+    check_honest(
+        "ilqr N=5000",
+        &built.problem,
+        &settings,
+        &built.us_init,
+        &sol,
+    );
     assert!(sol.status.converged(), "ilqr N=5000: {:?}", sol.status);
     // Same optimum from both methods.
     assert!(
@@ -192,8 +221,7 @@ fn pendulum_weights_scaled_by_1e_minus_8_and_1e8() {
                 ..DdpOptions::default()
             },
         ] {
-            let sol =
-                ddp::solve(&built.problem, settings.clone(), opts, &built.us_init).unwrap();
+            let sol = ddp::solve(&built.problem, settings.clone(), opts, &built.us_init).unwrap();
             let label = format!("ddp {:?} weights ×{scale:e}", opts.strategy);
             check_honest(&label, &built.problem, &settings, &built.us_init, &sol);
             if sol.status.converged() {
@@ -229,7 +257,13 @@ fn panda_target_out_of_reach() {
     let t = Instant::now();
     let sol = ilqr::solve(&built.problem, settings.clone(), &built.us_init).unwrap();
     let elapsed = t.elapsed();
-    check_honest("panda far target", &built.problem, &settings, &built.us_init, &sol);
+    check_honest(
+        "panda far target",
+        &built.problem,
+        &settings,
+        &built.us_init,
+        &sol,
+    );
     let p0 = ee_position(&spec.model, &spec.frame, &spec.q0);
     let p_n = ee_position(&spec.model, &spec.frame, &sol.xs.last().unwrap()[..nq]);
     let target = spec.target;
@@ -238,18 +272,32 @@ fn panda_target_out_of_reach() {
         d_n < d0 - 0.3,
         "end effector {p_n:?} not much closer to {target:?} than the start {p0:?}: {d_n} vs {d0}"
     );
-    // Stretched toward the target: far from the base, close to the base→target line.
+    // Stretched toward the target: 0.85–1.05 m from the base, on the line from the
+    // shoulder (the origin of panda_link2, the centre of the reachable workspace) to the
+    // target, within 0.1 m.
     let r = dist(&p_n, &[0.0, 0.0, 0.0]);
     assert!(
-        (0.85..=1.2).contains(&r),
+        (0.85..=1.05).contains(&r),
         "end effector {p_n:?} at {r} m from the base"
     );
-    let tn = dist(&target, &[0.0; 3]);
-    let along = (p_n[0] * target[0] + p_n[1] * target[1] + p_n[2] * target[2]) / tn;
-    let off_line = (r * r - along * along).max(0.0).sqrt();
+    let s = ee_position(&spec.model, "panda_link2", &spec.q0);
+    let sub = |a: &[f64; 3], b: &[f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    let (dt, dp) = (sub(&target, &s), sub(&p_n, &s));
+    let tn = dist(&dt, &[0.0; 3]);
+    let along = (dp[0] * dt[0] + dp[1] * dt[1] + dp[2] * dt[2]) / tn;
+    let off_line = (dist(&dp, &[0.0; 3]).powi(2) - along * along)
+        .max(0.0)
+        .sqrt();
     assert!(
-        along > 0.85 && off_line < 0.15,
-        "end effector {p_n:?}: {along} m along the line to the target, {off_line} m off it"
+        along > 0.85 && off_line < 0.1,
+        "end effector {p_n:?}: {along} m along the shoulder→target line, {off_line} m off it"
+    );
+    eprintln!(
+        "panda far target: {} after {} iterations, J = {}, end effector {p_n:?} \
+         ({r:.3} m from the base, {off_line:.3} m off the line), {d_n:.3} m from the target (start {d0:.3})",
+        sol.status.describe(),
+        sol.iterations,
+        sol.cost
     );
     assert!(elapsed.as_secs_f64() < 10.0, "took {elapsed:?}");
 }
@@ -263,7 +311,13 @@ fn panda_from_the_singular_upright_configuration() {
     let t = Instant::now();
     let sol = ilqr::solve(&built.problem, settings.clone(), &built.us_init).unwrap();
     let elapsed = t.elapsed();
-    check_honest("panda q0 = 0", &built.problem, &settings, &built.us_init, &sol);
+    check_honest(
+        "panda q0 = 0",
+        &built.problem,
+        &settings,
+        &built.us_init,
+        &sol,
+    );
     assert!(
         sol.status.converged(),
         "panda q0 = 0: {:?} after {} iterations, J = {}",

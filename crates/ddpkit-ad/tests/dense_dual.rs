@@ -89,8 +89,7 @@ fn dense_dual_matches_dual64_directional_passes() {
         let fd = exprs(&dense);
         let f0 = exprs(&p);
         for j in 0..N {
-            let seeded: [Dual64; N] =
-                std::array::from_fn(|i| Dual64::new(p[i], f64::from(i == j)));
+            let seeded: [Dual64; N] = std::array::from_fn(|i| Dual64::new(p[i], f64::from(i == j)));
             let fj = exprs(&seeded);
             for (k, (d, r)) in fd.iter().zip(&fj).enumerate() {
                 let scale = 1.0f64.max(r.eps.abs());

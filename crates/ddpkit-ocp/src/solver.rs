@@ -99,6 +99,8 @@ pub struct Solver<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
     log: Vec<IterationRecord>,
     x0: Vec<f64>,
     offset: usize,
+    /// Knot at which the last forward pass met a non-finite state or cost (`N`: terminal).
+    bad_knot: usize,
 }
 
 impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S> {
@@ -172,6 +174,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             log: Vec::with_capacity(log_capacity),
             x0: problem.x0().to_vec(),
             offset: 0,
+            bad_knot: 0,
             settings,
         })
     }
@@ -235,7 +238,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         let mut iterations = 0;
         let mut gradient_norm = f64::NAN;
         if !cost.is_finite() {
-            let knot = self.first_nonfinite_knot();
+            let knot = self.bad_knot;
             return Ok(self.finish(
                 Status::NumericalFailure { knot },
                 0,
@@ -413,16 +416,6 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             log: self.log.clone(),
             solve_time: start.elapsed(),
         }
-    }
-
-    fn first_nonfinite_knot(&self) -> usize {
-        let n = self.problem.horizon();
-        (0..n)
-            .find(|&k| {
-                !(self.xs[k + 1].iter().all(|v| v.is_finite())
-                    && self.us[k].iter().all(|v| v.is_finite()))
-            })
-            .unwrap_or(n)
     }
 
     /// Derivatives at the nominal trajectory: `f_x, f_u` and the running-cost expansions at every
@@ -688,6 +681,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 .cost_ad
                 .value(problem.running(), k + self.offset, &head[k], u);
             if !(total.is_finite() && tail[0].iter().all(|v| v.is_finite())) {
+                self.bad_knot = k;
                 return f64::INFINITY;
             }
         }
@@ -697,6 +691,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         if total.is_finite() {
             total
         } else {
+            self.bad_knot = n;
             f64::INFINITY
         }
     }

@@ -78,8 +78,18 @@ fn check_algorithms<const W: usize>(model: &Model) {
             let st = tau1.iter().map(|t| t.eps.abs()).fold(0.0, f64::max);
             let sa = acc1.iter().map(|t| t.eps.abs()).fold(0.0, f64::max);
             for i in 0..n {
-                close(&format!("rnea[{i}] dir {j}"), tau_d[i].eps[j], tau1[i].eps, st);
-                close(&format!("aba[{i}] dir {j}"), acc_d[i].eps[j], acc1[i].eps, sa);
+                close(
+                    &format!("rnea[{i}] dir {j}"),
+                    tau_d[i].eps[j],
+                    tau1[i].eps,
+                    st,
+                );
+                close(
+                    &format!("aba[{i}] dir {j}"),
+                    acc_d[i].eps[j],
+                    acc1[i].eps,
+                    sa,
+                );
                 close("rnea value", tau_d[i].re, tau1[i].re, tau1[i].re.abs());
                 close("aba value", acc_d[i].re, acc1[i].re, acc1[i].re.abs());
             }
