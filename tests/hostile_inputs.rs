@@ -384,7 +384,8 @@ fn mutate_once(rng: &mut Rng, bytes: &mut Vec<u8>) {
             let (s, e) = *rng.pick(&spans);
             if rng.below(2) == 0 {
                 let mut out = text[..s].to_string();
-                out.push_str(*rng.pick(HOSTILE_NUMBERS));
+                let h: &&str = rng.pick(HOSTILE_NUMBERS);
+                out.push_str(h);
                 out.push_str(&text[e..]);
                 *bytes = out.into_bytes();
             } else {
@@ -909,6 +910,10 @@ fn urdf_random_mutations() {
             loaded > 100 && rejected > 100,
             "loaded {loaded}, rejected {rejected}"
         );
+        eprintln!(
+            "{n} mutations in {:?}: {loaded} loaded, {rejected} rejected",
+            start.elapsed()
+        );
         failures
     });
 }
@@ -1189,7 +1194,7 @@ fn toml_random_mutations() {
     with_watchdog("toml mutations", Duration::from_secs(60), |cur| {
         let text = panda_toml();
         let base = temp_dir("toml-mut");
-        let mut rng = Rng::new(0x70_6d1_5eed_0002);
+        let mut rng = Rng::new(0x7061_5eed_0002_0002);
         let mut failures = Vec::new();
         let (mut loaded, mut rejected, mut n) = (0usize, 0usize, 0usize);
         let start = Instant::now();
@@ -1219,16 +1224,18 @@ fn toml_random_mutations() {
             loaded > 100 && rejected > 100,
             "loaded {loaded}, rejected {rejected}"
         );
+        eprintln!(
+            "{n} mutations in {:?}: {loaded} loaded, {rejected} rejected",
+            start.elapsed()
+        );
         failures
     });
 }
 
-/// Known bug (reported, not fixed here: not a panic or hang): the loader validates each
-/// link's numbers but not the merged body parameters, so finite but huge inputs overflow
-/// into a model with an infinite mass or a non-finite inertia, which then loads and makes
-/// every algorithm return NaN. Run with `--ignored` to see it.
+/// Finite but huge inputs can overflow when bodies are merged (an infinite mass, a non-finite
+/// parallel-axis term): the loader must reject such a model instead of loading one that makes
+/// every algorithm return NaN.
 #[test]
-#[ignore = "known bug: merged inertias can overflow to non-finite values and still load"]
 fn urdf_loaded_models_have_finite_parameters() {
     let cases = [
         (

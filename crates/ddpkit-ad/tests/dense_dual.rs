@@ -124,7 +124,7 @@ fn traits_and_comparisons() {
     let b = DenseDual::<2>::new(1.5, [0.0, -1.0]);
     // Comparisons look at the real part only.
     assert!(a == b);
-    assert!(a <= b && !(a < b));
+    assert_eq!(a.partial_cmp(&b), Some(std::cmp::Ordering::Equal));
     assert!(approx::relative_eq!(a, b));
     assert_eq!(a.re(), 1.5);
     assert_eq!(DenseDual::<2>::from(3.0).eps, [0.0; 2]);

@@ -3,6 +3,9 @@
 use crate::error::{check_finite, check_len, check_weights, ProblemError};
 use ddpkit_ad::{Cost, Dynamics};
 
+/// Largest horizon a problem accepts (memory for the per-knot workspaces grows linearly).
+pub const MAX_HORIZON: usize = 10_000_000;
+
 /// `min_u  φ(x_N) + Σ_{k=0}^{N−1} ℓ(k, x_k, u_k)  s.t.  x_{k+1} = f(x_k, u_k), x_0 given.`
 ///
 /// Immutable once built; [`Problem::new`] checks every dimension and number a user supplies.
@@ -70,6 +73,13 @@ impl<D: Dynamics, C: Cost, CT: Cost> Problem<D, C, CT> {
     ) -> Result<Self, ProblemError> {
         if horizon == 0 {
             return Err(ProblemError::EmptyHorizon);
+        }
+        if horizon > MAX_HORIZON {
+            return Err(ProblemError::InvalidSetting {
+                name: "horizon",
+                value: horizon.to_string(),
+                expected: "at most 10,000,000 knots",
+            });
         }
         let (nx, nu) = (dynamics.nx(), dynamics.nu());
         check_len("x0", &x0, nx)?;

@@ -16,6 +16,9 @@ use ddpkit_linalg::{
 use rayon::prelude::*;
 use std::time::Instant;
 
+/// Most iterations a [`SolveResult::log`](crate::SolveResult) keeps (the first ones).
+pub const LOG_CAPACITY: usize = 100_000;
+
 /// The method-specific part of the Q-function expansion.
 ///
 /// With `λ = V_{x,k+1}` the full second-order expansion of section 7 of the lesson adds
@@ -138,7 +141,9 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 finite: true,
             })
             .collect();
-        let log_capacity = settings.max_iterations;
+        // The log keeps at most the first LOG_CAPACITY iterations (a huge iteration cap must not
+        // reserve memory up front).
+        let log_capacity = settings.max_iterations.min(LOG_CAPACITY);
         Ok(Self {
             problem,
             curvature,

@@ -486,6 +486,37 @@ impl Model {
             });
         }
         for j in &joints {
+            // Individually finite numbers can still overflow when composed (placements along a
+            // chain, parallel-axis terms of far-away fixed children): reject instead of letting
+            // every algorithm return NaN.
+            let i = &j.inertia;
+            if !(i.mass.is_finite()
+                && i.com.iter().all(|v| v.is_finite())
+                && i.inertia.iter().all(|v| v.is_finite()))
+            {
+                return Err(RbdError::InvalidInertia {
+                    link: j.child_link.clone(),
+                    reason:
+                        "mass, centre of mass or inertia is not finite after merging fixed children"
+                            .into(),
+                });
+            }
+            if !(j.placement.translation.iter().all(|v| v.is_finite())
+                && j.placement.rotation.iter().all(|v| v.is_finite()))
+            {
+                return Err(RbdError::NonFinite {
+                    element: "joint",
+                    name: j.name.clone(),
+                    field: "origin (composed placement)",
+                    value: j
+                        .placement
+                        .translation
+                        .iter()
+                        .copied()
+                        .find(|v| !v.is_finite())
+                        .unwrap_or(f64::NAN),
+                });
+            }
             if j.inertia.mass <= 0.0 {
                 return Err(RbdError::InvalidMass {
                     link: j.child_link.clone(),
