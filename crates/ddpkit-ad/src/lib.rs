@@ -15,7 +15,9 @@
 //!
 //! The sizes are the model's (dynamic); dual numbers are the scalar `Copy` types [`Dual64`] and
 //! [`HyperDual64`], one directional pass per input direction (first order) or per pair of
-//! directions (second order).
+//! directions (second order), and this crate's [`DenseDual`]`<N>`, `N` first-order directions in
+//! one pass (the engines keep a [`DenseDualWs`] workspace, [`DENSE_WIDTH`] directions per pass,
+//! for the first-order fast paths).
 //!
 //! [`Dual64`]: num_dual::Dual64
 //! [`HyperDual64`]: num_dual::HyperDual64

@@ -3,7 +3,8 @@
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Sub, SubAssign};
 
 /// A real scalar that dynamics and costs are written over: `f64` for evaluation, or one of
-/// num-dual's dual numbers ([`num_dual::Dual64`], [`num_dual::HyperDual64`], …) for derivatives.
+/// num-dual's dual numbers ([`num_dual::Dual64`], [`num_dual::HyperDual64`], …) or this crate's
+/// [`DenseDual`](crate::DenseDual) for derivatives.
 ///
 /// It is [`nalgebra::RealField`] (so generic spatial algebra works, and `x.sin()`, `x.sqrt()`, …
 /// come from there) plus mixed arithmetic with `f64` constants (`x * 2.0`, `x + 1.0`) and

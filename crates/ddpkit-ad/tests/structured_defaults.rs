@@ -68,3 +68,45 @@ fn default_structured_path_matches_reference() {
         close("h_uu", &h[2], &g[2]);
     }
 }
+
+/// `nq = 6`, `nu = 6`: 18 input directions, so the default acceleration Jacobian takes two
+/// dense-dual chunks (14 + 4, the second zero-padded).
+struct Wide;
+
+impl SecondOrderSystem for Wide {
+    type Data<T: Scalar> = ();
+    fn nq(&self) -> usize {
+        6
+    }
+    fn nu(&self) -> usize {
+        6
+    }
+    fn create_data<T: Scalar>(&self) {}
+    fn acceleration<T: Scalar>(&self, _: &mut (), q: &[T], v: &[T], u: &[T], acc: &mut [T]) {
+        for i in 0..6 {
+            let k = (i + 1) % 6;
+            acc[i] = (q[i] * q[k]).sin() + v[i] * v[k] * u[i] * 0.3 - (u[k] + q[i]).cos() * 0.5
+                + (v[i] * v[i] + 1.0).sqrt() * u[(i + 2) % 6];
+        }
+    }
+}
+
+#[test]
+fn default_structured_path_in_chunks_matches_reference() {
+    for integrator in [Integrator::Euler, Integrator::SemiImplicitEuler] {
+        let model = Discretized::new(Wide, integrator, 0.05).unwrap();
+        let mut e = DynamicsDerivatives::new(&model);
+        let x: Vec<f64> = (0..12).map(|i| (i as f64 * 0.83).sin()).collect();
+        let u: Vec<f64> = (0..6).map(|i| (i as f64 * 1.37).cos()).collect();
+        let (mut fx, mut fu, mut rx, mut ru) = (
+            Mat::zeros(12, 12),
+            Mat::zeros(12, 6),
+            Mat::zeros(12, 12),
+            Mat::zeros(12, 6),
+        );
+        e.jacobians(&model, &x, &u, fx.as_mut(), fu.as_mut());
+        e.jacobians_reference(&model, &x, &u, rx.as_mut(), ru.as_mut());
+        close("f_x", &fx, &rx);
+        close("f_u", &fu, &ru);
+    }
+}

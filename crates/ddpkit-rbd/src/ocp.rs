@@ -614,8 +614,8 @@ impl Cost for ReachCost {
     }
 
     /// `Σᵢ cᵢ∇²rᵢ = ∇²_q (c₀..₂ · p_f(q))` in the `q` block (the other residuals are affine):
-    /// column `j` is `(∂J_p/∂q_j)ᵀ c₀..₂`, by one [`Dual64`] pass of the analytic position
-    /// Jacobian per `q_j` (symmetrized).
+    /// column `j` is `(∂J_p/∂q_j)ᵀ c₀..₂`, all columns by one [`DenseDualWs`] pass of the
+    /// analytic position Jacobian (chunks of [`DENSE_WIDTH`] columns beyond that; symmetrized).
     fn residual_curvature(
         &self,
         ws: CostWorkspace<'_, Self>,
@@ -630,22 +630,23 @@ impl Cost for ReachCost {
         if c[..3].iter().all(|&ci| ci == 0.0) {
             return true;
         }
-        let d = ws.dual;
+        let d = ws.dense;
         let mut pj = std::mem::replace(&mut d.pos_jac, DMatrix::zeros(0, 0));
         let mut qd = std::mem::take(&mut d.ad_q);
-        for i in 0..nq {
-            qd[i] = Dual64::new(x[i], 0.0);
-        }
-        for j in 0..nq {
-            qd[j].eps = 1.0;
-            let ok = frame_position_jacobian(&self.model, d, &qd, self.frame, &mut pj).is_ok();
-            qd[j].eps = 0.0;
+        // Direction q_j is lane j − start of a chunk of DENSE_WIDTH directions.
+        for start in (0..nq).step_by(DENSE_WIDTH) {
             for i in 0..nq {
-                hess[(i, j)] = if ok {
-                    (0..3).map(|r| c[r] * pj[(r, i)].eps).sum()
-                } else {
-                    f64::NAN
-                };
+                qd[i] = DenseDualWs::variable(x[i], i.wrapping_sub(start));
+            }
+            let ok = frame_position_jacobian(&self.model, d, &qd, self.frame, &mut pj).is_ok();
+            for j in start..nq.min(start + DENSE_WIDTH) {
+                for i in 0..nq {
+                    hess[(i, j)] = if ok {
+                        (0..3).map(|r| c[r] * pj[(r, i)].eps[j - start]).sum()
+                    } else {
+                        f64::NAN
+                    };
+                }
             }
         }
         for i in 0..nq {
