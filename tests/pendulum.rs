@@ -137,3 +137,17 @@ fn tensor_and_contracted_paths_give_the_same_ddp_iterates() {
         }
     }
 }
+
+#[test]
+fn a_reused_ddp_solver_starts_each_solve_in_its_initial_phase() {
+    // The globalized strategy switches to the exact phase during a solve; solving again with
+    // the same solver must start over with Gauss–Newton steps and give the same iterates.
+    let built = PendulumSpec::swingup().built().unwrap();
+    let mut solver = ddp::ddp(&built.problem, Settings::default(), DdpOptions::default()).unwrap();
+    let a = solver.solve(&built.us_init).unwrap();
+    let b = solver.solve(&built.us_init).unwrap();
+    assert_eq!(a.iterations, b.iterations);
+    assert_eq!(a.cost, b.cost);
+    assert_eq!(a.log[0].phase, ddpkit::ocp::Phase::GaussNewton);
+    assert_eq!(b.log[0].phase, ddpkit::ocp::Phase::GaussNewton);
+}

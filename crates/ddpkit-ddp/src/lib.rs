@@ -79,10 +79,7 @@ impl<D: Dynamics> SecondOrder<D> {
         };
         Self {
             options,
-            phase: match options.strategy {
-                Strategy::Exact => Phase::Exact,
-                Strategy::Globalized { .. } => Phase::GaussNewton,
-            },
+            phase: initial_phase(options.strategy),
             engine: DynamicsDerivatives::new(dynamics),
             tensors,
             hxx: Mat::zeros(nx, nx),
@@ -97,12 +94,24 @@ impl<D: Dynamics> SecondOrder<D> {
     }
 }
 
+/// The phase a solve starts in: Gauss–Newton for the globalized strategy, exact otherwise.
+fn initial_phase(strategy: Strategy) -> Phase {
+    match strategy {
+        Strategy::Exact => Phase::Exact,
+        Strategy::Globalized { .. } => Phase::GaussNewton,
+    }
+}
+
 impl<D: Dynamics> Curvature<D> for SecondOrder<D>
 where
     DynamicsDerivatives<D>: Send,
 {
     fn phase(&self) -> Phase {
         self.phase
+    }
+
+    fn reset(&mut self) {
+        self.phase = initial_phase(self.options.strategy);
     }
 
     fn prepare(&mut self, dynamics: &D, xs: &[Vec<f64>], us: &[Vec<f64>]) {

@@ -28,6 +28,9 @@ pub const LOG_CAPACITY: usize = 100_000;
 pub trait Curvature<D: Dynamics>: Send {
     /// The expansion the next derivatives and backward pass use.
     fn phase(&self) -> Phase;
+    /// Called at the start of every solve: return to the initial phase (a solver may be reused,
+    /// e.g. warm-started in a receding-horizon loop).
+    fn reset(&mut self) {}
     /// Called after the derivatives at a new nominal trajectory were computed, when
     /// [`phase`](Curvature::phase) is [`Phase::Exact`] (e.g. to form explicit tensors).
     fn prepare(&mut self, _dynamics: &D, _xs: &[Vec<f64>], _us: &[Vec<f64>]) {}
@@ -224,6 +227,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         self.problem.check_controls(us_init)?;
         let start = Instant::now();
         self.log.clear();
+        self.curvature.reset();
         let s = self.settings.clone();
         // Initial rollout: zero gains, α = 0 relative to the initial controls.
         for (k, (u, ui)) in self.us.iter_mut().zip(us_init).enumerate() {
