@@ -67,6 +67,9 @@ enum Command {
         /// Override the horizon N (for scaling studies).
         #[arg(long)]
         horizon: Option<usize>,
+        /// Override the time step dt (e.g. dt = T/N to keep the horizon's duration fixed).
+        #[arg(long)]
+        dt: Option<f64>,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -187,6 +190,7 @@ fn run(cli: Cli) -> Result<u8, Error> {
             solve_trials,
             threads,
             horizon,
+            dt,
             json,
         } => {
             let kind = SolverKind::parse(&solver)?;
@@ -200,6 +204,9 @@ fn run(cli: Cli) -> Result<u8, Error> {
                     };
                     if let Some(n) = horizon {
                         spec.horizon = n;
+                    }
+                    if let Some(dt) = dt {
+                        spec.dt = dt;
                     }
                     let b = spec.built()?;
                     bench::run(
@@ -224,6 +231,9 @@ fn run(cli: Cli) -> Result<u8, Error> {
                     };
                     if let Some(n) = horizon {
                         spec.horizon = n;
+                    }
+                    if let Some(dt) = dt {
+                        spec.dt = dt;
                     }
                     let b = spec.build()?;
                     bench::run(

@@ -56,9 +56,14 @@ pub trait Curvature<D: Dynamics>: Send {
     }
 }
 
-struct Knot<D: Dynamics, C: Cost> {
+/// Derivative scratch (dual-number model data): one per worker thread, not per knot, so the
+/// per-knot storage is only the results and stays cache-friendly for long horizons.
+struct Engine<D: Dynamics, C: Cost> {
     dyn_ad: DynamicsDerivatives<D>,
     cost_ad: CostDerivatives<C>,
+}
+
+struct Knot {
     fx: Mat<f64>,
     fu: Mat<f64>,
     cost: CostExpansion,
@@ -74,7 +79,8 @@ pub struct Solver<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
     settings: Settings,
     curvature: S,
     pool: Option<rayon::ThreadPool>,
-    knots: Vec<Knot<D, C>>,
+    knots: Vec<Knot>,
+    engines: Vec<Engine<D, C>>,
     term_ad: CostDerivatives<CT>,
     term: CostExpansion,
     xs: Vec<Vec<f64>>,
@@ -134,8 +140,6 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         };
         let knots = (0..n)
             .map(|_| Knot {
-                dyn_ad: DynamicsDerivatives::new(problem.dynamics()),
-                cost_ad: CostDerivatives::new(problem.running()),
                 fx: Mat::zeros(nx, nx),
                 fu: Mat::zeros(nx, nu),
                 cost: CostExpansion::zeros(nx, nu),
@@ -147,11 +151,18 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         // The log keeps at most the first LOG_CAPACITY iterations (a huge iteration cap must not
         // reserve memory up front).
         let log_capacity = settings.max_iterations.min(LOG_CAPACITY);
+        let engines = (0..settings.threads)
+            .map(|_| Engine {
+                dyn_ad: DynamicsDerivatives::new(problem.dynamics()),
+                cost_ad: CostDerivatives::new(problem.running()),
+            })
+            .collect();
         Ok(Self {
             problem,
             curvature,
             pool,
             knots,
+            engines,
             term_ad: CostDerivatives::new(problem.terminal()),
             term: CostExpansion::zeros(nx, 0),
             xs: vec![problem.x0().to_vec(); n + 1],
@@ -440,13 +451,13 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         let xs = &self.xs;
         let us = &self.us;
         let offset = self.offset;
-        let work = |(k, kn): (usize, &mut Knot<D, C>)| {
+        let work = |k: usize, kn: &mut Knot, eng: &mut Engine<D, C>| {
             let (x, u) = (&xs[k], &us[k]);
             if dynamics {
-                kn.dyn_ad
+                eng.dyn_ad
                     .jacobians(problem.dynamics(), x, u, kn.fx.as_mut(), kn.fu.as_mut());
             }
-            kn.cost_ad
+            eng.cost_ad
                 .expand(problem.running(), k + offset, x, u, hess, &mut kn.cost);
             kn.finite = all_finite_mat(&kn.fx)
                 && all_finite_mat(&kn.fu)
@@ -457,8 +468,29 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 && all_finite_mat(&kn.cost.luu);
         };
         match &self.pool {
-            Some(pool) => pool.install(|| self.knots.par_iter_mut().enumerate().for_each(work)),
-            None => self.knots.iter_mut().enumerate().for_each(work),
+            Some(pool) => {
+                // Contiguous chunks of knots, one engine each.
+                let chunk = self.knots.len().div_ceil(self.engines.len()).max(1);
+                let knots = &mut self.knots;
+                let engines = &mut self.engines;
+                pool.install(|| {
+                    knots
+                        .par_chunks_mut(chunk)
+                        .zip(engines.par_iter_mut())
+                        .enumerate()
+                        .for_each(|(c, (part, eng))| {
+                            for (i, kn) in part.iter_mut().enumerate() {
+                                work(c * chunk + i, kn, eng);
+                            }
+                        })
+                })
+            }
+            None => {
+                let eng = &mut self.engines[0];
+                for (k, kn) in self.knots.iter_mut().enumerate() {
+                    work(k, kn, eng);
+                }
+            }
         }
         let n = problem.horizon();
         self.term_ad.expand(
@@ -684,9 +716,10 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 b.clamp(k, u);
             }
             let (head, tail) = self.xs_trial.split_at_mut(k + 1);
-            kn.dyn_ad
+            let eng = &mut self.engines[0];
+            eng.dyn_ad
                 .eval(problem.dynamics(), &head[k], u, &mut tail[0]);
-            total += kn
+            total += eng
                 .cost_ad
                 .value(problem.running(), k + self.offset, &head[k], u);
             if !(total.is_finite() && tail[0].iter().all(|v| v.is_finite())) {
