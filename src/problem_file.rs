@@ -322,7 +322,19 @@ impl ProblemFile {
         let mut reach = reach;
         reach.torque_limits = match &spec.robot.limits {
             None => None,
-            Some(LimitsSpec::Named(n)) if n == "urdf" => Some(reach.model.effort_limits().to_vec()),
+            Some(LimitsSpec::Named(n)) if n == "urdf" => {
+                let lim = reach.model.effort_limits().to_vec();
+                if let Some(i) = lim.iter().position(|l| l.is_nan() || *l <= 0.0) {
+                    return Err(field(
+                        "robot.limits",
+                        format!(
+                            "\"urdf\": joint {i} ('{}') has effort limit {} in the URDF; expected > 0",
+                            reach.model.joint_names()[i], lim[i]
+                        ),
+                    ));
+                }
+                Some(lim)
+            }
             Some(LimitsSpec::Named(n)) => {
                 return Err(field(
                     "robot.limits",

@@ -307,6 +307,28 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
 }
 
 #[test]
+fn non_utf8_and_empty_problem_files_exit_2() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("problems");
+    std::fs::create_dir_all(&dir).unwrap();
+    let bin = dir.join("binary.toml");
+    std::fs::write(&bin, [0x5b, 0x72, 0xff, 0xfe, 0x00, 0x5d]).unwrap();
+    let empty = dir.join("empty.toml");
+    std::fs::write(&empty, "").unwrap();
+    for (p, needle) in [(&bin, "UTF-8"), (&empty, "missing field")] {
+        let out = ddpkit(&["solve", p.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(
+            err.contains(p.file_name().unwrap().to_str().unwrap()),
+            "{err}"
+        );
+        assert!(err.contains(needle), "'{needle}' not in {err}");
+        assert!(!err.contains("panicked"));
+    }
+}
+
+#[test]
 fn unknown_problem_and_solver_names() {
     let out = ddpkit(&["compare", "cartpole"]);
     assert_eq!(out.status.code(), Some(2));
