@@ -269,12 +269,48 @@ fn link_inertia(link: &urdf_rs::Link) -> Result<Inertia, RbdError> {
     Ok(local.transformed(&origin))
 }
 
+/// Line and column (1-based) of byte offset `pos` in `text`.
+fn line_col(text: &str, pos: usize) -> (usize, usize) {
+    let before = &text[..pos.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before.chars().rev().take_while(|c| *c != '\n').count() + 1;
+    (line, col)
+}
+
+/// Prefix a urdf-rs error message with where it happened: the position of the first XML syntax
+/// error (found by a quick-xml scan), or else the line of the offending value when the message
+/// quotes it (`… for [0 0 abc]`).
+fn with_location(text: &str, message: &str) -> String {
+    let mut reader = quick_xml::Reader::from_str(text);
+    loop {
+        match reader.read_event() {
+            Ok(quick_xml::events::Event::Eof) => break,
+            Ok(_) => {}
+            Err(_) => {
+                let pos = usize::try_from(reader.error_position()).unwrap_or(text.len());
+                let (l, c) = line_col(text, pos);
+                return format!("line {l}, column {c}: {message}");
+            }
+        }
+    }
+    if let (Some(a), Some(b)) = (message.rfind(" for ["), message.rfind(']')) {
+        let quoted = &message[a + 6..b];
+        if !quoted.trim().is_empty() {
+            if let Some(pos) = text.find(quoted.trim()) {
+                let (l, c) = line_col(text, pos);
+                return format!("line {l}, column {c}: {message}");
+            }
+        }
+    }
+    message.to_string()
+}
+
 impl Model {
     /// Parses a URDF document (see [`Model::from_urdf_robot`] for the rules).
     pub fn from_urdf_str(urdf: &str) -> Result<Model, RbdError> {
         let robot = urdf_rs::read_from_string(urdf).map_err(|e| RbdError::UrdfParse {
             source_name: "<string>".into(),
-            message: e.to_string(),
+            message: with_location(urdf, &e.to_string()),
         })?;
         Self::from_urdf_robot(&robot)
     }
@@ -299,7 +335,7 @@ impl Model {
         })?;
         let robot = urdf_rs::read_from_string(&text).map_err(|e| RbdError::UrdfParse {
             source_name: path.display().to_string(),
-            message: e.to_string(),
+            message: with_location(&text, &e.to_string()),
         })?;
         Self::from_urdf_robot(&robot)
     }

@@ -294,3 +294,14 @@ fn wrong_lengths() {
     let e = rnea(&m, &mut d1, &x7, &x7, &x7).unwrap_err();
     assert!(matches!(e, RbdError::Dimension { .. }), "{e:?}");
 }
+
+#[test]
+fn urdf_parse_errors_give_line_and_column() {
+    let nested = "<robot name=\"x\">\n  <link name=\"a\">\n  </lnk>\n</robot>\n";
+    let e = ddpkit_rbd::Model::from_urdf_str(nested).unwrap_err();
+    assert!(matches!(e, ddpkit_rbd::RbdError::UrdfParse { .. }));
+    assert!(e.to_string().contains("line 3, column 3"), "{e}");
+    let value = "<robot name=\"x\">\n <link name=\"a\"/>\n <joint name=\"j\" type=\"revolute\">\n  <origin xyz=\"0 0 abc\"/>\n </joint>\n</robot>\n";
+    let e = ddpkit_rbd::Model::from_urdf_str(value).unwrap_err();
+    assert!(e.to_string().contains("line 4"), "{e}");
+}
