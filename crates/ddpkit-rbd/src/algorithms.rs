@@ -309,10 +309,9 @@ fn crba_core<T: RealField + Copy>(data: &mut Data<T>, q: &[T]) {
 ///
 /// Result in [`Data::ddq`].
 ///
-/// Timing on the 7-DoF Panda (2-core shared machine; `cargo bench --bench dynamics` and
-/// `crates/ddpkit-rbd/examples/scalar_timing.rs`): ABA ≈ 1.1 µs vs [`forward_dynamics_crba`] ≈ 1.5 µs at `f64`,
-/// ≈ 4.6 µs vs ≈ 5.3 µs at `Dual64`, ≈ 27 µs vs ≈ 30 µs at `HyperDual64` — ABA is the
-/// faster forward dynamics at every scalar type (RNEA alone: 0.5 / 1.8 / 11 µs).
+/// ABA is the faster forward dynamics on the 7-DoF Panda at every scalar type measured
+/// (f64: ≈ 1.1 µs against ≈ 1.5 µs for [`forward_dynamics_crba`] when measured; current figures
+/// in `docs/benchmarks.md`, from `cargo bench --bench dynamics`).
 pub fn aba<'d, T: RealField + Copy>(
     model: &Model,
     data: &'d mut Data<T>,
