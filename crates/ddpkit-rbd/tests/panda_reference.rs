@@ -259,3 +259,61 @@ fn panda_hessian_of_lambda_aba_by_hyperdual64() {
         }
     }
 }
+
+/// Every Hessian entry that misses the reference by more than 1e-6 absolute is checked against
+/// an independent value: Richardson-extrapolated central differences (h = 1e-4, 5e-5) of the
+/// exact Dual64 first derivative of λᵀ·aba. Where the two agree to 1e-8 relative and the
+/// reference does not, the reference's finite-difference error is the residual (the one such
+/// entry, sample 4 [1, 1]: AD −1442.529133246, Richardson −1442.529133247, reference
+/// −1442.529134484).
+#[test]
+fn hessian_entries_off_the_reference_are_confirmed_independently() {
+    let fx = fixture();
+    let m = model();
+    let nv = fx.nv;
+    let mut dh = m.create_data::<HyperDual64>();
+    let mut dd = m.create_data::<Dual64>();
+    let mut checked = 0;
+    for s in &fx.samples {
+        let z: Vec<f64> = s.q.iter().chain(&s.v).chain(&s.tau).copied().collect();
+        for a in 0..3 * nv {
+            for b in a..3 * nv {
+                let hz: Vec<HyperDual64> = z
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &x)| HyperDual64::new(x, f64::from(i == a), f64::from(i == b), 0.0))
+                    .collect();
+                let acc = aba(&m, &mut dh, &hz[..nv], &hz[nv..2 * nv], &hz[2 * nv..]).unwrap();
+                let ad: f64 = acc.iter().zip(&s.lambda).map(|(x, l)| x.eps1eps2 * l).sum();
+                let reference = s.hess_lambda_aba[a][b];
+                if (ad - reference).abs() <= 1e-6 {
+                    continue;
+                }
+                checked += 1;
+                // g(t) = ∂(λᵀaba)/∂z_a at z + t e_b, exactly (Dual64 along a).
+                let mut g = |t: f64| -> f64 {
+                    let dz: Vec<Dual64> = z
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &x)| {
+                            Dual64::new(x + if i == b { t } else { 0.0 }, f64::from(i == a))
+                        })
+                        .collect();
+                    let acc = aba(&m, &mut dd, &dz[..nv], &dz[nv..2 * nv], &dz[2 * nv..]).unwrap();
+                    acc.iter().zip(&s.lambda).map(|(x, l)| x.eps * l).sum()
+                };
+                let c1 = (g(1e-4) - g(-1e-4)) / 2e-4;
+                let c2 = (g(5e-5) - g(-5e-5)) / 1e-4;
+                let richardson = (4.0 * c2 - c1) / 3.0;
+                assert!(
+                    (ad - richardson).abs() <= 1e-8 * ad.abs().max(1.0),
+                    "entry ({a},{b}): AD {ad} vs independent {richardson} (reference {reference})"
+                );
+            }
+        }
+    }
+    assert!(
+        checked <= 1,
+        "{checked} entries off the reference by more than 1e-6"
+    );
+}
