@@ -192,18 +192,9 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         mut fu: MatMut<'_, f64>,
     ) {
         let (nx, nu) = (self.nx, self.nu);
-        for (d, &v) in self.x1.iter_mut().zip(x) {
-            *d = Dual64::new(v, 0.0);
-        }
-        for (d, &v) in self.u1.iter_mut().zip(u) {
-            *d = Dual64::new(v, 0.0);
-        }
+        load_duals(&mut self.x1, &mut self.u1, x, u);
         for j in 0..nx + nu {
-            if j < nx {
-                self.x1[j].eps = 1.0;
-            } else {
-                self.u1[j - nx].eps = 1.0;
-            }
+            seed_direction(&mut self.x1, &mut self.u1, j, 1.0);
             model.step(&mut self.d1, &self.x1, &self.u1, &mut self.o1);
             for i in 0..nx {
                 if j < nx {
@@ -212,34 +203,14 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
                     fu[(i, j - nx)] = self.o1[i].eps;
                 }
             }
-            if j < nx {
-                self.x1[j].eps = 0.0;
-            } else {
-                self.u1[j - nx].eps = 0.0;
-            }
+            seed_direction(&mut self.x1, &mut self.u1, j, 0.0);
         }
     }
 
     /// One hyper-dual pass seeded along input directions `a` (ε₁) and `b` (ε₂) of `z = (x, u)`;
     /// afterwards `self.o2[i].eps1eps2 = ∂²f_i/∂z_a∂z_b`.
     fn second_pass(&mut self, model: &D, x: &[f64], u: &[f64], a: usize, b: usize) {
-        let nx = self.nx;
-        for (i, (d, &v)) in self.x2.iter_mut().zip(x).enumerate() {
-            *d = HyperDual64::new(
-                v,
-                if i == a { 1.0 } else { 0.0 },
-                if i == b { 1.0 } else { 0.0 },
-                0.0,
-            );
-        }
-        for (i, (d, &v)) in self.u2.iter_mut().zip(u).enumerate() {
-            *d = HyperDual64::new(
-                v,
-                if i + nx == a { 1.0 } else { 0.0 },
-                if i + nx == b { 1.0 } else { 0.0 },
-                0.0,
-            );
-        }
+        load_hyper_duals(&mut self.x2, &mut self.u2, x, u, a, b);
         model.step(&mut self.d2, &self.x2, &self.u2, &mut self.o2);
     }
 
@@ -488,25 +459,15 @@ impl<C: Cost> CostDerivatives<C> {
             }
         }
         if cost.has_scalar() {
-            for (d, &v) in self.x1.iter_mut().zip(x) {
-                *d = Dual64::new(v, 0.0);
-            }
-            for (d, &v) in self.u1.iter_mut().zip(u) {
-                *d = Dual64::new(v, 0.0);
-            }
+            load_duals(&mut self.x1, &mut self.u1, x, u);
             for j in 0..nz {
-                if j < nx {
-                    self.x1[j].eps = 1.0;
-                } else {
-                    self.u1[j - nx].eps = 1.0;
-                }
+                seed_direction(&mut self.x1, &mut self.u1, j, 1.0);
                 let g = cost.scalar(&mut self.d1, k, &self.x1, &self.u1).eps;
+                seed_direction(&mut self.x1, &mut self.u1, j, 0.0);
                 if j < nx {
                     out.lx[j] += g;
-                    self.x1[j].eps = 0.0;
                 } else {
                     out.lu[j - nx] += g;
-                    self.u1[j - nx].eps = 0.0;
                 }
             }
         }
@@ -612,18 +573,9 @@ impl<C: Cost> CostDerivatives<C> {
         let w = cost.weights();
         out.l = self.value(cost, k, x, u);
         // First order: residual Jacobian and gradient of the scalar part.
-        for (d, &v) in self.x1.iter_mut().zip(x) {
-            *d = Dual64::new(v, 0.0);
-        }
-        for (d, &v) in self.u1.iter_mut().zip(u) {
-            *d = Dual64::new(v, 0.0);
-        }
+        load_duals(&mut self.x1, &mut self.u1, x, u);
         for j in 0..nz {
-            if j < nx {
-                self.x1[j].eps = 1.0;
-            } else {
-                self.u1[j - nx].eps = 1.0;
-            }
+            seed_direction(&mut self.x1, &mut self.u1, j, 1.0);
             cost.residuals(&mut self.d1, k, &self.x1, &self.u1, &mut self.r1);
             let mut g = 0.0;
             for i in 0..nr {
@@ -633,12 +585,11 @@ impl<C: Cost> CostDerivatives<C> {
             if cost.has_scalar() {
                 g += cost.scalar(&mut self.d1, k, &self.x1, &self.u1).eps;
             }
+            seed_direction(&mut self.x1, &mut self.u1, j, 0.0);
             if j < nx {
                 out.lx[j] = g;
-                self.x1[j].eps = 0.0;
             } else {
                 out.lu[j - nx] = g;
-                self.u1[j - nx].eps = 0.0;
             }
         }
         // Second order.
@@ -696,12 +647,43 @@ impl<C: Cost> CostDerivatives<C> {
     }
 
     fn seed2(&mut self, x: &[f64], u: &[f64], a: usize, b: usize) {
-        let nx = self.nx;
-        for (i, (d, &v)) in self.x2.iter_mut().zip(x).enumerate() {
-            *d = HyperDual64::new(v, f64::from(i == a), f64::from(i == b), 0.0);
-        }
-        for (i, (d, &v)) in self.u2.iter_mut().zip(u).enumerate() {
-            *d = HyperDual64::new(v, f64::from(i + nx == a), f64::from(i + nx == b), 0.0);
-        }
+        load_hyper_duals(&mut self.x2, &mut self.u2, x, u, a, b);
+    }
+}
+
+/// Load `z = (x, u)` into `Dual64` buffers with zero derivative parts.
+fn load_duals(xd: &mut [Dual64], ud: &mut [Dual64], x: &[f64], u: &[f64]) {
+    for (d, &v) in xd.iter_mut().zip(x) {
+        *d = Dual64::new(v, 0.0);
+    }
+    for (d, &v) in ud.iter_mut().zip(u) {
+        *d = Dual64::new(v, 0.0);
+    }
+}
+
+/// Set the derivative part of direction `j` of `z = (x, u)` to `s` (1 to seed, 0 to clear).
+#[inline]
+fn seed_direction(xd: &mut [Dual64], ud: &mut [Dual64], j: usize, s: f64) {
+    match xd.get_mut(j) {
+        Some(d) => d.eps = s,
+        None => ud[j - xd.len()].eps = s,
+    }
+}
+
+/// Load `z = (x, u)` into `HyperDual64` buffers seeded with ε₁ along `z_a` and ε₂ along `z_b`.
+fn load_hyper_duals(
+    xd: &mut [HyperDual64],
+    ud: &mut [HyperDual64],
+    x: &[f64],
+    u: &[f64],
+    a: usize,
+    b: usize,
+) {
+    let nx = xd.len();
+    for (i, (d, &v)) in xd.iter_mut().zip(x).enumerate() {
+        *d = HyperDual64::new(v, f64::from(i == a), f64::from(i == b), 0.0);
+    }
+    for (i, (d, &v)) in ud.iter_mut().zip(u).enumerate() {
+        *d = HyperDual64::new(v, f64::from(i + nx == a), f64::from(i + nx == b), 0.0);
     }
 }
