@@ -250,10 +250,7 @@ pub fn gemm_small(
 /// `y (+)= alpha · Aᵀ x` for a column vector `x` given as a slice (a thin `gemm`).
 #[inline]
 pub fn gemv_t(y: &mut [f64], accum: Accum, a: MatRef<'_, f64>, x: &[f64], alpha: f64) {
-    let n = y.len();
-    let xm = MatRef::from_column_major_slice(x, x.len(), 1);
-    let ym = MatMut::from_column_major_slice_mut(y, n, 1);
-    gemm(ym, accum, a.transpose(), xm, alpha);
+    gemv(y, accum, a.transpose(), x, alpha);
 }
 
 /// `y (+)= alpha · A x` for a column vector `x` given as a slice.

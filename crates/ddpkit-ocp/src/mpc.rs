@@ -6,7 +6,7 @@ use crate::error::ProblemError;
 use crate::result::Status;
 use crate::solver::{Curvature, Solver};
 use ddpkit_ad::{Cost, Dynamics};
-use ddpkit_linalg::{Accum, Mat};
+use ddpkit_linalg::Mat;
 use std::time::Duration;
 
 /// The outcome of one MPC step.
@@ -30,11 +30,15 @@ pub struct MpcStep {
 }
 
 impl MpcStep {
-    /// The local policy `u = ū_0 + K_0 (x − x̄_0)`, written into `u`.
+    /// The local policy `u = ū_0 + K_0 (x − x̄_0)`, written into `u` (no allocation: it may
+    /// run at a higher rate than the solves).
     pub fn policy(&self, x: &[f64], u: &mut [f64]) {
-        u.copy_from_slice(&self.u);
-        let dx: Vec<f64> = x.iter().zip(&self.x_nominal).map(|(a, b)| a - b).collect();
-        ddpkit_linalg::gemv(u, Accum::Add, self.gain.as_ref(), &dx, 1.0);
+        for (i, ui) in u.iter_mut().enumerate() {
+            *ui = self.u[i]
+                + (0..x.len())
+                    .map(|j| self.gain[(i, j)] * (x[j] - self.x_nominal[j]))
+                    .sum::<f64>();
+        }
     }
 }
 
@@ -83,5 +87,26 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
             cost: r.cost,
             solve_time: r.solve_time,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn policy_is_feedforward_plus_feedback() {
+        let step = MpcStep {
+            u: vec![1.0, -2.0],
+            x_nominal: vec![0.5, 0.0, 1.0],
+            gain: Mat::from_fn(2, 3, |i, j| (i * 3 + j) as f64),
+            status: Status::IterationLimit,
+            iterations: 1,
+            cost: 0.0,
+            solve_time: Duration::ZERO,
+        };
+        let mut u = [0.0; 2];
+        step.policy(&[1.5, 2.0, 0.0], &mut u); // dx = (1, 2, −1)
+        assert_eq!(u, [1.0 + (0.0 + 2.0 - 2.0), -2.0 + (3.0 + 8.0 - 5.0)]);
     }
 }
