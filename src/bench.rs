@@ -9,7 +9,6 @@
 use crate::harness::SolverKind;
 use crate::Error;
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
-use ddpkit_ddp::{DdpOptions, Strategy};
 use ddpkit_ocp::{Curvature, Problem, Settings, SolveResult, Solver};
 use serde::Serialize;
 
@@ -116,31 +115,21 @@ where
         .clone()
         .with_max_iterations(1)
         .with_final_gradient(false);
-    let (parts, mut solves, last) = match kind {
-        SolverKind::Ilqr => time_solver(
+    let (parts, mut solves, last) = match kind.ddp_options() {
+        None => time_solver(
             ddpkit_ilqr::ilqr(problem, one_s)?,
             ddpkit_ilqr::ilqr(problem, full_s)?,
             us_init,
             trials,
             solve_trials,
         )?,
-        SolverKind::Ddp | SolverKind::DdpExact => {
-            let opts = if kind == SolverKind::Ddp {
-                DdpOptions::default()
-            } else {
-                DdpOptions {
-                    strategy: Strategy::Exact,
-                    ..Default::default()
-                }
-            };
-            time_solver(
-                ddpkit_ddp::ddp(problem, one_s, opts)?,
-                ddpkit_ddp::ddp(problem, full_s, opts)?,
-                us_init,
-                trials,
-                solve_trials,
-            )?
-        }
+        Some(opts) => time_solver(
+            ddpkit_ddp::ddp(problem, one_s, opts)?,
+            ddpkit_ddp::ddp(problem, full_s, opts)?,
+            us_init,
+            trials,
+            solve_trials,
+        )?,
     };
     let col = |i: usize| -> Vec<f64> { parts.iter().map(|p| p[i]).collect() };
     let mut iter = col(0);

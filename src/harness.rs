@@ -48,6 +48,18 @@ impl SolverKind {
         }
     }
 
+    /// The DDP options of `ddp` (globalized) and `ddp-exact`; `None` for iLQR.
+    pub fn ddp_options(self) -> Option<DdpOptions> {
+        match self {
+            SolverKind::Ilqr => None,
+            SolverKind::Ddp => Some(DdpOptions::default()),
+            SolverKind::DdpExact => Some(DdpOptions {
+                strategy: Strategy::Exact,
+                ..Default::default()
+            }),
+        }
+    }
+
     /// Parse a comma-separated, non-empty list (`ilqr,ddp`).
     pub fn parse_list(list: &str) -> Result<Vec<Self>, Error> {
         let v: Vec<Self> = list
@@ -126,20 +138,9 @@ pub fn run_solver<D: Dynamics, C: Cost, CT: Cost>(
 where
     DynamicsDerivatives<D>: Send,
 {
-    let result = match kind {
-        SolverKind::Ilqr => ddpkit_ilqr::solve(problem, settings.clone(), us_init)?,
-        SolverKind::Ddp => {
-            ddpkit_ddp::solve(problem, settings.clone(), DdpOptions::default(), us_init)?
-        }
-        SolverKind::DdpExact => ddpkit_ddp::solve(
-            problem,
-            settings.clone(),
-            DdpOptions {
-                strategy: Strategy::Exact,
-                ..Default::default()
-            },
-            us_init,
-        )?,
+    let result = match kind.ddp_options() {
+        None => ddpkit_ilqr::solve(problem, settings.clone(), us_init)?,
+        Some(opts) => ddpkit_ddp::solve(problem, settings.clone(), opts, us_init)?,
     };
     Ok(SolverRun::from_result(kind, result))
 }

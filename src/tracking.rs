@@ -5,7 +5,6 @@ use crate::harness::SolverKind;
 use crate::problems::ReachSpec;
 use crate::Error;
 use ddpkit_ad::{Discretized, Dynamics};
-use ddpkit_ddp::{DdpOptions, Strategy};
 use ddpkit_ocp::{ControlBounds, Mpc, Problem, Settings};
 use ddpkit_rbd::ocp::{ArmDynamics, ReachCost, ReachWeights};
 use ddpkit_rbd::{forward_kinematics, frame_placement, gravity_torque};
@@ -179,19 +178,9 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
             }
         }};
     }
-    match spec.solver {
-        SolverKind::Ilqr => run_loop!(Mpc::new(ddpkit_ilqr::ilqr(&problem, settings)?, us0)),
-        SolverKind::Ddp | SolverKind::DdpExact => {
-            let options = DdpOptions {
-                strategy: if spec.solver == SolverKind::DdpExact {
-                    Strategy::Exact
-                } else {
-                    Strategy::default()
-                },
-                ..Default::default()
-            };
-            run_loop!(Mpc::new(ddpkit_ddp::ddp(&problem, settings, options)?, us0))
-        }
+    match spec.solver.ddp_options() {
+        None => run_loop!(Mpc::new(ddpkit_ilqr::ilqr(&problem, settings)?, us0)),
+        Some(opts) => run_loop!(Mpc::new(ddpkit_ddp::ddp(&problem, settings, opts)?, us0)),
     }
     let errors: Vec<f64> = path
         .iter()
