@@ -3,7 +3,7 @@
 //! second-order term (V_x'·f_zz), and the cost expansions.
 use criterion::{criterion_group, criterion_main, Criterion};
 use ddpkit::ad::num_dual::{Dual64, HyperDual64};
-use ddpkit::ad::{CostDerivatives, CostExpansion, CostHessian, DynamicsDerivatives};
+use ddpkit::ad::{CostDerivatives, CostExpansion, CostHessian, DenseDualWs, DynamicsDerivatives};
 use ddpkit::linalg::Mat;
 use ddpkit::problems::ReachSpec;
 use ddpkit::rbd::{aba, crba, rnea, Model};
@@ -44,6 +44,14 @@ fn kernels(c: &mut Criterion) {
     let (qh, vh, ah) = (h(&Q), h(&V), h(&A));
     g.bench_function("rnea/HyperDual64 (one pair)", |b| {
         b.iter(|| black_box(rnea(&m, &mut dh, &qh, &vh, &ah).unwrap()[0]))
+    });
+    let mut dw = m.create_data::<DenseDualWs>();
+    let dense = |x: &[f64; 7], off: usize| -> [DenseDualWs; 7] {
+        std::array::from_fn(|j| DenseDualWs::variable(x[j], off + j))
+    };
+    let (qw, vw, aw) = (dense(&Q, 0), dense(&V, 7), A.map(DenseDualWs::constant));
+    g.bench_function("rnea/DenseDual<14> (all (q, v) directions)", |b| {
+        b.iter(|| black_box(rnea(&m, &mut dw, &qw, &vw, &aw).unwrap()[0].re))
     });
     g.finish();
 }

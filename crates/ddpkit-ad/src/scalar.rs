@@ -55,3 +55,17 @@ impl<const N: usize> Scalar for num_dual::DualSVec64<N> {
         self.re
     }
 }
+
+impl<const M: usize, const N: usize> Scalar for num_dual::HyperDualSVec64<M, N> {
+    #[inline]
+    fn re(&self) -> f64 {
+        self.re
+    }
+}
+
+impl<const N: usize> Scalar for num_dual::Dual2SVec64<N> {
+    #[inline]
+    fn re(&self) -> f64 {
+        self.re
+    }
+}

@@ -4,10 +4,10 @@ use std::time::Instant;
 
 use ddpkit_ad::DenseDual;
 use ddpkit_rbd::{aba, rnea, Model};
-use nalgebra::{RealField, SMatrix, SVector};
+use nalgebra::{SMatrix, SVector};
 use num_dual::{Derivative, Dual2SVec64, DualSVec64, HyperDualSVec64};
 
-fn time<T: RealField + Copy>(label: &str, model: &Model, to_t: impl Fn(f64) -> T, iters: usize) {
+fn time<T: ddpkit_ad::Scalar>(label: &str, model: &Model, to_t: impl Fn(f64) -> T, iters: usize) {
     let mut data = model.create_data::<T>();
     let q: Vec<T> = [0.3, -0.5, 0.2, -2.0, 0.4, 1.7, -0.6].map(&to_t).to_vec();
     let v: Vec<T> = [0.5, -0.2, 0.3, 0.1, -0.4, 0.6, 0.2].map(&to_t).to_vec();

@@ -15,8 +15,13 @@ use nalgebra::{DMatrix, Matrix3, RealField, Vector3, Vector6};
 
 use crate::data::Data;
 use crate::error::RbdError;
+use crate::joint::{
+    force_to_parent, inertia_mul_cf, joint_pair, motion_to_child, subspace_cross_force,
+    subspace_cross_motion, subspace_dot, subspace_times,
+};
 use crate::model::{FrameId, Model};
 use crate::spatial::{axis_angle, cross3, force_cross, inertia_mul, mm3, motion_cross, mv3, SE3};
+use ddpkit_ad::Scalar;
 
 #[inline]
 fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), RbdError> {
@@ -150,7 +155,7 @@ pub fn frame_position_jacobian<T: RealField + Copy>(
 }
 
 /// Recursive Newton–Euler core; result in `data.scratch`. `v`/`a` `None` mean zero.
-fn rnea_core<T: RealField + Copy>(
+fn rnea_core<T: Scalar>(
     model: &Model,
     data: &mut Data<T>,
     q: &[T],
@@ -162,7 +167,11 @@ fn rnea_core<T: RealField + Copy>(
 
 /// [`rnea_core`] with gravity switched on or off: `rnea_core_g(q, None, Some(w), false)` is
 /// `M(q)·w`. No size checks (crate-internal; callers pass `nv`-length slices).
-pub(crate) fn rnea_core_g<T: RealField + Copy>(
+///
+/// Mixed precision: the model constants stay `f64` ([`crate::joint`]); leaves `vᵢ`, `aᵢ`,
+/// `ⁱXₚaₚ`, the joint `(sin, cos)` pairs and the total body forces `Fᵢ` in `data` for the adjoint
+/// sweep of [`rnea_vjp`].
+pub(crate) fn rnea_core_g<T: Scalar>(
     model: &Model,
     data: &mut Data<T>,
     q: &[T],
@@ -175,37 +184,145 @@ pub(crate) fn rnea_core_g<T: RealField + Copy>(
     } else {
         Vector6::zeros()
     };
-    update_joint_transforms(data, q);
     for i in 0..data.nv {
-        let s = data.subspaces[i];
-        let m = data.li_m_i[i];
-        let vj = v.map_or(Vector6::zeros(), |v| s * v[i]);
+        let jc = &data.joints[i];
+        let (s, c) = joint_pair(jc, q[i]);
         let (vp, ap) = match data.parents[i] {
-            Some(p) => (m.act_inv_motion(&data.v[p]), m.act_inv_motion(&data.a[p])),
-            None => (Vector6::zeros(), m.act_inv_motion(&a0)),
+            Some(p) => (
+                motion_to_child(jc, s, c, &data.v[p]),
+                motion_to_child(jc, s, c, &data.a[p]),
+            ),
+            None => (Vector6::zeros(), motion_to_child(jc, s, c, &a0)),
         };
-        let vi = vp + vj;
-        let mut ai = ap + motion_cross(&vi, &vj);
+        // vᵢ = vₚ' + S q̇ᵢ, aᵢ = aₚ' + vᵢ ×ₘ S q̇ᵢ + S q̈ᵢ  (vᵢ ×ₘ S q̇ᵢ = −(S ×ₘ vᵢ) q̇ᵢ).
+        let (vi, mut ai) = match v {
+            Some(v) => {
+                let vi = vp + subspace_times(jc, v[i]);
+                (vi, ap - subspace_cross_motion(jc, &vi) * v[i])
+            }
+            None => (vp, ap),
+        };
         if let Some(a) = a {
-            ai += s * a[i];
+            ai += subspace_times(jc, a[i]);
         }
-        let inertia = &data.inertias[i];
-        data.f[i] = inertia_mul(inertia, &ai) + force_cross(&vi, &inertia_mul(inertia, &vi));
+        let h = inertia_mul_cf(&jc.inertia, &vi);
+        data.f[i] = inertia_mul_cf(&jc.inertia, &ai) + force_cross(&vi, &h);
+        data.sc[i] = (s, c);
+        data.ap[i] = ap;
         data.v[i] = vi;
         data.a[i] = ai;
     }
     let damp = model.apply_damping();
     for i in (0..data.nv).rev() {
-        let mut t = data.subspaces[i].dot(&data.f[i]);
+        let jc = &data.joints[i];
+        let mut t = subspace_dot(jc, &data.f[i]);
         if let (true, Some(v)) = (damp, v) {
-            t += data.damping[i] * v[i];
+            t += v[i] * jc.damping;
         }
         data.scratch[i] = t;
         if let Some(p) = data.parents[i] {
-            let fp = data.li_m_i[i].act_force(&data.f[i]);
+            let (s, c) = data.sc[i];
+            let fp = force_to_parent(jc, s, c, &data.f[i]);
             data.f[p] += fp;
         }
     }
+}
+
+/// The adjoint (reverse-mode) sweep of RNEA: the gradient of `φ = νᵀ·RNEA(q, v, a)` for a
+/// constant weight `ν`, written generically over the scalar so that running it on dual
+/// numbers gives rows of `∇²φ` (forward-over-reverse).
+///
+/// After the RNEA pass, with `F̄`, `ā`, `v̄` the adjoints of the total body force, acceleration
+/// and velocity, `wᵢ = Sᵢq̇ᵢ` and `aₚ' = ⁱXₚaₚ`, `vₚ' = ⁱXₚvₚ`:
+///
+/// * root to leaves: `F̄ᵢ = Sᵢνᵢ + ⁱXₚF̄ₚ`, `∂φ/∂qᵢ ← (ⁱXₚF̄ₚ)·(Sᵢ ×* Fᵢ)`;
+/// * leaves to root: `āᵢ = IᵢF̄ᵢ + Σ_c ⁱX_c* ā'_c`,
+///   `v̄ᵢ = Iᵢ(F̄ᵢ ×ₘ vᵢ) − F̄ᵢ ×* Iᵢvᵢ + wᵢ ×* āᵢ + Σ_c ⁱX_c* v̄'_c`,
+///   `∂φ/∂q̈ᵢ = Sᵢ·āᵢ`, `∂φ/∂q̇ᵢ = Sᵢ·(v̄ᵢ − vᵢ ×* āᵢ) (+ dᵢνᵢ with damping)`,
+///   `∂φ/∂qᵢ ← −āᵢ·(Sᵢ ×ₘ aₚ') − v̄ᵢ·(Sᵢ ×ₘ vₚ')`, and `ā'ᵢ = āᵢ`, `v̄'ᵢ = v̄ᵢ` go to the parent,
+///
+/// using `∂(ⁱXₚ m)/∂qᵢ = −Sᵢ ×ₘ ⁱXₚ m` and `∂(ᵖXᵢ* f)/∂qᵢ = ᵖXᵢ*(Sᵢ ×* f)`.
+fn rnea_vjp_core<T: Scalar>(
+    model: &Model,
+    data: &mut Data<T>,
+    q: &[T],
+    v: &[T],
+    a: &[T],
+    nu: &[f64],
+) {
+    rnea_core_g(model, data, q, Some(v), Some(a), true);
+    let n = data.nv;
+    let damp = model.apply_damping();
+    for i in 0..n {
+        let jc = &data.joints[i];
+        let mut fbar = subspace_times(jc, T::from(nu[i]));
+        let mut gq = T::zero();
+        if let Some(p) = data.parents[i] {
+            let (s, c) = data.sc[i];
+            let xf = motion_to_child(jc, s, c, &data.fbar[p]);
+            gq = xf.dot(&subspace_cross_force(jc, &data.f[i]));
+            fbar += xf;
+        }
+        data.rnea_grad_q[i] = gq;
+        data.rnea_grad_v[i] = T::from(if damp { jc.damping * nu[i] } else { 0.0 });
+        data.fbar[i] = fbar;
+        data.abar[i] = Vector6::zeros();
+        data.vbar[i] = Vector6::zeros();
+    }
+    for i in (0..n).rev() {
+        let jc = &data.joints[i];
+        let (fb, vi) = (data.fbar[i], data.v[i]);
+        let abar = data.abar[i] + inertia_mul_cf(&jc.inertia, &fb);
+        let vbar = data.vbar[i] + inertia_mul_cf(&jc.inertia, &motion_cross(&fb, &vi))
+            - force_cross(&fb, &inertia_mul_cf(&jc.inertia, &vi))
+            + subspace_cross_force(jc, &abar) * v[i];
+        data.rnea_grad_a[i] = subspace_dot(jc, &abar);
+        data.rnea_grad_v[i] += subspace_dot(jc, &(vbar - force_cross(&vi, &abar)));
+        let mut gq = data.rnea_grad_q[i] - abar.dot(&subspace_cross_motion(jc, &data.ap[i]));
+        if let Some(p) = data.parents[i] {
+            let vp = vi - subspace_times(jc, v[i]);
+            gq -= vbar.dot(&subspace_cross_motion(jc, &vp));
+            let (s, c) = data.sc[i];
+            let ab = force_to_parent(jc, s, c, &abar);
+            let vb = force_to_parent(jc, s, c, &vbar);
+            data.abar[p] += ab;
+            data.vbar[p] += vb;
+        }
+        data.rnea_grad_q[i] = gq;
+    }
+}
+
+/// Vector–Jacobian product of inverse dynamics: the gradient of `φ(q, v, a) = νᵀ·RNEA(q, v, a)`
+/// for a constant `ν`, by the adjoint sweep of RNEA (one forward and two reverse passes; see
+/// the equations below). Results in [`Data::rnea_grad_q`] `= (∂τ/∂q)ᵀν`, [`Data::rnea_grad_v`]
+/// `= (∂τ/∂v)ᵀν` and [`Data::rnea_grad_a`] `= M(q)ν`; leaves [`Data::tau`] untouched.
+///
+/// Generic over the scalar: on [`ddpkit_ad::DenseDual`] inputs seeded along `(q, v)` it gives
+/// `∇²φ` row blocks in one pass (forward-over-reverse), which is how
+/// [`crate::ocp::ArmDynamics`] computes DDP's second-order term.
+///
+/// Adjoint sweep, with `F̄`, `ā`, `v̄` the adjoints of the total body force, acceleration and
+/// velocity, `wᵢ = Sᵢq̇ᵢ`, `aₚ' = ⁱXₚaₚ`, `vₚ' = ⁱXₚvₚ`:
+/// root to leaves `F̄ᵢ = Sᵢνᵢ + ⁱXₚF̄ₚ`, `∂φ/∂qᵢ ← (ⁱXₚF̄ₚ)·(Sᵢ ×* Fᵢ)`; leaves to root
+/// `āᵢ = IᵢF̄ᵢ + Σ_c ⁱX_c* ā_c`, `v̄ᵢ = Iᵢ(F̄ᵢ ×ₘ vᵢ) − F̄ᵢ ×* Iᵢvᵢ + wᵢ ×* āᵢ + Σ_c ⁱX_c* v̄_c`,
+/// `∂φ/∂q̈ᵢ = Sᵢ·āᵢ`, `∂φ/∂q̇ᵢ = Sᵢ·(v̄ᵢ − vᵢ ×* āᵢ) (+ dᵢνᵢ)`,
+/// `∂φ/∂qᵢ ← −āᵢ·(Sᵢ ×ₘ aₚ') − v̄ᵢ·(Sᵢ ×ₘ vₚ')`, from `∂(ⁱXₚm)/∂qᵢ = −Sᵢ ×ₘ ⁱXₚm` and
+/// `∂(ᵖXᵢ*f)/∂qᵢ = ᵖXᵢ*(Sᵢ ×* f)`.
+pub fn rnea_vjp<T: Scalar>(
+    model: &Model,
+    data: &mut Data<T>,
+    q: &[T],
+    v: &[T],
+    a: &[T],
+    nu: &[f64],
+) -> Result<(), RbdError> {
+    check_data(model, data)?;
+    check_len("q", model.nq(), q.len())?;
+    check_len("v", model.nv(), v.len())?;
+    check_len("a", model.nv(), a.len())?;
+    check_len("nu", model.nv(), nu.len())?;
+    rnea_vjp_core(model, data, q, v, a, nu);
+    Ok(())
 }
 
 /// Inverse dynamics by the recursive Newton–Euler algorithm (Featherstone Table 5.1):
@@ -214,7 +331,7 @@ pub(crate) fn rnea_core_g<T: RealField + Copy>(
 /// Forward pass `vᵢ = ⁱXₚ vₚ + Sᵢ q̇ᵢ`, `aᵢ = ⁱXₚ aₚ + Sᵢ q̈ᵢ + vᵢ ×ₘ Sᵢ q̇ᵢ`,
 /// `fᵢ = Iᵢ aᵢ + vᵢ ×* Iᵢ vᵢ`; backward pass `τᵢ = Sᵢᵀ fᵢ`, `fₚ += ᵖXᵢ* fᵢ`.
 /// Result in [`Data::tau`].
-pub fn rnea<'d, T: RealField + Copy>(
+pub fn rnea<'d, T: Scalar>(
     model: &Model,
     data: &'d mut Data<T>,
     q: &[T],
@@ -232,7 +349,7 @@ pub fn rnea<'d, T: RealField + Copy>(
 
 /// Nonlinear effects `h(q, v) = C(q, v) v + g(q)` (= RNEA with `a = 0`; includes
 /// `damping ⊙ v` if [`Model::apply_damping`]). Result in [`Data::nle`].
-pub fn nonlinear_effects<'d, T: RealField + Copy>(
+pub fn nonlinear_effects<'d, T: Scalar>(
     model: &Model,
     data: &'d mut Data<T>,
     q: &[T],
@@ -248,7 +365,7 @@ pub fn nonlinear_effects<'d, T: RealField + Copy>(
 
 /// Generalized gravity `g(q)` (= RNEA with `v = a = 0`). Result in
 /// [`Data::gravity_torque`].
-pub fn gravity_torque<'d, T: RealField + Copy>(
+pub fn gravity_torque<'d, T: Scalar>(
     model: &Model,
     data: &'d mut Data<T>,
     q: &[T],
@@ -380,7 +497,7 @@ pub fn aba<'d, T: RealField + Copy>(
 /// [`Data::mass_matrix`] and [`Data::nle`] filled. Result in [`Data::ddq`].
 ///
 /// Errors with [`RbdError::NotPositiveDefinite`] if a Cholesky pivot is `≤ 0`.
-pub fn forward_dynamics_crba<'d, T: RealField + Copy>(
+pub fn forward_dynamics_crba<'d, T: Scalar>(
     model: &Model,
     data: &'d mut Data<T>,
     q: &[T],

@@ -2,6 +2,7 @@
 
 use nalgebra::{DMatrix, DVector, Matrix6, RealField, Vector6};
 
+use crate::joint::JointConst;
 use crate::model::Model;
 use crate::spatial::{spatial_inertia, stack, SE3};
 
@@ -28,6 +29,17 @@ pub struct Data<T: RealField + Copy> {
     pub(crate) damping: Vec<T>,
     pub(crate) frame_bodies: Vec<Option<usize>>,
     pub(crate) frame_local: Vec<SE3<T>>,
+    /// The same joint constants in `f64`, for the mixed-precision kernels ([`crate::joint`]).
+    pub(crate) joints: Vec<JointConst>,
+    /// `(sin qᵢ, cos qᵢ)` (or `(qᵢ, 1)` for prismatic joints) of the last RNEA pass.
+    pub(crate) sc: Vec<(T, T)>,
+    /// `ⁱXₚ aₚ` of the last RNEA pass (the parent's acceleration in body coordinates).
+    pub(crate) ap: Vec<Vector6<T>>,
+    /// Adjoints of the RNEA adjoint sweep: total forces `F̄ᵢ`, accelerations `āᵢ`, velocities
+    /// `v̄ᵢ` (accumulated from the children).
+    pub(crate) fbar: Vec<Vector6<T>>,
+    pub(crate) abar: Vec<Vector6<T>>,
+    pub(crate) vbar: Vec<Vector6<T>>,
 
     // ----- kinematics -----
     /// `parentMi(q)`: placement of body `i` in its parent body (or the world).
@@ -67,6 +79,12 @@ pub struct Data<T: RealField + Copy> {
     pub gravity_torque: DVector<T>,
     /// Joint-space mass matrix `M(q)` (full, symmetric) of the last [`crate::crba`] call.
     pub mass_matrix: DMatrix<T>,
+    /// `∂(νᵀ·RNEA)/∂q` of the last [`crate::rnea_vjp`] call.
+    pub rnea_grad_q: DVector<T>,
+    /// `∂(νᵀ·RNEA)/∂v` of the last [`crate::rnea_vjp`] call.
+    pub rnea_grad_v: DVector<T>,
+    /// `∂(νᵀ·RNEA)/∂a = M(q)ν` of the last [`crate::rnea_vjp`] call.
+    pub rnea_grad_a: DVector<T>,
 
     // ----- buffers of the structured derivatives (crate::ocp) -----
     /// Seeded inputs `q`, `v`, `a` of the directional passes.
@@ -76,13 +94,12 @@ pub struct Data<T: RealField + Copy> {
     /// Frame position Jacobian (3 × nv).
     pub(crate) pos_jac: DMatrix<T>,
     /// `f64` results: acceleration, Cholesky factor of `M`, `∂a/∂(q, v, τ)` (nv × 3nv),
-    /// Hessian blocks of `νᵀ·RNEA` (`qq`, `qv`, `qa`, `vv`, nv × nv each), `ν`, RNEA columns.
+    /// Hessian blocks of `νᵀ·RNEA` (`qq`, `qv`, `qa`, `vv`, nv × nv each), `ν`.
     pub(crate) dd_acc: Vec<f64>,
     pub(crate) dd_chol: DMatrix<f64>,
     pub(crate) dd_jac: DMatrix<f64>,
     pub(crate) dd_h: [DMatrix<f64>; 4],
     pub(crate) dd_nu: Vec<f64>,
-    pub(crate) dd_col: Vec<f64>,
     /// Right-hand sides `[−∂RNEA/∂(q, v) | I]` (nv × 3nv), row-major, for one blocked solve.
     pub(crate) dd_rows: Vec<f64>,
 }
@@ -134,6 +151,12 @@ impl<T: RealField + Copy> Data<T> {
                 .iter()
                 .map(|f| SE3::from_f64(&f.placement))
                 .collect(),
+            joints: joints.iter().map(JointConst::new).collect(),
+            sc: vec![(T::zero(), T::one()); nv],
+            ap: vec![zero6; nv],
+            fbar: vec![zero6; nv],
+            abar: vec![zero6; nv],
+            vbar: vec![zero6; nv],
             li_m_i: vec![SE3::identity(); nv],
             o_m_i: vec![SE3::identity(); nv],
             o_m_f: vec![SE3::identity(); nf],
@@ -155,6 +178,9 @@ impl<T: RealField + Copy> Data<T> {
             nle: DVector::zeros(nv),
             gravity_torque: DVector::zeros(nv),
             mass_matrix: DMatrix::zeros(nv, nv),
+            rnea_grad_q: DVector::zeros(nv),
+            rnea_grad_v: DVector::zeros(nv),
+            rnea_grad_a: DVector::zeros(nv),
             ad_q: vec![T::zero(); nv],
             ad_v: vec![T::zero(); nv],
             ad_a: vec![T::zero(); nv],
@@ -164,7 +190,6 @@ impl<T: RealField + Copy> Data<T> {
             dd_jac: DMatrix::zeros(nv, 3 * nv),
             dd_h: std::array::from_fn(|_| DMatrix::zeros(nv, nv)),
             dd_nu: vec![0.0; nv],
-            dd_col: vec![0.0; nv],
             dd_rows: vec![0.0; 3 * nv * nv],
         }
     }

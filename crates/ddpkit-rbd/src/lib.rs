@@ -33,13 +33,14 @@
 mod algorithms;
 mod data;
 mod error;
+mod joint;
 mod model;
 pub mod ocp;
 pub mod spatial;
 
 pub use algorithms::{
     aba, crba, forward_dynamics_crba, forward_kinematics, frame_placement, frame_position_jacobian,
-    gravity_torque, nonlinear_effects, rnea,
+    gravity_torque, nonlinear_effects, rnea, rnea_vjp,
 };
 pub use data::Data;
 pub use error::RbdError;

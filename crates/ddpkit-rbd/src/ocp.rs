@@ -3,11 +3,12 @@
 //! a discretized arm come from `ddpkit-ad` with no hand-written derivative.
 
 use crate::algorithms::{cholesky_in_place, cholesky_solve, cholesky_solve_rows, rnea_core_g};
+use crate::rnea_vjp;
 use crate::{
     aba, crba, forward_kinematics, frame_placement, frame_position_jacobian, Data, FrameId, Model,
     RbdError,
 };
-use ddpkit_ad::num_dual::{Dual64, HyperDual64};
+use ddpkit_ad::num_dual::Dual64;
 use ddpkit_ad::{
     Cost, CostWorkspace, DenseDualWs, Scalar, SecondOrderSystem, SystemWorkspace, DENSE_WIDTH,
 };
@@ -88,10 +89,10 @@ impl SecondOrderSystem for ArmDynamics {
     /// RNEA `= M(q)a + C(q, v)v + g(q) (+ D v)` is linear in `a` and quadratic in `v`, so
     /// `φ_aa = 0`, `φ_va = 0`, and with `H = ∇²φ` the blocks are
     /// `G_qq = H_qq + H_qa A_q + (H_qa A_q)ᵀ`, `G_qv = H_qv + H_qa A_v`, `G_qτ = H_qa A_τ`,
-    /// `G_vv = H_vv`, `G_vτ = G_ττ = 0`, result `−G`. `H_qq`, `H_qv`: hyper-dual RNEA passes;
-    /// `H_qa = ∂(M(q)ν)/∂q`: [`Dual64`] passes of the gravity-free `RNEA(q, 0, ν)`; `H_vv`
-    /// exactly by polarization of the quadratic `v ↦ RNEA(q, v, 0)` in `f64`:
-    /// `H_vv[i][j] = νᵀ(R(eᵢ+eⱼ) − R(eᵢ) − R(eⱼ) + R(0))`, `H_vv[i][i] = νᵀ(R(2eᵢ) − 2R(eᵢ) + R(0))`.
+    /// `G_vv = H_vv`, `G_vτ = G_ττ = 0`, result `−G`. All of `H_qq`, `H_qv`, `H_vv` and
+    /// `H_qa = ∂(M(q)ν)/∂q` come from one forward-over-reverse pass: the adjoint sweep
+    /// [`crate::rnea_vjp`] (`∇_y φ`) run on [`DenseDualWs`] inputs seeded along the `2·nq`
+    /// directions of `(q, v)` (chunks of [`DENSE_WIDTH`] beyond that).
     fn acceleration_contracted_hessian(
         &self,
         ws: SystemWorkspace<'_, Self>,
@@ -102,7 +103,7 @@ impl SecondOrderSystem for ArmDynamics {
         hess: MatMut<'_, f64>,
     ) -> bool {
         arm_acceleration_jacobian(&self.model, ws.real, RneaPasses::Dense(ws.dense), q, v, u);
-        arm_contracted_hessian(&self.model, ws.real, ws.dual, ws.hyper, q, v, mu, hess);
+        arm_contracted_hessian(&self.model, ws.real, ws.dense, q, v, mu, hess);
         true
     }
 }
@@ -239,12 +240,10 @@ fn arm_acceleration_jacobian(
 
 /// See [`ArmDynamics::acceleration_contracted_hessian`]; needs [`arm_acceleration_jacobian`]
 /// at the same point first.
-#[allow(clippy::too_many_arguments)]
 fn arm_contracted_hessian(
     model: &Model,
     d0: &mut Data<f64>,
-    d1: &mut Data<Dual64>,
-    d2: &mut Data<HyperDual64>,
+    dd: &mut Data<DenseDualWs>,
     q: &[f64],
     v: &[f64],
     mu: &[f64],
@@ -257,102 +256,63 @@ fn arm_contracted_hessian(
     }
     // ν = M⁻¹ μ.
     let mut nu = std::mem::take(&mut d0.dd_nu);
-    let mut r1s = std::mem::take(&mut d0.dd_col);
     nu.copy_from_slice(mu);
     cholesky_solve(&d0.dd_chol, &mut nu);
-    let nu = nu;
     let mut blocks = std::mem::replace(&mut d0.dd_h, std::array::from_fn(|_| DMatrix::zeros(0, 0)));
     let [hqq, hqv, hqa, hvv] = &mut blocks;
-    // H_qq, H_qv: hyper-dual RNEA passes at (q, v, a).
+    // Forward-over-reverse: the adjoint sweep of RNEA (∇_y φ) on dense duals seeded along
+    // (q, v) gives the rows of ∇²φ for those directions, DENSE_WIDTH directions per pass.
     {
         let (mut qd, mut vd, mut ad) = (
-            std::mem::take(&mut d2.ad_q),
-            std::mem::take(&mut d2.ad_v),
-            std::mem::take(&mut d2.ad_a),
+            std::mem::take(&mut dd.ad_q),
+            std::mem::take(&mut dd.ad_v),
+            std::mem::take(&mut dd.ad_a),
         );
         for i in 0..n {
-            qd[i] = HyperDual64::from(q[i]);
-            vd[i] = HyperDual64::from(v[i]);
-            ad[i] = HyperDual64::from(d0.dd_acc[i]);
+            ad[i] = DenseDualWs::constant(d0.dd_acc[i]);
         }
-        for i in 0..n {
-            qd[i].eps1 = 1.0;
-            for j in 0..2 * n {
-                if j < n && j < i {
-                    continue;
-                }
-                if j < n {
-                    qd[j].eps2 = 1.0;
-                } else {
-                    vd[j - n].eps2 = 1.0;
-                }
-                rnea_core_g(model, d2, &qd, Some(&vd), Some(&ad), true);
-                let s: f64 = (0..n).map(|k| nu[k] * d2.scratch[k].eps1eps2).sum();
-                if j < n {
-                    qd[j].eps2 = 0.0;
-                    hqq[(i, j)] = s;
-                    hqq[(j, i)] = s;
-                } else {
-                    vd[j - n].eps2 = 0.0;
-                    hqv[(i, j - n)] = s;
+        for start in (0..2 * n).step_by(DENSE_WIDTH) {
+            for i in 0..n {
+                qd[i] = DenseDualWs::variable(q[i], i.wrapping_sub(start));
+                vd[i] = DenseDualWs::variable(v[i], (n + i).wrapping_sub(start));
+            }
+            let ok = rnea_vjp(model, dd, &qd, &vd, &ad, &nu).is_ok();
+            for j in start..(2 * n).min(start + DENSE_WIDTH) {
+                let l = j - start;
+                for k in 0..n {
+                    let (gq, gv, ga) = if ok {
+                        (
+                            dd.rnea_grad_q[k].eps[l],
+                            dd.rnea_grad_v[k].eps[l],
+                            dd.rnea_grad_a[k].eps[l],
+                        )
+                    } else {
+                        (f64::NAN, f64::NAN, f64::NAN)
+                    };
+                    if j < n {
+                        // ∂/∂q_j of (∂φ/∂q_k, ∂φ/∂a_k).
+                        hqq[(k, j)] = gq;
+                        hqa[(j, k)] = ga;
+                    } else {
+                        hqv[(k, j - n)] = gq;
+                        hvv[(k, j - n)] = gv;
+                    }
                 }
             }
-            qd[i].eps1 = 0.0;
         }
-        d2.ad_q = qd;
-        d2.ad_v = vd;
-        d2.ad_a = ad;
+        dd.ad_q = qd;
+        dd.ad_v = vd;
+        dd.ad_a = ad;
     }
-    // H_qa[i][j] = ∂(M(q)ν)_j/∂q_i: Dual64 passes of the gravity-free RNEA(q, 0, ν).
-    {
-        let (mut qd, mut ad) = (std::mem::take(&mut d1.ad_q), std::mem::take(&mut d1.ad_a));
-        for i in 0..n {
-            qd[i] = Dual64::new(q[i], 0.0);
-            ad[i] = Dual64::new(nu[i], 0.0);
-        }
-        for i in 0..n {
-            qd[i].eps = 1.0;
-            rnea_core_g(model, d1, &qd, None, Some(&ad), false);
-            qd[i].eps = 0.0;
-            for j in 0..n {
-                hqa[(i, j)] = d1.scratch[j].eps;
-            }
-        }
-        d1.ad_q = qd;
-        d1.ad_a = ad;
-    }
-    // H_vv by polarization of the quadratic w ↦ R(w) = RNEA(q, w, 0) (exact in f64).
-    {
-        let mut w = std::mem::take(&mut d0.ad_v);
-        let r = |d0: &mut Data<f64>, w: &[f64]| -> f64 {
-            rnea_core_g(model, d0, q, Some(w), None, true);
-            (0..n).map(|k| nu[k] * d0.scratch[k]).sum()
-        };
-        w.iter_mut().for_each(|x| *x = 0.0);
-        let r0 = r(d0, &w);
-        // r1[i] = νᵀR(eᵢ), stored on the diagonal first.
-        for i in 0..n {
-            w[i] = 1.0;
-            let r1 = r(d0, &w);
-            w[i] = 2.0;
-            let r2 = r(d0, &w);
-            w[i] = 0.0;
-            hvv[(i, i)] = r2 - 2.0 * r1 + r0;
-            r1s[i] = r1;
-        }
+    // Exact symmetry of the symmetric blocks (they agree to rounding).
+    for h in [&mut *hqq, &mut *hvv] {
         for i in 0..n {
             for j in (i + 1)..n {
-                w[i] = 1.0;
-                w[j] = 1.0;
-                let rij = r(d0, &w);
-                w[i] = 0.0;
-                w[j] = 0.0;
-                let s = rij - r1s[i] - r1s[j] + r0;
-                hvv[(i, j)] = s;
-                hvv[(j, i)] = s;
+                let s = 0.5 * (h[(i, j)] + h[(j, i)]);
+                h[(i, j)] = s;
+                h[(j, i)] = s;
             }
         }
-        d0.ad_v = w;
     }
     // Assemble −G over z = (q, v, τ).
     let a = &d0.dd_jac;
@@ -387,7 +347,6 @@ fn arm_contracted_hessian(
     }
     d0.dd_h = blocks;
     d0.dd_nu = nu;
-    d0.dd_col = r1s;
 }
 
 /// Weights of a [`ReachCost`]; a weight of 0 drops its term.

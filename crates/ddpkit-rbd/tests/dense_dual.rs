@@ -163,3 +163,73 @@ fn panda_dense_acceleration_jacobian_matches_dual64_reference() {
 fn chunked_dense_acceleration_jacobian_matches_dual64_reference() {
     check_fast_path(chain(9));
 }
+
+/// The contracted second-order term on a 9-joint chain (18 directions: two dense chunks of the
+/// forward-over-reverse pass) against the generic hyper-dual reference through ABA, 1e-9
+/// relative to the largest entry.
+#[test]
+fn chunked_contracted_hessian_matches_reference() {
+    use ddpkit_ad::{Discretized, DynamicsDerivatives, Integrator};
+    let model = chain(9);
+    let n = model.nv();
+    let dynamics =
+        Discretized::new(ArmDynamics::new(model), Integrator::SemiImplicitEuler, 0.01).unwrap();
+    let mut e = DynamicsDerivatives::new(&dynamics);
+    for s in 0..3 {
+        let (q, v, tau) = point(n, 0.6 * s as f64);
+        let x: Vec<f64> = q.iter().chain(&v).copied().collect();
+        let lam: Vec<f64> = (0..2 * n)
+            .map(|i| (0.37 * i as f64 + s as f64).sin())
+            .collect();
+        let mut h = [
+            Mat::zeros(2 * n, 2 * n),
+            Mat::zeros(n, 2 * n),
+            Mat::zeros(n, n),
+        ];
+        let mut g = [
+            Mat::zeros(2 * n, 2 * n),
+            Mat::zeros(n, 2 * n),
+            Mat::zeros(n, n),
+        ];
+        {
+            let [a, b, c] = &mut h;
+            e.contracted_hessian(
+                &dynamics,
+                &x,
+                &tau,
+                &lam,
+                a.as_mut(),
+                b.as_mut(),
+                c.as_mut(),
+            );
+        }
+        {
+            let [a, b, c] = &mut g;
+            e.contracted_hessian_reference(
+                &dynamics,
+                &x,
+                &tau,
+                &lam,
+                a.as_mut(),
+                b.as_mut(),
+                c.as_mut(),
+            );
+        }
+        for (h, g) in h.iter().zip(&g) {
+            let scale = (0..g.nrows())
+                .flat_map(|i| (0..g.ncols()).map(move |j| (i, j)))
+                .map(|(i, j)| g[(i, j)].abs())
+                .fold(1.0, f64::max);
+            for i in 0..g.nrows() {
+                for j in 0..g.ncols() {
+                    assert!(
+                        (h[(i, j)] - g[(i, j)]).abs() <= 1e-9 * scale,
+                        "({i},{j}): fast {} vs reference {}",
+                        h[(i, j)],
+                        g[(i, j)]
+                    );
+                }
+            }
+        }
+    }
+}

@@ -389,3 +389,115 @@ fn fixed_joint_merge_is_exact() {
         assert!((ra - rm).amax() < 1e-15 && (pa - pm).amax() < 1e-15);
     }
 }
+
+/// `rnea_vjp` (the adjoint sweep, f64) against `Σₖ νₖ ∂τₖ/∂yⱼ` by one `Dual64` RNEA pass per
+/// direction `yⱼ` of `(q, v, a)`, with and without damping: two exact computations, 1e-10.
+#[test]
+fn rnea_vjp_matches_forward_mode() {
+    let mut model = model();
+    let n = model.nv();
+    let mut rng = Lcg(31);
+    for damping in [false, true] {
+        model.set_apply_damping(damping);
+        let mut d = model.create_data::<f64>();
+        let mut d1 = model.create_data::<Dual64>();
+        for (q, v, a) in samples().into_iter().take(8) {
+            let nu = rng.vec(n, 3.0);
+            ddpkit_rbd::rnea_vjp(&model, &mut d, &q, &v, &a, &nu).unwrap();
+            let mut want = vec![0.0; 3 * n];
+            for j in 0..3 * n {
+                let seed = |x: &[f64], off: usize| -> Vec<Dual64> {
+                    (0..n)
+                        .map(|i| Dual64::new(x[i], f64::from(off + i == j)))
+                        .collect()
+                };
+                let tau = rnea(
+                    &model,
+                    &mut d1,
+                    &seed(&q, 0),
+                    &seed(&v, n),
+                    &seed(&a, 2 * n),
+                )
+                .unwrap()
+                .to_vec();
+                want[j] = (0..n).map(|k| nu[k] * tau[k].eps).sum();
+            }
+            assert_close("∂φ/∂q", d.rnea_grad_q.as_slice(), &want[..n], 1e-10);
+            assert_close("∂φ/∂v", d.rnea_grad_v.as_slice(), &want[n..2 * n], 1e-10);
+            assert_close("∂φ/∂a", d.rnea_grad_a.as_slice(), &want[2 * n..], 1e-10);
+        }
+    }
+    let mut d = model.create_data::<f64>();
+    assert!(
+        ddpkit_rbd::rnea_vjp(&model, &mut d, &[0.0; 4], &[0.0; 5], &[0.0; 5], &[0.0; 5]).is_err()
+    );
+}
+
+/// The arm's contracted second-order term (forward-over-reverse RNEA adjoint on dense duals)
+/// against the generic hyper-dual reference through ABA, on this irregular arm (prismatic and
+/// skewed axes, a branch, damping on): 1e-9 relative.
+#[test]
+fn contracted_hessian_fast_path_matches_reference_on_tree_arm() {
+    use ddpkit_ad::{Discretized, DynamicsDerivatives, Integrator};
+    use ddpkit_linalg::Mat;
+    use ddpkit_rbd::ocp::ArmDynamics;
+    let mut m = model();
+    m.set_apply_damping(true);
+    let n = m.nv();
+    let dynamics =
+        Discretized::new(ArmDynamics::new(m), Integrator::SemiImplicitEuler, 0.01).unwrap();
+    let mut e = DynamicsDerivatives::new(&dynamics);
+    let mut rng = Lcg(5);
+    for (q, v, tau) in samples().into_iter().take(5) {
+        let x: Vec<f64> = q.iter().chain(&v).copied().collect();
+        let lam = rng.vec(2 * n, 3.0);
+        let (mut hxx, mut hux, mut huu) = (
+            Mat::zeros(2 * n, 2 * n),
+            Mat::zeros(n, 2 * n),
+            Mat::zeros(n, n),
+        );
+        let (mut gxx, mut gux, mut guu) = (
+            Mat::zeros(2 * n, 2 * n),
+            Mat::zeros(n, 2 * n),
+            Mat::zeros(n, n),
+        );
+        e.contracted_hessian(
+            &dynamics,
+            &x,
+            &tau,
+            &lam,
+            hxx.as_mut(),
+            hux.as_mut(),
+            huu.as_mut(),
+        );
+        e.contracted_hessian_reference(
+            &dynamics,
+            &x,
+            &tau,
+            &lam,
+            gxx.as_mut(),
+            gux.as_mut(),
+            guu.as_mut(),
+        );
+        for (what, h, g) in [
+            ("h_xx", &hxx, &gxx),
+            ("h_ux", &hux, &gux),
+            ("h_uu", &huu, &guu),
+        ] {
+            let scale = (0..g.nrows())
+                .flat_map(|i| (0..g.ncols()).map(move |j| (i, j)))
+                .map(|(i, j)| g[(i, j)].abs())
+                .fold(1.0, f64::max);
+            for i in 0..g.nrows() {
+                for j in 0..g.ncols() {
+                    assert!(
+                        (h[(i, j)] - g[(i, j)]).abs() <= 1e-9 * scale,
+                        "{what}({i},{j}): fast {} vs reference {}",
+                        h[(i, j)],
+                        g[(i, j)]
+                    );
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,252 @@
+//! Mixed-precision joint kernels: the model constants stay `f64`, only the `q`-dependent parts
+//! are of the scalar type `T`.
+//!
+//! On a dual number a product `f64 × T` costs one multiplication per derivative direction and
+//! `T × T` two plus an addition, so the recursions that carry dual numbers ([`crate::rnea`] and
+//! its adjoint [`crate::rnea_vjp`]) keep joint placements, axes and inertias in `f64` and apply
+//! the body transform `ⁱXₚ = X_J(qᵢ)⁻¹ · X_P⁻¹` in two steps: the constant placement `X_P` by
+//! mixed products, then the joint motion `X_J(qᵢ)` (a rotation by `qᵢ` about the axis, or a
+//! translation along it) from `(sin qᵢ, cos qᵢ)` alone. Joints about the local `z` axis (all of
+//! the Panda's) use the two-by-two rotation directly.
+
+use ddpkit_ad::Scalar;
+use nalgebra::{Matrix6, Vector3, Vector6};
+
+use crate::spatial::{ang, lin, stack, SE3};
+
+/// How a joint moves its body relative to the joint frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum JointMotion {
+    /// Rotation about the local `z` axis.
+    RevoluteZ,
+    /// Rotation about a general unit axis.
+    Revolute,
+    /// Translation along a unit axis.
+    Prismatic,
+}
+
+/// The `f64` constants of one joint and its body.
+#[derive(Clone, Debug)]
+pub(crate) struct JointConst {
+    /// `pMjoint` at `q = 0`.
+    pub placement: SE3<f64>,
+    /// Unit axis (joint = body frame).
+    pub axis: Vector3<f64>,
+    /// Body spatial inertia.
+    pub inertia: Matrix6<f64>,
+    /// Joint kind.
+    pub motion: JointMotion,
+    /// Viscous damping coefficient.
+    pub damping: f64,
+}
+
+/// `(sin qᵢ, cos qᵢ)` for revolute joints; `(qᵢ, 1)` for prismatic ones (the translation is
+/// `axis · qᵢ`), so that one pair describes the joint motion either way.
+#[inline(always)]
+pub(crate) fn joint_pair<T: Scalar>(jc: &JointConst, q: T) -> (T, T) {
+    match jc.motion {
+        JointMotion::Prismatic => (q, T::one()),
+        _ => q.sin_cos(),
+    }
+}
+
+/// `a × x` with a constant `a`.
+#[inline(always)]
+fn cross_cf<T: Scalar>(a: &Vector3<f64>, x: &Vector3<T>) -> Vector3<T> {
+    Vector3::new(
+        x[2] * a[1] - x[1] * a[2],
+        x[0] * a[2] - x[2] * a[0],
+        x[1] * a[0] - x[0] * a[1],
+    )
+}
+
+#[inline(always)]
+fn dot_cf<T: Scalar>(a: &Vector3<f64>, x: &Vector3<T>) -> T {
+    x[0] * a[0] + x[1] * a[1] + x[2] * a[2]
+}
+
+/// `R x` (`sign = 1`) or `Rᵀ x` (`sign = −1`) for `R = Rot(axis, q)` given `(s, c) = (sin q,
+/// cos q)`: Rodrigues, `R x = c x + s (a × x) + (1 − c)(a·x) a`.
+#[inline(always)]
+fn rotate<T: Scalar>(jc: &JointConst, s: T, c: T, x: &Vector3<T>, transpose: bool) -> Vector3<T> {
+    let s = if transpose { -s } else { s };
+    match jc.motion {
+        JointMotion::RevoluteZ => Vector3::new(c * x[0] - s * x[1], s * x[0] + c * x[1], x[2]),
+        _ => {
+            let a = &jc.axis;
+            let axx = cross_cf(a, x);
+            let w = dot_cf(a, x) * (T::one() - c);
+            Vector3::new(
+                c * x[0] + s * axx[0] + w * a[0],
+                c * x[1] + s * axx[1] + w * a[1],
+                c * x[2] + s * axx[2] + w * a[2],
+            )
+        }
+    }
+}
+
+/// `3×3 · x` with a constant matrix (`m x`, or `mᵀ x` if `transpose`).
+#[inline(always)]
+fn mv3_cf<T: Scalar>(m: &nalgebra::Matrix3<f64>, x: &Vector3<T>, transpose: bool) -> Vector3<T> {
+    let e = |i: usize, j: usize| if transpose { m[(j, i)] } else { m[(i, j)] };
+    Vector3::new(
+        x[0] * e(0, 0) + x[1] * e(0, 1) + x[2] * e(0, 2),
+        x[0] * e(1, 0) + x[1] * e(1, 1) + x[2] * e(1, 2),
+        x[0] * e(2, 0) + x[1] * e(2, 1) + x[2] * e(2, 2),
+    )
+}
+
+/// Motion from parent to body coordinates, `ⁱXₚ m = X_J(q)⁻¹ X_P⁻¹ m`, with `(s, c)` from
+/// [`joint_pair`].
+#[inline(always)]
+pub(crate) fn motion_to_child<T: Scalar>(
+    jc: &JointConst,
+    s: T,
+    c: T,
+    m: &Vector6<T>,
+) -> Vector6<T> {
+    // X_P⁻¹ m = [Rᵀ(v − p × ω); Rᵀ ω].
+    let p = &jc.placement;
+    let (v, w) = (lin(m), ang(m));
+    let v1 = mv3_cf(&p.rotation, &(v - cross_cf(&p.translation, &w)), true);
+    let w1 = mv3_cf(&p.rotation, &w, true);
+    match jc.motion {
+        // X_J = (1, a q): X_J⁻¹ m = [v − (a q) × ω; ω].
+        JointMotion::Prismatic => stack(&(v1 - cross_cf(&jc.axis, &w1) * s), &w1),
+        _ => stack(&rotate(jc, s, c, &v1, true), &rotate(jc, s, c, &w1, true)),
+    }
+}
+
+/// Force from body to parent coordinates, `ᵖXᵢ* f = X_P* X_J(q)* f`.
+#[inline(always)]
+pub(crate) fn force_to_parent<T: Scalar>(
+    jc: &JointConst,
+    s: T,
+    c: T,
+    f: &Vector6<T>,
+) -> Vector6<T> {
+    let (fl, n) = (lin(f), ang(f));
+    let (fl1, n1) = match jc.motion {
+        // X_J* f = [f; n + (a q) × f].
+        JointMotion::Prismatic => (fl, n + cross_cf(&jc.axis, &fl) * s),
+        _ => (rotate(jc, s, c, &fl, false), rotate(jc, s, c, &n, false)),
+    };
+    // X_P* f = [R f; R n + p × (R f)].
+    let p = &jc.placement;
+    let rf = mv3_cf(&p.rotation, &fl1, false);
+    let rn = mv3_cf(&p.rotation, &n1, false) + cross_cf(&p.translation, &rf);
+    stack(&rf, &rn)
+}
+
+/// `S·x` for the motion subspace.
+#[inline(always)]
+pub(crate) fn subspace_dot<T: Scalar>(jc: &JointConst, x: &Vector6<T>) -> T {
+    match jc.motion {
+        JointMotion::RevoluteZ => x[5],
+        JointMotion::Revolute => dot_cf(&jc.axis, &ang(x)),
+        JointMotion::Prismatic => dot_cf(&jc.axis, &lin(x)),
+    }
+}
+
+/// `S·t` for the motion subspace (a joint velocity or acceleration `t` along it).
+#[inline(always)]
+pub(crate) fn subspace_times<T: Scalar>(jc: &JointConst, t: T) -> Vector6<T> {
+    let z = T::zero();
+    match jc.motion {
+        JointMotion::RevoluteZ => Vector6::new(z, z, z, z, z, t),
+        JointMotion::Revolute => {
+            let a = &jc.axis;
+            Vector6::new(z, z, z, t * a[0], t * a[1], t * a[2])
+        }
+        JointMotion::Prismatic => {
+            let a = &jc.axis;
+            Vector6::new(t * a[0], t * a[1], t * a[2], z, z, z)
+        }
+    }
+}
+
+/// `a × x` for the joint axis `a` (`(−x₁, x₀, 0)` about `z`).
+#[inline(always)]
+fn axis_cross<T: Scalar>(jc: &JointConst, x: &Vector3<T>) -> Vector3<T> {
+    match jc.motion {
+        JointMotion::RevoluteZ => Vector3::new(-x[1], x[0], T::zero()),
+        _ => cross_cf(&jc.axis, x),
+    }
+}
+
+/// `S ×ₘ m` (motion cross product with the constant subspace vector).
+#[inline(always)]
+pub(crate) fn subspace_cross_motion<T: Scalar>(jc: &JointConst, m: &Vector6<T>) -> Vector6<T> {
+    match jc.motion {
+        // [0; a] ×ₘ [v; ω] = [a × v; a × ω].
+        JointMotion::RevoluteZ | JointMotion::Revolute => {
+            stack(&axis_cross(jc, &lin(m)), &axis_cross(jc, &ang(m)))
+        }
+        // [a; 0] ×ₘ [v; ω] = [a × ω; 0].
+        JointMotion::Prismatic => stack(&axis_cross(jc, &ang(m)), &Vector3::zeros()),
+    }
+}
+
+/// `S ×* f` (force cross product with the constant subspace vector).
+#[inline(always)]
+pub(crate) fn subspace_cross_force<T: Scalar>(jc: &JointConst, f: &Vector6<T>) -> Vector6<T> {
+    match jc.motion {
+        // [0; a] ×* [f; n] = [a × f; a × n].
+        JointMotion::RevoluteZ | JointMotion::Revolute => {
+            stack(&axis_cross(jc, &lin(f)), &axis_cross(jc, &ang(f)))
+        }
+        // [a; 0] ×* [f; n] = [0; a × f].
+        JointMotion::Prismatic => stack(&Vector3::zeros(), &axis_cross(jc, &lin(f))),
+    }
+}
+
+/// `I·x` for a constant spatial inertia, skipping its structural zeros (see
+/// [`crate::spatial::inertia_mul`]).
+#[inline(always)]
+pub(crate) fn inertia_mul_cf<T: Scalar>(i: &Matrix6<f64>, x: &Vector6<T>) -> Vector6<T> {
+    Vector6::new(
+        x[0] * i[(0, 0)] + x[4] * i[(0, 4)] + x[5] * i[(0, 5)],
+        x[1] * i[(1, 1)] + x[3] * i[(1, 3)] + x[5] * i[(1, 5)],
+        x[2] * i[(2, 2)] + x[3] * i[(2, 3)] + x[4] * i[(2, 4)],
+        x[1] * i[(3, 1)]
+            + x[2] * i[(3, 2)]
+            + x[3] * i[(3, 3)]
+            + x[4] * i[(3, 4)]
+            + x[5] * i[(3, 5)],
+        x[0] * i[(4, 0)]
+            + x[2] * i[(4, 2)]
+            + x[3] * i[(4, 3)]
+            + x[4] * i[(4, 4)]
+            + x[5] * i[(4, 5)],
+        x[0] * i[(5, 0)]
+            + x[1] * i[(5, 1)]
+            + x[3] * i[(5, 3)]
+            + x[4] * i[(5, 4)]
+            + x[5] * i[(5, 5)],
+    )
+}
+
+impl JointConst {
+    /// The constants of joint `j` of a model.
+    pub(crate) fn new(j: &crate::model::Joint) -> Self {
+        let revolute = j.kind.is_revolute();
+        let motion = if !revolute {
+            JointMotion::Prismatic
+        } else if j.axis == Vector3::z() {
+            JointMotion::RevoluteZ
+        } else {
+            JointMotion::Revolute
+        };
+        Self {
+            placement: j.placement,
+            axis: j.axis,
+            inertia: crate::spatial::spatial_inertia(
+                j.inertia.mass,
+                &j.inertia.com,
+                &j.inertia.inertia,
+            ),
+            motion,
+            damping: j.damping,
+        }
+    }
+}
