@@ -413,7 +413,9 @@ impl<C: Cost> CostDerivatives<C> {
 
     /// The quadratic model of `ℓ` at `(x, u)`, knot `k`, with the requested Hessian.
     ///
-    /// When the cost provides [`Cost::residual_jacobian`] (`J_r`), the gradient is
+    /// A cost with the closed form [`Cost::gauss_newton_expansion`] writes the Gauss–Newton
+    /// model itself (the exact Hessian adds [`Cost::residual_curvature`]). Otherwise, when the
+    /// cost provides [`Cost::residual_jacobian`] (`J_r`), the gradient is
     /// `ℓ_z = J_rᵀ W r + ∇s` and the Gauss–Newton Hessian `J_rᵀ W J_r + ∇²s` with no dual pass
     /// through the residuals (`∇s`, `∇²s` by AD of the scalar part only); the exact Hessian adds
     /// [`Cost::residual_curvature`] `Σᵢ wᵢ rᵢ ∇²rᵢ` when provided (else it falls back to
@@ -432,6 +434,46 @@ impl<C: Cost> CostDerivatives<C> {
         let nz = nx + nu;
         let nr = self.r0.len();
         let w = cost.weights();
+        let ws = AdWorkspace {
+            real: &mut self.d0,
+            dual: &mut self.d1,
+            hyper: &mut self.d2,
+            dense: &mut self.d3,
+        };
+        if cost.gauss_newton_expansion(ws, k, x, u, &mut self.r0, out) {
+            if hessian == CostHessian::Exact {
+                for i in 0..nr {
+                    self.c[i] = w[i] * self.r0[i];
+                }
+                let ws = AdWorkspace {
+                    real: &mut self.d0,
+                    dual: &mut self.d1,
+                    hyper: &mut self.d2,
+                    dense: &mut self.d3,
+                };
+                self.curv.fill(0.0);
+                if !cost.residual_curvature(ws, k, x, u, &self.c, self.curv.as_mut()) {
+                    // A closed-form Gauss–Newton model without its curvature: exact by AD.
+                    self.expand_reference(cost, k, x, u, hessian, out);
+                    return;
+                }
+                let c = &self.curv;
+                for b in 0..nx {
+                    for a in 0..nx {
+                        out.lxx[(a, b)] += c[(a, b)];
+                    }
+                    for a in 0..nu {
+                        out.lux[(a, b)] += c[(nx + a, b)];
+                    }
+                }
+                for b in 0..nu {
+                    for a in 0..nu {
+                        out.luu[(a, b)] += c[(nx + a, nx + b)];
+                    }
+                }
+            }
+            return;
+        }
         let ws = AdWorkspace {
             real: &mut self.d0,
             dual: &mut self.d1,

@@ -594,6 +594,29 @@ pub trait Cost: Sync {
         false
     }
 
+    /// Optional closed form of the whole Gauss–Newton model at knot `k`: the value `ℓ`, the
+    /// gradient `ℓ_z = J_rᵀ W r + ∇s` and the Hessian `J_rᵀ W J_r + ∇²s` written into `out`,
+    /// and the residuals `r` into `r` (length [`n_residuals`](Cost::n_residuals)), for costs
+    /// whose residual Jacobian is mostly structural (identity rows of tracking terms), where
+    /// the dense products `J_rᵀ W J_r` would be mostly zeros. The exact Hessian then adds
+    /// [`residual_curvature`](Cost::residual_curvature) with `cᵢ = wᵢ rᵢ`, which a cost
+    /// implementing this must also provide. Return `false` (the default) for the generic
+    /// [`residual_jacobian`](Cost::residual_jacobian) route.
+    fn gauss_newton_expansion(
+        &self,
+        _ws: CostWorkspace<'_, Self>,
+        _k: usize,
+        _x: &[f64],
+        _u: &[f64],
+        _r: &mut [f64],
+        _out: &mut crate::CostExpansion,
+    ) -> bool
+    where
+        Self: Sized,
+    {
+        false
+    }
+
     /// Optional fast path for the residual curvature `hess = Σᵢ cᵢ ∇²rᵢ(x, u)`
     /// ((nx + nu) square, full) with given coefficients `c` (the engine passes `cᵢ = wᵢ rᵢ`, so
     /// that the exact Hessian is `J_rᵀ W J_r + hess + ∇²s`). Only used together with

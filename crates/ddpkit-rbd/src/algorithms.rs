@@ -11,16 +11,17 @@
 // textbook tables.
 #![allow(clippy::needless_range_loop)]
 
-use nalgebra::{DMatrix, Matrix3, RealField, Vector3, Vector6};
+use nalgebra::{DMatrix, Matrix3, Matrix6, RealField, Vector3, Vector6};
 
 use crate::data::Data;
 use crate::error::RbdError;
 use crate::joint::{
-    force_to_parent, inertia_mul_cf, joint_pair, motion_to_child, subspace_cross_force,
-    subspace_cross_motion, subspace_dot, subspace_times,
+    compose_const, compose_joint, force_to_parent, inertia_mul_cf, joint_pair, joint_placement,
+    motion_to_child, subspace_cross_force, subspace_cross_motion, subspace_dot, subspace_times,
+    world_axis,
 };
 use crate::model::{FrameId, Model};
-use crate::spatial::{axis_angle, cross3, force_cross, inertia_mul, mm3, motion_cross, mv3, SE3};
+use crate::spatial::{cross3, force_cross, inertia_mul, motion_cross, mv6};
 use ddpkit_ad::Scalar;
 
 #[inline]
@@ -61,48 +62,38 @@ fn base_acceleration<T: RealField + Copy>(model: &Model) -> Vector6<T> {
 }
 
 /// `pMi(qᵢ) = pMjoint · M_J(qᵢ)` with `M_J = (Rot(axis, qᵢ), 0)` (revolute) or
-/// `(1, axis·qᵢ)` (prismatic).
+/// `(1, axis·qᵢ)` (prismatic), for every joint.
 #[inline]
-fn joint_transform<T: RealField + Copy>(data: &Data<T>, i: usize, qi: T) -> SE3<T> {
-    let pl = &data.placements[i];
-    let axis = &data.axes[i];
-    if data.revolute[i] {
-        SE3::new(mm3(&pl.rotation, &axis_angle(axis, qi)), pl.translation)
-    } else {
-        SE3::new(
-            pl.rotation,
-            pl.translation + mv3(&pl.rotation, &(axis * qi)),
-        )
-    }
-}
-
-#[inline]
-fn update_joint_transforms<T: RealField + Copy>(data: &mut Data<T>, q: &[T]) {
+fn update_joint_transforms<T: Scalar>(data: &mut Data<T>, q: &[T]) {
     for (i, &qi) in q.iter().enumerate().take(data.nv) {
-        data.li_m_i[i] = joint_transform(data, i, qi);
+        let jc = &data.joints[i];
+        let (s, c) = joint_pair(jc, qi);
+        data.li_m_i[i] = joint_placement(jc, s, c);
     }
 }
 
 /// Forward kinematics: body placements `worldMi = worldMp · pMi(qᵢ)` and frame placements
 /// `worldMf = worldM_body · bodyMf` for all frames, stored in
 /// [`Data::li_m_i`], [`Data::o_m_i`], [`Data::o_m_f`].
-pub fn forward_kinematics<T: RealField + Copy>(
+pub fn forward_kinematics<T: Scalar>(
     model: &Model,
     data: &mut Data<T>,
     q: &[T],
 ) -> Result<(), RbdError> {
     check_data(model, data)?;
     check_len("q", model.nq(), q.len())?;
-    update_joint_transforms(data, q);
     for i in 0..data.nv {
+        let jc = &data.joints[i];
+        let (s, c) = joint_pair(jc, q[i]);
+        data.li_m_i[i] = joint_placement(jc, s, c);
         data.o_m_i[i] = match data.parents[i] {
-            Some(p) => data.o_m_i[p].compose(&data.li_m_i[i]),
+            Some(p) => compose_joint(&data.o_m_i[p], jc, s, c),
             None => data.li_m_i[i],
         };
     }
-    for k in 0..data.frame_local.len() {
+    for (k, frame) in model.frames().iter().enumerate() {
         data.o_m_f[k] = match data.frame_bodies[k] {
-            Some(b) => data.o_m_i[b].compose(&data.frame_local[k]),
+            Some(b) => compose_const(&data.o_m_i[b], &frame.placement),
             None => data.frame_local[k],
         };
     }
@@ -111,7 +102,7 @@ pub fn forward_kinematics<T: RealField + Copy>(
 
 /// World-from-frame rotation `R` and position `p` of `frame` (`x_world = R x_frame + p`),
 /// as computed by the last [`forward_kinematics`] call.
-pub fn frame_placement<T: RealField + Copy>(
+pub fn frame_placement<T: Scalar>(
     model: &Model,
     data: &Data<T>,
     frame: FrameId,
@@ -126,7 +117,7 @@ pub fn frame_placement<T: RealField + Copy>(
 /// frame origin position `∂p_f/∂q` into `out`:
 /// column `j` (for every joint `j` supporting the frame) is `ωⱼ × (p_f − pⱼ)` for
 /// revolute and `ωⱼ` for prismatic joints, `ωⱼ = worldRⱼ axisⱼ`; other columns are zero.
-pub fn frame_position_jacobian<T: RealField + Copy>(
+pub fn frame_position_jacobian<T: Scalar>(
     model: &Model,
     data: &mut Data<T>,
     q: &[T],
@@ -142,7 +133,7 @@ pub fn frame_position_jacobian<T: RealField + Copy>(
     let mut j = data.frame_bodies[frame.0];
     while let Some(k) = j {
         let m = &data.o_m_i[k];
-        let w = mv3(&m.rotation, &data.axes[k]);
+        let w = world_axis(&data.joints[k], &m.rotation);
         let col = if data.revolute[k] {
             cross3(&w, &(pf - m.translation))
         } else {
@@ -381,7 +372,7 @@ pub fn gravity_torque<'d, T: Scalar>(
 /// Table 6.2): `Iᶜᵢ = Iᵢ + Σ_children ⁱXⱼ* Iᶜⱼ ʲXᵢ`, `Mᵢᵢ = SᵢᵀIᶜᵢSᵢ`,
 /// `Mᵢⱼ = Mⱼᵢ = Sⱼᵀ (ʲXᵢ* Iᶜᵢ Sᵢ)` for ancestors `j` of `i`, zero otherwise.
 /// Full symmetric result in [`Data::mass_matrix`].
-pub fn crba<'d, T: RealField + Copy>(
+pub fn crba<'d, T: Scalar>(
     model: &Model,
     data: &'d mut Data<T>,
     q: &[T],
@@ -392,13 +383,13 @@ pub fn crba<'d, T: RealField + Copy>(
     Ok(&data.mass_matrix)
 }
 
-fn crba_core<T: RealField + Copy>(data: &mut Data<T>, q: &[T]) {
+fn crba_core<T: Scalar>(data: &mut Data<T>, q: &[T]) {
     update_joint_transforms(data, q);
     let n = data.nv;
     data.ycrb.copy_from_slice(&data.inertias);
     data.mass_matrix.fill(T::zero());
     for i in (0..n).rev() {
-        let mut f = data.ycrb[i] * data.subspaces[i];
+        let mut f = mv6(&data.ycrb[i], &data.subspaces[i]);
         data.mass_matrix[(i, i)] = data.subspaces[i].dot(&f);
         let mut j = i;
         while let Some(p) = data.parents[j] {
@@ -429,7 +420,7 @@ fn crba_core<T: RealField + Copy>(data: &mut Data<T>, q: &[T]) {
 /// ABA is the faster forward dynamics on the 7-DoF Panda at every scalar type measured
 /// (f64: ≈ 1.1 µs against ≈ 1.5 µs for [`forward_dynamics_crba`] when measured; current figures
 /// in `docs/benchmarks.md`, from `cargo bench --bench dynamics`).
-pub fn aba<'d, T: RealField + Copy>(
+pub fn aba<'d, T: Scalar>(
     model: &Model,
     data: &'d mut Data<T>,
     q: &[T],
@@ -461,7 +452,7 @@ pub fn aba<'d, T: RealField + Copy>(
     let damp = model.apply_damping();
     for i in (0..n).rev() {
         let s = data.subspaces[i];
-        let u = data.ia[i] * s;
+        let u = mv6(&data.ia[i], &s);
         let d_inv = T::one() / s.dot(&u);
         let mut ui = tau[i] - s.dot(&data.pa[i]);
         if damp {
@@ -471,8 +462,9 @@ pub fn aba<'d, T: RealField + Copy>(
         data.d_inv[i] = d_inv;
         data.u_scalar[i] = ui;
         if let Some(p) = data.parents[i] {
-            let ia = data.ia[i] - (u * d_inv) * u.transpose();
-            let pa = data.pa[i] + ia * data.c[i] + u * (ui * d_inv);
+            let ud = u * d_inv;
+            let ia = Matrix6::from_fn(|r, c| data.ia[i][(r, c)] - ud[r] * u[c]);
+            let pa = data.pa[i] + mv6(&ia, &data.c[i]) + u * (ui * d_inv);
             let m = data.li_m_i[i];
             data.ia[p] += m.act_inertia(&ia);
             data.pa[p] += m.act_force(&pa);

@@ -10,7 +10,7 @@
 //! the Panda's) use the two-by-two rotation directly.
 
 use ddpkit_ad::Scalar;
-use nalgebra::{Matrix6, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 
 use crate::spatial::{ang, lin, stack, SE3};
 
@@ -38,6 +38,10 @@ pub(crate) struct JointConst {
     pub motion: JointMotion,
     /// Viscous damping coefficient.
     pub damping: f64,
+    /// `R_P [a]×` and `R_P [a]×²` (Rodrigues terms of `R_P·Rot(a, q)`), and `R_P a`.
+    pub rp_k: Matrix3<f64>,
+    pub rp_k2: Matrix3<f64>,
+    pub rp_a: Vector3<f64>,
 }
 
 /// `(sin qᵢ, cos qᵢ)` for revolute joints; `(qᵢ, 1)` for prismatic ones (the translation is
@@ -229,6 +233,7 @@ pub(crate) fn inertia_mul_cf<T: Scalar>(i: &Matrix6<f64>, x: &Vector6<T>) -> Vec
 impl JointConst {
     /// The constants of joint `j` of a model.
     pub(crate) fn new(j: &crate::model::Joint) -> Self {
+        let k = crate::spatial::skew(&j.axis);
         let revolute = j.kind.is_revolute();
         let motion = if !revolute {
             JointMotion::Prismatic
@@ -247,6 +252,129 @@ impl JointConst {
             ),
             motion,
             damping: j.damping,
+            rp_k: j.placement.rotation * k,
+            rp_k2: j.placement.rotation * k * k,
+            rp_a: j.placement.rotation * j.axis,
         }
+    }
+}
+
+/// `a·b` with a constant right factor.
+#[inline(always)]
+pub(crate) fn mm3_tf<T: Scalar>(a: &Matrix3<T>, b: &Matrix3<f64>) -> Matrix3<T> {
+    let e =
+        |i: usize, j: usize| a[(i, 0)] * b[(0, j)] + a[(i, 1)] * b[(1, j)] + a[(i, 2)] * b[(2, j)];
+    Matrix3::new(
+        e(0, 0),
+        e(0, 1),
+        e(0, 2),
+        e(1, 0),
+        e(1, 1),
+        e(1, 2),
+        e(2, 0),
+        e(2, 1),
+        e(2, 2),
+    )
+}
+
+/// `m·x` with a constant vector.
+#[inline(always)]
+pub(crate) fn mv3_tf<T: Scalar>(m: &Matrix3<T>, x: &Vector3<f64>) -> Vector3<T> {
+    Vector3::new(
+        m[(0, 0)] * x[0] + m[(0, 1)] * x[1] + m[(0, 2)] * x[2],
+        m[(1, 0)] * x[0] + m[(1, 1)] * x[1] + m[(1, 2)] * x[2],
+        m[(2, 0)] * x[0] + m[(2, 1)] * x[1] + m[(2, 2)] * x[2],
+    )
+}
+
+/// `X · Rot(a, q)` for a rotation `X` of scalar type, given `(s, c)`: for the `z` axis the
+/// two first columns mix (`[c X₀ + s X₁, −s X₀ + c X₁, X₂]`), else Rodrigues
+/// `X + s X[a]× + (1 − c) X[a]×²`.
+#[inline(always)]
+fn rotate_cols<T: Scalar>(jc: &JointConst, x: &Matrix3<T>, s: T, c: T) -> Matrix3<T> {
+    match jc.motion {
+        JointMotion::RevoluteZ => {
+            let mut r = *x;
+            for i in 0..3 {
+                let (x0, x1) = (x[(i, 0)], x[(i, 1)]);
+                r[(i, 0)] = c * x0 + s * x1;
+                r[(i, 1)] = c * x1 - s * x0;
+            }
+            r
+        }
+        _ => {
+            let k = crate::spatial::skew(&jc.axis);
+            let k2 = k * k;
+            let omc = T::one() - c;
+            let rj = Matrix3::from_fn(|i, j| {
+                let d = if i == j { 1.0 } else { 0.0 };
+                s * k[(i, j)] + omc * k2[(i, j)] + d
+            });
+            crate::spatial::mm3(x, &rj)
+        }
+    }
+}
+
+/// The joint's placement in its parent at `q`: `pMi = (R_P·R_J(q), p_P)` (revolute) or
+/// `(R_P, p_P + R_P a q)` (prismatic), by mixed products.
+#[inline(always)]
+pub(crate) fn joint_placement<T: Scalar>(jc: &JointConst, s: T, c: T) -> SE3<T> {
+    let p = &jc.placement;
+    let t = p.translation.map(T::from);
+    match jc.motion {
+        JointMotion::RevoluteZ => {
+            let r = Matrix3::from_fn(|i, j| match j {
+                0 => s * p.rotation[(i, 1)] + c * p.rotation[(i, 0)],
+                1 => c * p.rotation[(i, 1)] - s * p.rotation[(i, 0)],
+                _ => T::from(p.rotation[(i, 2)]),
+            });
+            SE3::new(r, t)
+        }
+        JointMotion::Revolute => {
+            let omc = T::one() - c;
+            let r = Matrix3::from_fn(|i, j| {
+                s * jc.rp_k[(i, j)] + omc * jc.rp_k2[(i, j)] + p.rotation[(i, j)]
+            });
+            SE3::new(r, t)
+        }
+        JointMotion::Prismatic => SE3::new(
+            p.rotation.map(T::from),
+            Vector3::from_fn(|i, _| s * jc.rp_a[i] + p.translation[i]),
+        ),
+    }
+}
+
+/// `oMp · pMi(q)` with the constant placement applied by mixed products first:
+/// `((oR_p R_P) R_J(q), oR_p p_P + o_p)`.
+#[inline(always)]
+pub(crate) fn compose_joint<T: Scalar>(o_m_p: &SE3<T>, jc: &JointConst, s: T, c: T) -> SE3<T> {
+    let p = &jc.placement;
+    let x = mm3_tf(&o_m_p.rotation, &p.rotation);
+    let mut t = mv3_tf(&o_m_p.rotation, &p.translation) + o_m_p.translation;
+    let r = match jc.motion {
+        JointMotion::Prismatic => {
+            t += mv3_tf(&x, &jc.axis) * s;
+            x
+        }
+        _ => rotate_cols(jc, &x, s, c),
+    };
+    SE3::new(r, t)
+}
+
+/// `oMb · bMf` for a constant `bMf`.
+#[inline(always)]
+pub(crate) fn compose_const<T: Scalar>(o_m_b: &SE3<T>, b_m_f: &SE3<f64>) -> SE3<T> {
+    SE3::new(
+        mm3_tf(&o_m_b.rotation, &b_m_f.rotation),
+        mv3_tf(&o_m_b.rotation, &b_m_f.translation) + o_m_b.translation,
+    )
+}
+
+/// World direction of the joint axis, `oR_i a` (the third column for `z` joints).
+#[inline(always)]
+pub(crate) fn world_axis<T: Scalar>(jc: &JointConst, o_r_i: &Matrix3<T>) -> Vector3<T> {
+    match jc.motion {
+        JointMotion::RevoluteZ => Vector3::new(o_r_i[(0, 2)], o_r_i[(1, 2)], o_r_i[(2, 2)]),
+        _ => mv3_tf(o_r_i, &jc.axis),
     }
 }

@@ -140,7 +140,7 @@ enum RneaPasses<'a> {
     Dense(&'a mut Data<DenseDualWs>),
 }
 
-/// Fills `d0.dd_acc = ABA(q, v, τ)`, `d0.dd_chol = chol(M(q))`, `d0.dd_jac = ∂a/∂(q, v, τ)`.
+/// Fills `d0.dd_acc = M(q)⁻¹(τ − h(q, v))` (= ABA), `d0.dd_chol = chol(M(q))`, `d0.dd_jac = ∂a/∂(q, v, τ)`.
 fn arm_acceleration_jacobian(
     model: &Model,
     d0: &mut Data<f64>,
@@ -150,20 +150,21 @@ fn arm_acceleration_jacobian(
     tau: &[f64],
 ) {
     let n = model.nv();
-    let ok = aba(model, d0, q, v, tau).map(|_| ());
-    if ok.is_ok() {
-        d0.dd_acc.copy_from_slice(d0.ddq.as_slice());
-    }
-    let ok = ok
-        .and_then(|_| crba(model, d0, q).map(|_| ()))
-        .and_then(|_| {
-            d0.dd_chol.copy_from(&d0.mass_matrix);
-            cholesky_in_place(&mut d0.dd_chol)
-        });
-    if ok.is_err() {
+    // a = M⁻¹(τ − h(q, v)) with the Cholesky factor the solves below need anyway (cheaper than
+    // a separate ABA pass).
+    let ok = crba(model, d0, q).map(|_| ()).and_then(|_| {
+        d0.dd_chol.copy_from(&d0.mass_matrix);
+        cholesky_in_place(&mut d0.dd_chol)
+    });
+    if ok.is_err() || tau.len() != n || v.len() != n {
         d0.dd_jac.fill(f64::NAN);
         return;
     }
+    rnea_core_g(model, d0, q, Some(v), None, true);
+    for i in 0..n {
+        d0.dd_acc[i] = tau[i] - d0.scratch[i];
+    }
+    cholesky_solve(&d0.dd_chol, &mut d0.dd_acc);
     // Columns j < 2n of dd_jac first hold −∂RNEA/∂(q, v)_j, then M⁻¹ times that.
     match passes {
         RneaPasses::Dual(d1) => {
@@ -569,6 +570,65 @@ impl Cost for ReachCost {
         for i in 0..nx + self.u_ref.len() {
             jac[(3 + i, i)] = 1.0;
         }
+        true
+    }
+
+    /// The Gauss–Newton model in closed form, from one `f64` pass of the frame position and its
+    /// analytic Jacobian `J_p = ∂p_f/∂q`: with `r_p = p_f − p*` and the (scaled) weights,
+    ///
+    /// `ℓ = ½(w_p‖r_p‖² + Σ w_x,i (x − x_ref)ᵢ² + Σ w_u,i (u − u_ref)ᵢ²)`,
+    /// `ℓ_q = w_p J_pᵀ r_p + w_x ⊙ (q − q_ref)`, `ℓ_v = w_x ⊙ (v − v_ref)`, `ℓ_u = w_u ⊙ (u − u_ref)`,
+    /// `ℓ_qq = w_p J_pᵀ J_p + diag(w_x)`, `ℓ_vv = diag(w_x)`, `ℓ_uu = diag(w_u)`, `ℓ_ux = 0`.
+    fn gauss_newton_expansion(
+        &self,
+        ws: CostWorkspace<'_, Self>,
+        k: usize,
+        x: &[f64],
+        u: &[f64],
+        r: &mut [f64],
+        out: &mut ddpkit_ad::CostExpansion,
+    ) -> bool {
+        let nq = self.model.nq();
+        let nx = self.x_ref.len();
+        let nu = self.u_ref.len();
+        let w = &self.weights;
+        let d = ws.real;
+        let target = self.target_at(k);
+        let mut pj = std::mem::replace(&mut d.pos_jac, DMatrix::zeros(0, 0));
+        let ok = frame_position_jacobian(&self.model, d, &x[..nq], self.frame, &mut pj).is_ok();
+        let p = d.o_m_f[self.frame.0].translation;
+        for i in 0..3 {
+            r[i] = if ok { p[i] - target[i] } else { f64::NAN };
+        }
+        for i in 0..nx {
+            r[3 + i] = x[i] - self.x_ref[i];
+        }
+        for i in 0..nu {
+            r[3 + nx + i] = u[i] - self.u_ref[i];
+        }
+        out.l = 0.5 * (0..r.len()).map(|i| w[i] * r[i] * r[i]).sum::<f64>();
+        for j in 0..nx {
+            out.lx[j] = w[3 + j] * r[3 + j];
+        }
+        for j in 0..nu {
+            out.lu[j] = w[3 + nx + j] * r[3 + nx + j];
+        }
+        out.lxx.fill(0.0);
+        out.lux.fill(0.0);
+        out.luu.fill(0.0);
+        for j in 0..nq {
+            out.lx[j] += (0..3).map(|i| w[i] * r[i] * pj[(i, j)]).sum::<f64>();
+            for a in 0..nq {
+                out.lxx[(a, j)] = (0..3).map(|i| w[i] * pj[(i, a)] * pj[(i, j)]).sum();
+            }
+        }
+        for j in 0..nx {
+            out.lxx[(j, j)] += w[3 + j];
+        }
+        for j in 0..nu {
+            out.luu[(j, j)] = w[3 + nx + j];
+        }
+        d.pos_jac = pj;
         true
     }
 

@@ -275,17 +275,21 @@ impl<T: RealField + Copy> SE3<T> {
         let a: Matrix3<T> = i.fixed_view::<3, 3>(0, 0).into_owned();
         let b: Matrix3<T> = i.fixed_view::<3, 3>(0, 3).into_owned();
         let c: Matrix3<T> = i.fixed_view::<3, 3>(3, 3).into_owned();
-        let a1 = r * a * rt;
-        let b1 = r * b * rt;
-        let c1 = r * c * rt;
+        let a1 = mm3(&mm3(r, &a), &rt);
+        let b1 = mm3(&mm3(r, &b), &rt);
+        let c1 = mm3(&mm3(r, &c), &rt);
         let p = skew(&self.translation);
-        let b2 = b1 - a1 * p;
-        let c2 = c1 + p * b2 - b1.transpose() * p;
+        let b2 = b1 - mm3(&a1, &p);
+        let c2 = c1 + mm3(&p, &b2) - mm3(&b1.transpose(), &p);
         let mut out = Matrix6::zeros();
-        out.fixed_view_mut::<3, 3>(0, 0).copy_from(&a1);
-        out.fixed_view_mut::<3, 3>(0, 3).copy_from(&b2);
-        out.fixed_view_mut::<3, 3>(3, 0).copy_from(&b2.transpose());
-        out.fixed_view_mut::<3, 3>(3, 3).copy_from(&c2);
+        for col in 0..3 {
+            for row in 0..3 {
+                out[(row, col)] = a1[(row, col)];
+                out[(row, col + 3)] = b2[(row, col)];
+                out[(row + 3, col)] = b2[(col, row)];
+                out[(row + 3, col + 3)] = c2[(row, col)];
+            }
+        }
         out
     }
 }
