@@ -13,12 +13,12 @@
 
 use nalgebra::{DMatrix, Matrix3, Matrix6, RealField, Vector3, Vector6};
 
-use crate::data::Data;
+use crate::data::{Adjoint, Data};
 use crate::error::RbdError;
 use crate::joint::{
-    compose_const, compose_joint, force_to_parent, inertia_mul_cf, joint_pair, joint_placement,
-    motion_to_child, subspace_cross_force, subspace_cross_motion, subspace_dot, subspace_times,
-    world_axis,
+    add6, compose_const, compose_joint, dot6, force_cross_ap, force_cross_pa, force_to_parent,
+    inertia_mul_cf, joint_pair, joint_placement, motion_cross_ap, motion_to_child, scale6,
+    subspace_cross_force, subspace_cross_motion, subspace_dot, subspace_times, world_axis,
 };
 use crate::model::{FrameId, Model};
 use crate::spatial::{cross3, force_cross, inertia_mul, motion_cross, mv6};
@@ -162,6 +162,7 @@ fn rnea_core<T: Scalar>(
 /// Mixed precision: the model constants stay `f64` ([`crate::joint`]); leaves `vᵢ`, `aᵢ`,
 /// `ⁱXₚaₚ`, the joint `(sin, cos)` pairs and the total body forces `Fᵢ` in `data` for the adjoint
 /// sweep of [`rnea_vjp`].
+#[inline(always)]
 pub(crate) fn rnea_core_g<T: Scalar>(
     model: &Model,
     data: &mut Data<T>,
@@ -189,12 +190,12 @@ pub(crate) fn rnea_core_g<T: Scalar>(
         let (vi, mut ai) = match v {
             Some(v) => {
                 let vi = vp + subspace_times(jc, v[i]);
-                (vi, ap - subspace_cross_motion(jc, &vi) * v[i])
+                (vi, ap - scale6(&subspace_cross_motion(jc, &vi), v[i]))
             }
             None => (vp, ap),
         };
         if let Some(a) = a {
-            ai += subspace_times(jc, a[i]);
+            add6(&mut ai, &subspace_times(jc, a[i]));
         }
         let h = inertia_mul_cf(&jc.inertia, &vi);
         data.f[i] = inertia_mul_cf(&jc.inertia, &ai) + force_cross(&vi, &h);
@@ -214,7 +215,7 @@ pub(crate) fn rnea_core_g<T: Scalar>(
         if let Some(p) = data.parents[i] {
             let (s, c) = data.sc[i];
             let fp = force_to_parent(jc, s, c, &data.f[i]);
-            data.f[p] += fp;
+            add6(&mut data.f[p], &fp);
         }
     }
 }
@@ -233,7 +234,8 @@ pub(crate) fn rnea_core_g<T: Scalar>(
 ///   `∂φ/∂qᵢ ← −āᵢ·(Sᵢ ×ₘ aₚ') − v̄ᵢ·(Sᵢ ×ₘ vₚ')`, and `ā'ᵢ = āᵢ`, `v̄'ᵢ = v̄ᵢ` go to the parent,
 ///
 /// using `∂(ⁱXₚ m)/∂qᵢ = −Sᵢ ×ₘ ⁱXₚ m` and `∂(ᵖXᵢ* f)/∂qᵢ = ᵖXᵢ*(Sᵢ ×* f)`.
-fn rnea_vjp_core<T: Scalar>(
+#[inline(always)]
+pub(crate) fn rnea_vjp_core<T: Scalar>(
     model: &Model,
     data: &mut Data<T>,
     q: &[T],
@@ -242,44 +244,73 @@ fn rnea_vjp_core<T: Scalar>(
     nu: &[f64],
 ) {
     rnea_core_g(model, data, q, Some(v), Some(a), true);
-    let n = data.nv;
+    let mut adj = std::mem::take(&mut data.adj);
+    for (w, &x) in adj.nu.iter_mut().zip(nu) {
+        *w = T::from(x);
+    }
+    rnea_adjoint_sweep(model, data, &mut adj, v);
+    data.rnea_grad_q.as_mut_slice().copy_from_slice(&adj.gq);
+    data.rnea_grad_v.as_mut_slice().copy_from_slice(&adj.gv);
+    data.rnea_grad_a.as_mut_slice().copy_from_slice(&adj.ga);
+    data.adj = adj;
+}
+
+/// The two reverse loops of [`rnea_vjp`] over the forward pass left in `primal` by
+/// [`rnea_core_g`] at `(q, v, a)`, with the weights `adj.nu`; results in `adj.gq`, `adj.gv`,
+/// `adj.ga`. The adjoints may be of another scalar type `A` than the forward pass `P`: with
+/// `P = f64` and `A` a [`ddpkit_ad::DenseDual`] whose lanes are several weight vectors, one
+/// sweep gives several rows of `∂τ/∂(q, v, a)` at the cost of mixed `f64 × lane` products.
+#[inline(always)]
+pub(crate) fn rnea_adjoint_sweep<P: Scalar, A: Scalar + std::ops::Mul<P, Output = A>>(
+    model: &Model,
+    primal: &Data<P>,
+    adj: &mut Adjoint<A>,
+    v: &[P],
+) {
+    let n = primal.nv;
     let damp = model.apply_damping();
     for i in 0..n {
-        let jc = &data.joints[i];
-        let mut fbar = subspace_times(jc, T::from(nu[i]));
-        let mut gq = T::zero();
-        if let Some(p) = data.parents[i] {
-            let (s, c) = data.sc[i];
-            let xf = motion_to_child(jc, s, c, &data.fbar[p]);
-            gq = xf.dot(&subspace_cross_force(jc, &data.f[i]));
-            fbar += xf;
+        let jc = &primal.joints[i];
+        let mut fbar = subspace_times(jc, adj.nu[i]);
+        let mut gq = A::zero();
+        if let Some(p) = primal.parents[i] {
+            let (s, c) = primal.sc[i];
+            let xf = motion_to_child(jc, s, c, &adj.fbar[p]);
+            gq = dot6(&xf, &subspace_cross_force(jc, &primal.f[i]));
+            add6(&mut fbar, &xf);
         }
-        data.rnea_grad_q[i] = gq;
-        data.rnea_grad_v[i] = T::from(if damp { jc.damping * nu[i] } else { 0.0 });
-        data.fbar[i] = fbar;
-        data.abar[i] = Vector6::zeros();
-        data.vbar[i] = Vector6::zeros();
+        adj.gq[i] = gq;
+        adj.gv[i] = if damp {
+            adj.nu[i] * jc.damping
+        } else {
+            A::zero()
+        };
+        adj.fbar[i] = fbar;
+        adj.abar[i] = Vector6::zeros();
+        adj.vbar[i] = Vector6::zeros();
     }
     for i in (0..n).rev() {
-        let jc = &data.joints[i];
-        let (fb, vi) = (data.fbar[i], data.v[i]);
-        let abar = data.abar[i] + inertia_mul_cf(&jc.inertia, &fb);
-        let vbar = data.vbar[i] + inertia_mul_cf(&jc.inertia, &motion_cross(&fb, &vi))
-            - force_cross(&fb, &inertia_mul_cf(&jc.inertia, &vi))
-            + subspace_cross_force(jc, &abar) * v[i];
-        data.rnea_grad_a[i] = subspace_dot(jc, &abar);
-        data.rnea_grad_v[i] += subspace_dot(jc, &(vbar - force_cross(&vi, &abar)));
-        let mut gq = data.rnea_grad_q[i] - abar.dot(&subspace_cross_motion(jc, &data.ap[i]));
-        if let Some(p) = data.parents[i] {
+        let jc = &primal.joints[i];
+        let (fb, vi) = (adj.fbar[i], primal.v[i]);
+        let mut abar = inertia_mul_cf(&jc.inertia, &fb);
+        add6(&mut abar, &adj.abar[i]);
+        let mut vbar = inertia_mul_cf(&jc.inertia, &motion_cross_ap(&fb, &vi))
+            - force_cross_ap(&fb, &inertia_mul_cf(&jc.inertia, &vi))
+            + scale6(&subspace_cross_force(jc, &abar), v[i]);
+        add6(&mut vbar, &adj.vbar[i]);
+        adj.ga[i] = subspace_dot(jc, &abar);
+        adj.gv[i] += subspace_dot(jc, &(vbar - force_cross_pa(&vi, &abar)));
+        let mut gq = adj.gq[i] - dot6(&abar, &subspace_cross_motion(jc, &primal.ap[i]));
+        if let Some(p) = primal.parents[i] {
             let vp = vi - subspace_times(jc, v[i]);
-            gq -= vbar.dot(&subspace_cross_motion(jc, &vp));
-            let (s, c) = data.sc[i];
+            gq -= dot6(&vbar, &subspace_cross_motion(jc, &vp));
+            let (s, c) = primal.sc[i];
             let ab = force_to_parent(jc, s, c, &abar);
             let vb = force_to_parent(jc, s, c, &vbar);
-            data.abar[p] += ab;
-            data.vbar[p] += vb;
+            add6(&mut adj.abar[p], &ab);
+            add6(&mut adj.vbar[p], &vb);
         }
-        data.rnea_grad_q[i] = gq;
+        adj.gq[i] = gq;
     }
 }
 

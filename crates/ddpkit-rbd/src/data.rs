@@ -33,11 +33,11 @@ pub struct Data<T: RealField + Copy> {
     pub(crate) sc: Vec<(T, T)>,
     /// `ⁱXₚ aₚ` of the last RNEA pass (the parent's acceleration in body coordinates).
     pub(crate) ap: Vec<Vector6<T>>,
-    /// Adjoints of the RNEA adjoint sweep: total forces `F̄ᵢ`, accelerations `āᵢ`, velocities
-    /// `v̄ᵢ` (accumulated from the children).
-    pub(crate) fbar: Vec<Vector6<T>>,
-    pub(crate) abar: Vec<Vector6<T>>,
-    pub(crate) vbar: Vec<Vector6<T>>,
+    /// Buffers of the RNEA adjoint sweep on `T` ([`crate::rnea_vjp`]).
+    pub(crate) adj: Adjoint<T>,
+    /// Buffers of the adjoint sweep with [`ADJOINT_WIDTH`] weight vectors at once over this
+    /// workspace's forward pass (the arm's `∂RNEA/∂(q, v, a)` rows, [`crate::ocp`]).
+    pub(crate) adj_lanes: Adjoint<AdjointLanes>,
 
     // ----- kinematics -----
     /// `parentMi(q)`: placement of body `i` in its parent body (or the world).
@@ -102,6 +102,56 @@ pub struct Data<T: RealField + Copy> {
     pub(crate) dd_rows: Vec<f64>,
 }
 
+/// Lanes of the multi-weight adjoint sweep: `ADJOINT_WIDTH` weight vectors `ν` per sweep.
+pub(crate) const ADJOINT_WIDTH: usize = 8;
+
+/// The adjoint type of the multi-weight sweep (real part unused, one lane per weight vector).
+pub(crate) type AdjointLanes = ddpkit_ad::DenseDual<ADJOINT_WIDTH>;
+
+/// Buffers of one RNEA adjoint sweep with adjoint scalar `A`: the weights `ν`, the adjoints of
+/// the total body forces `F̄ᵢ`, accelerations `āᵢ` and velocities `v̄ᵢ` (accumulated from the
+/// children), and the gradient `∂(νᵀτ)/∂(q, v, a)`.
+#[derive(Clone, Debug)]
+pub(crate) struct Adjoint<A: RealField + Copy> {
+    pub nu: Vec<A>,
+    pub fbar: Vec<Vector6<A>>,
+    pub abar: Vec<Vector6<A>>,
+    pub vbar: Vec<Vector6<A>>,
+    pub gq: Vec<A>,
+    pub gv: Vec<A>,
+    pub ga: Vec<A>,
+}
+
+impl<A: RealField + Copy> Default for Adjoint<A> {
+    /// Empty buffers (no allocation), for `std::mem::take`.
+    fn default() -> Self {
+        Self {
+            nu: Vec::new(),
+            fbar: Vec::new(),
+            abar: Vec::new(),
+            vbar: Vec::new(),
+            gq: Vec::new(),
+            gv: Vec::new(),
+            ga: Vec::new(),
+        }
+    }
+}
+
+impl<A: RealField + Copy> Adjoint<A> {
+    fn new(nv: usize) -> Self {
+        let z = A::zero();
+        Self {
+            nu: vec![z; nv],
+            fbar: vec![Vector6::zeros(); nv],
+            abar: vec![Vector6::zeros(); nv],
+            vbar: vec![Vector6::zeros(); nv],
+            gq: vec![z; nv],
+            gv: vec![z; nv],
+            ga: vec![z; nv],
+        }
+    }
+}
+
 impl<T: RealField + Copy> Data<T> {
     /// Allocates every buffer and converts the model constants to `T`.
     pub fn new(model: &Model) -> Self {
@@ -150,9 +200,8 @@ impl<T: RealField + Copy> Data<T> {
             joints: joints.iter().map(JointConst::new).collect(),
             sc: vec![(T::zero(), T::one()); nv],
             ap: vec![zero6; nv],
-            fbar: vec![zero6; nv],
-            abar: vec![zero6; nv],
-            vbar: vec![zero6; nv],
+            adj: Adjoint::new(nv),
+            adj_lanes: Adjoint::new(nv),
             li_m_i: vec![SE3::identity(); nv],
             o_m_i: vec![SE3::identity(); nv],
             o_m_f: vec![SE3::identity(); nf],

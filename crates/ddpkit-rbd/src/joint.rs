@@ -10,6 +10,8 @@
 //! the Panda's) use the two-by-two rotation directly.
 
 use ddpkit_ad::Scalar;
+use std::ops::Mul;
+
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 
 use crate::spatial::{ang, lin, stack, SE3};
@@ -69,21 +71,28 @@ fn dot_cf<T: Scalar>(a: &Vector3<f64>, x: &Vector3<T>) -> T {
     x[0] * a[0] + x[1] * a[1] + x[2] * a[2]
 }
 
-/// `R x` (`sign = 1`) or `Rᵀ x` (`sign = −1`) for `R = Rot(axis, q)` given `(s, c) = (sin q,
-/// cos q)`: Rodrigues, `R x = c x + s (a × x) + (1 − c)(a·x) a`.
+/// `R x` (or `Rᵀ x` if `transpose`) for `R = Rot(axis, q)` given `(s, c) = (sin q, cos q)` of
+/// scalar type `P` and a vector of type `A` (`A = P`, or an adjoint type carrying several
+/// lanes per entry): Rodrigues, `R x = c x + s (a × x) + (1 − c)(a·x) a`.
 #[inline(always)]
-fn rotate<T: Scalar>(jc: &JointConst, s: T, c: T, x: &Vector3<T>, transpose: bool) -> Vector3<T> {
+fn rotate<P: Scalar, A: Scalar + Mul<P, Output = A>>(
+    jc: &JointConst,
+    s: P,
+    c: P,
+    x: &Vector3<A>,
+    transpose: bool,
+) -> Vector3<A> {
     let s = if transpose { -s } else { s };
     match jc.motion {
-        JointMotion::RevoluteZ => Vector3::new(c * x[0] - s * x[1], s * x[0] + c * x[1], x[2]),
+        JointMotion::RevoluteZ => Vector3::new(x[0] * c - x[1] * s, x[0] * s + x[1] * c, x[2]),
         _ => {
             let a = &jc.axis;
             let axx = cross_cf(a, x);
-            let w = dot_cf(a, x) * (T::one() - c);
+            let w = dot_cf(a, x) * (P::one() - c);
             Vector3::new(
-                c * x[0] + s * axx[0] + w * a[0],
-                c * x[1] + s * axx[1] + w * a[1],
-                c * x[2] + s * axx[2] + w * a[2],
+                x[0] * c + axx[0] * s + w * a[0],
+                x[1] * c + axx[1] * s + w * a[1],
+                x[2] * c + axx[2] * s + w * a[2],
             )
         }
     }
@@ -103,12 +112,12 @@ fn mv3_cf<T: Scalar>(m: &nalgebra::Matrix3<f64>, x: &Vector3<T>, transpose: bool
 /// Motion from parent to body coordinates, `ⁱXₚ m = X_J(q)⁻¹ X_P⁻¹ m`, with `(s, c)` from
 /// [`joint_pair`].
 #[inline(always)]
-pub(crate) fn motion_to_child<T: Scalar>(
+pub(crate) fn motion_to_child<P: Scalar, A: Scalar + Mul<P, Output = A>>(
     jc: &JointConst,
-    s: T,
-    c: T,
-    m: &Vector6<T>,
-) -> Vector6<T> {
+    s: P,
+    c: P,
+    m: &Vector6<A>,
+) -> Vector6<A> {
     // X_P⁻¹ m = [Rᵀ(v − p × ω); Rᵀ ω].
     let p = &jc.placement;
     let (v, w) = (lin(m), ang(m));
@@ -116,23 +125,23 @@ pub(crate) fn motion_to_child<T: Scalar>(
     let w1 = mv3_cf(&p.rotation, &w, true);
     match jc.motion {
         // X_J = (1, a q): X_J⁻¹ m = [v − (a q) × ω; ω].
-        JointMotion::Prismatic => stack(&(v1 - cross_cf(&jc.axis, &w1) * s), &w1),
+        JointMotion::Prismatic => stack(&(v1 - scale3(&cross_cf(&jc.axis, &w1), s)), &w1),
         _ => stack(&rotate(jc, s, c, &v1, true), &rotate(jc, s, c, &w1, true)),
     }
 }
 
 /// Force from body to parent coordinates, `ᵖXᵢ* f = X_P* X_J(q)* f`.
 #[inline(always)]
-pub(crate) fn force_to_parent<T: Scalar>(
+pub(crate) fn force_to_parent<P: Scalar, A: Scalar + Mul<P, Output = A>>(
     jc: &JointConst,
-    s: T,
-    c: T,
-    f: &Vector6<T>,
-) -> Vector6<T> {
+    s: P,
+    c: P,
+    f: &Vector6<A>,
+) -> Vector6<A> {
     let (fl, n) = (lin(f), ang(f));
     let (fl1, n1) = match jc.motion {
         // X_J* f = [f; n + (a q) × f].
-        JointMotion::Prismatic => (fl, n + cross_cf(&jc.axis, &fl) * s),
+        JointMotion::Prismatic => (fl, n + scale3(&cross_cf(&jc.axis, &fl), s)),
         _ => (rotate(jc, s, c, &fl, false), rotate(jc, s, c, &n, false)),
     };
     // X_P* f = [R f; R n + p × (R f)].
@@ -377,4 +386,90 @@ pub(crate) fn world_axis<T: Scalar>(jc: &JointConst, o_r_i: &Matrix3<T>) -> Vect
         JointMotion::RevoluteZ => Vector3::new(o_r_i[(0, 2)], o_r_i[(1, 2)], o_r_i[(2, 2)]),
         _ => mv3_tf(o_r_i, &jc.axis),
     }
+}
+
+/// `t·m` component by component (inlined into the dual-number kernels, unlike nalgebra's
+/// generic scalar product).
+#[inline(always)]
+pub(crate) fn scale6<P: Scalar, A: Scalar + Mul<P, Output = A>>(
+    m: &Vector6<A>,
+    t: P,
+) -> Vector6<A> {
+    Vector6::new(m[0] * t, m[1] * t, m[2] * t, m[3] * t, m[4] * t, m[5] * t)
+}
+
+/// `x += y` component by component.
+#[inline(always)]
+pub(crate) fn add6<T: Scalar>(x: &mut Vector6<T>, y: &Vector6<T>) {
+    for i in 0..6 {
+        x[i] += y[i];
+    }
+}
+
+/// `x·y` for spatial vectors.
+#[inline(always)]
+pub(crate) fn dot6<P: Scalar, A: Scalar + Mul<P, Output = A>>(x: &Vector6<A>, y: &Vector6<P>) -> A {
+    x[0] * y[0] + x[1] * y[1] + x[2] * y[2] + x[3] * y[3] + x[4] * y[4] + x[5] * y[5]
+}
+
+/// `a × b` for `a` of the adjoint type `A` and `b` of the primal type `P`.
+#[inline(always)]
+fn cross_ap<P: Scalar, A: Scalar + Mul<P, Output = A>>(
+    a: &Vector3<A>,
+    b: &Vector3<P>,
+) -> Vector3<A> {
+    Vector3::new(
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    )
+}
+
+/// Spatial motion cross product `m ×ₘ v = [ω_m × v_l + m_l × ω_v; ω_m × ω_v]` with `m` of the
+/// adjoint type and `v` of the primal type.
+#[inline(always)]
+pub(crate) fn motion_cross_ap<P: Scalar, A: Scalar + Mul<P, Output = A>>(
+    m: &Vector6<A>,
+    v: &Vector6<P>,
+) -> Vector6<A> {
+    let (ml, mw) = (lin(m), ang(m));
+    let (vl, vw) = (lin(v), ang(v));
+    stack(
+        &(cross_ap(&mw, &vl) + cross_ap(&ml, &vw)),
+        &cross_ap(&mw, &vw),
+    )
+}
+
+/// Spatial force cross product `m ×* f = [ω × f; ω × n + v × f]` with the motion `m` of the
+/// adjoint type and the force `f` of the primal type.
+#[inline(always)]
+pub(crate) fn force_cross_ap<P: Scalar, A: Scalar + Mul<P, Output = A>>(
+    m: &Vector6<A>,
+    f: &Vector6<P>,
+) -> Vector6<A> {
+    let (ml, mw) = (lin(m), ang(m));
+    let (fl, n) = (lin(f), ang(f));
+    stack(
+        &cross_ap(&mw, &fl),
+        &(cross_ap(&mw, &n) + cross_ap(&ml, &fl)),
+    )
+}
+
+/// Spatial force cross product `v ×* f` with the motion `v` of the primal type and the force
+/// `f` of the adjoint type (`= −f̃ᵀ…`, written out: `[ω × f; ω × n + v × f]`).
+#[inline(always)]
+pub(crate) fn force_cross_pa<P: Scalar, A: Scalar + Mul<P, Output = A>>(
+    v: &Vector6<P>,
+    f: &Vector6<A>,
+) -> Vector6<A> {
+    let (vl, w) = (lin(v), ang(v));
+    let (fl, n) = (lin(f), ang(f));
+    // a × b = −(b × a).
+    let c = |x: &Vector3<P>, y: &Vector3<A>| -cross_ap(y, x);
+    stack(&c(&w, &fl), &(c(&w, &n) + c(&vl, &fl)))
+}
+
+#[inline(always)]
+fn scale3<P: Scalar, A: Scalar + Mul<P, Output = A>>(m: &Vector3<A>, t: P) -> Vector3<A> {
+    Vector3::new(m[0] * t, m[1] * t, m[2] * t)
 }

@@ -3,7 +3,7 @@
 //! a discretized arm come from `ddpkit-ad` with no hand-written derivative.
 
 use crate::algorithms::{cholesky_in_place, cholesky_solve, cholesky_solve_rows, rnea_core_g};
-use crate::rnea_vjp;
+use crate::data::{AdjointLanes, ADJOINT_WIDTH};
 use crate::{
     aba, crba, forward_kinematics, frame_placement, frame_position_jacobian, Data, FrameId, Model,
     RbdError,
@@ -76,7 +76,7 @@ impl SecondOrderSystem for ArmDynamics {
         u: &[f64],
         mut jac: MatMut<'_, f64>,
     ) -> bool {
-        arm_acceleration_jacobian(&self.model, ws.real, RneaPasses::Dense(ws.dense), q, v, u);
+        arm_acceleration_jacobian(&self.model, ws.real, RneaPasses::Reverse, q, v, u);
         copy_jacobian(ws.real, self.model.nv(), jac.as_mut());
         true
     }
@@ -102,7 +102,7 @@ impl SecondOrderSystem for ArmDynamics {
         mu: &[f64],
         hess: MatMut<'_, f64>,
     ) -> bool {
-        arm_acceleration_jacobian(&self.model, ws.real, RneaPasses::Dense(ws.dense), q, v, u);
+        arm_acceleration_jacobian(&self.model, ws.real, RneaPasses::Reverse, q, v, u);
         arm_contracted_hessian(&self.model, ws.real, ws.dense, q, v, mu, hess);
         true
     }
@@ -134,13 +134,15 @@ fn copy_jacobian(d0: &Data<f64>, n: usize, mut jac: MatMut<'_, f64>) {
 
 /// How [`arm_acceleration_jacobian`] differentiates RNEA along the `2·nq` directions of `(q, v)`.
 enum RneaPasses<'a> {
-    /// One [`Dual64`] pass per direction (the reference).
+    /// One [`Dual64`] pass per direction (the reference), `M` by CRBA.
     Dual(&'a mut Data<Dual64>),
-    /// [`DENSE_WIDTH`] directions per [`DenseDualWs`] pass.
-    Dense(&'a mut Data<DenseDualWs>),
+    /// Reverse mode: one `f64` forward pass, then adjoint sweeps carrying [`ADJOINT_WIDTH`]
+    /// weight vectors `ν = eₖ` at once, each giving rows `k` of `∂τ/∂q`, `∂τ/∂v` and
+    /// `∂τ/∂a = M`.
+    Reverse,
 }
 
-/// Fills `d0.dd_acc = M(q)⁻¹(τ − h(q, v))` (= ABA), `d0.dd_chol = chol(M(q))`, `d0.dd_jac = ∂a/∂(q, v, τ)`.
+/// Fills `d0.dd_acc = ABA(q, v, τ)`, `d0.dd_chol = chol(M(q))`, `d0.dd_jac = ∂a/∂(q, v, τ)`.
 fn arm_acceleration_jacobian(
     model: &Model,
     d0: &mut Data<f64>,
@@ -150,24 +152,24 @@ fn arm_acceleration_jacobian(
     tau: &[f64],
 ) {
     let n = model.nv();
-    // a = M⁻¹(τ − h(q, v)) with the Cholesky factor the solves below need anyway (cheaper than
-    // a separate ABA pass).
-    let ok = crba(model, d0, q).map(|_| ()).and_then(|_| {
-        d0.dd_chol.copy_from(&d0.mass_matrix);
-        cholesky_in_place(&mut d0.dd_chol)
-    });
-    if ok.is_err() || tau.len() != n || v.len() != n {
-        d0.dd_jac.fill(f64::NAN);
-        return;
+    match aba(model, d0, q, v, tau) {
+        Ok(_) => d0.dd_acc.copy_from_slice(d0.ddq.as_slice()),
+        Err(_) => {
+            d0.dd_jac.fill(f64::NAN);
+            return;
+        }
     }
-    rnea_core_g(model, d0, q, Some(v), None, true);
-    for i in 0..n {
-        d0.dd_acc[i] = tau[i] - d0.scratch[i];
-    }
-    cholesky_solve(&d0.dd_chol, &mut d0.dd_acc);
     // Columns j < 2n of dd_jac first hold −∂RNEA/∂(q, v)_j, then M⁻¹ times that.
     match passes {
         RneaPasses::Dual(d1) => {
+            let ok = crba(model, d0, q).map(|_| ()).and_then(|_| {
+                d0.dd_chol.copy_from(&d0.mass_matrix);
+                cholesky_in_place(&mut d0.dd_chol)
+            });
+            if ok.is_err() {
+                d0.dd_jac.fill(f64::NAN);
+                return;
+            }
             let (mut qd, mut vd, mut ad) = (
                 std::mem::take(&mut d1.ad_q),
                 std::mem::take(&mut d1.ad_v),
@@ -192,31 +194,31 @@ fn arm_acceleration_jacobian(
             d1.ad_v = vd;
             d1.ad_a = ad;
         }
-        RneaPasses::Dense(dd) => {
-            let (mut qd, mut vd, mut ad) = (
-                std::mem::take(&mut dd.ad_q),
-                std::mem::take(&mut dd.ad_v),
-                std::mem::take(&mut dd.ad_a),
-            );
-            for i in 0..n {
-                ad[i] = DenseDualWs::constant(d0.dd_acc[i]);
-            }
-            for start in (0..2 * n).step_by(DENSE_WIDTH) {
-                // Direction j of (q, v) is lane j − start of this chunk (none outside it).
-                for i in 0..n {
-                    qd[i] = DenseDualWs::variable(q[i], i.wrapping_sub(start));
-                    vd[i] = DenseDualWs::variable(v[i], (n + i).wrapping_sub(start));
+        RneaPasses::Reverse => {
+            let acc = std::mem::take(&mut d0.dd_acc);
+            rnea_core_g(model, d0, q, Some(v), Some(&acc), true);
+            d0.dd_acc = acc;
+            let mut adj = std::mem::take(&mut d0.adj_lanes);
+            for start in (0..n).step_by(ADJOINT_WIDTH) {
+                // Lane l carries the weight vector e_{start + l}.
+                for (i, w) in adj.nu.iter_mut().enumerate() {
+                    *w = AdjointLanes::variable(0.0, i.wrapping_sub(start));
                 }
-                rnea_core_g(model, dd, &qd, Some(&vd), Some(&ad), true);
-                for j in start..(2 * n).min(start + DENSE_WIDTH) {
-                    for i in 0..n {
-                        d0.dd_jac[(i, j)] = -dd.scratch[i].eps[j - start];
+                simd::adjoint_sweep(model, d0, &mut adj, v);
+                for k in start..n.min(start + ADJOINT_WIDTH) {
+                    let l = k - start;
+                    for j in 0..n {
+                        d0.dd_jac[(k, j)] = -adj.gq[j].eps[l];
+                        d0.dd_jac[(k, n + j)] = -adj.gv[j].eps[l];
+                        d0.dd_chol[(k, j)] = adj.ga[j].eps[l];
                     }
                 }
             }
-            dd.ad_q = qd;
-            dd.ad_v = vd;
-            dd.ad_a = ad;
+            d0.adj_lanes = adj;
+            if cholesky_in_place(&mut d0.dd_chol).is_err() {
+                d0.dd_jac.fill(f64::NAN);
+                return;
+            }
         }
     }
     // Solve M·X = [−∂RNEA/∂(q, v) | I] for all 3n columns at once.
@@ -277,7 +279,8 @@ fn arm_contracted_hessian(
                 qd[i] = DenseDualWs::variable(q[i], i.wrapping_sub(start));
                 vd[i] = DenseDualWs::variable(v[i], (n + i).wrapping_sub(start));
             }
-            let ok = rnea_vjp(model, dd, &qd, &vd, &ad, &nu).is_ok();
+            let ok = model.nv() == n && nu.len() == n;
+            simd::rnea_vjp_dense(model, dd, &qd, &vd, &ad, &nu);
             for j in start..(2 * n).min(start + DENSE_WIDTH) {
                 let l = j - start;
                 for k in 0..n {
@@ -678,5 +681,78 @@ impl Cost for ReachCost {
         d.pos_jac = pj;
         d.ad_q = qd;
         true
+    }
+}
+
+/// The dense-dual passes, compiled a second time with AVX2 + FMA and chosen at run time when the
+/// CPU has them (the generic kernels are inlined into these wrappers, so the wider vector
+/// instructions apply to the `[f64; N]` derivative loops of every dual operation).
+mod simd {
+    use crate::algorithms::{rnea_adjoint_sweep, rnea_vjp_core};
+    use crate::data::{Adjoint, AdjointLanes};
+    use crate::{Data, Model};
+    use ddpkit_ad::DenseDualWs;
+
+    /// [`rnea_adjoint_sweep`] with `f64` forward values and [`AdjointLanes`] adjoints.
+    pub(super) fn adjoint_sweep(
+        model: &Model,
+        primal: &Data<f64>,
+        adj: &mut Adjoint<AdjointLanes>,
+        v: &[f64],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2_fma() {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            unsafe { adjoint_sweep_avx2(model, primal, adj, v) };
+            return;
+        }
+        rnea_adjoint_sweep(model, primal, adj, v);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn adjoint_sweep_avx2(
+        model: &Model,
+        primal: &Data<f64>,
+        adj: &mut Adjoint<AdjointLanes>,
+        v: &[f64],
+    ) {
+        rnea_adjoint_sweep(model, primal, adj, v);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    fn has_avx2_fma() -> bool {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    }
+
+    /// [`crate::rnea_vjp`] on dense duals (sizes checked by the caller).
+    pub(super) fn rnea_vjp_dense(
+        model: &Model,
+        dd: &mut Data<DenseDualWs>,
+        q: &[DenseDualWs],
+        v: &[DenseDualWs],
+        a: &[DenseDualWs],
+        nu: &[f64],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2_fma() {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            unsafe { rnea_vjp_dense_avx2(model, dd, q, v, a, nu) };
+            return;
+        }
+        rnea_vjp_core(model, dd, q, v, a, nu);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn rnea_vjp_dense_avx2(
+        model: &Model,
+        dd: &mut Data<DenseDualWs>,
+        q: &[DenseDualWs],
+        v: &[DenseDualWs],
+        a: &[DenseDualWs],
+        nu: &[f64],
+    ) {
+        rnea_vjp_core(model, dd, q, v, a, nu);
     }
 }
