@@ -243,6 +243,44 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
             x,
             u,
             lambda,
+            None,
+            hxx.as_mut(),
+            hux.as_mut(),
+            huu.as_mut(),
+        ) {
+            self.contracted_hessian_reference(model, x, u, lambda, hxx, hux, huu);
+        }
+    }
+
+    /// [`contracted_hessian`](Self::contracted_hessian) at a point where `f_x`, `f_u` are
+    /// already known (from [`jacobians`](Self::jacobians) at the same `(x, u)`): the model's
+    /// structured path may reuse them (the arm's RNEA route then skips its own first
+    /// derivatives). Same result up to rounding.
+    #[allow(clippy::too_many_arguments)]
+    pub fn contracted_hessian_given(
+        &mut self,
+        model: &D,
+        x: &[f64],
+        u: &[f64],
+        fx: MatRef<'_, f64>,
+        fu: MatRef<'_, f64>,
+        lambda: &[f64],
+        mut hxx: MatMut<'_, f64>,
+        mut hux: MatMut<'_, f64>,
+        mut huu: MatMut<'_, f64>,
+    ) {
+        let ws = AdWorkspace {
+            real: &mut self.d0,
+            dual: &mut self.d1,
+            hyper: &mut self.d2,
+            dense: &mut self.d3,
+        };
+        if !model.contracted_hessian_structured(
+            ws,
+            x,
+            u,
+            lambda,
+            Some((fx, fu)),
             hxx.as_mut(),
             hux.as_mut(),
             huu.as_mut(),

@@ -5,7 +5,7 @@
 //! which the evaluation functions then use without allocating.
 
 use crate::{AdError, DenseDualWs, Scalar, DENSE_WIDTH};
-use ddpkit_linalg::{Mat, MatMut};
+use ddpkit_linalg::{Mat, MatMut, MatRef};
 use num_dual::{Dual64, HyperDual64};
 
 /// Mutable access to one model's workspaces at the four scalar types the derivative engines
@@ -87,6 +87,10 @@ pub trait Dynamics: Sync {
     /// (nx × nx), `hux = (λᵀf)_ux` (nu × nx), `huu = (λᵀf)_uu` (nu × nu). Return `false` (the
     /// default) for generic hyper-dual AD through [`step`](Dynamics::step). [`Discretized`]
     /// overrides it for the Euler schemes.
+    ///
+    /// `first`, when given, holds `(f_x, f_u)` at the same `(x, u)` (computed before by
+    /// [`DynamicsDerivatives::jacobians`](crate::DynamicsDerivatives::jacobians)), which a model
+    /// may reuse instead of recomputing first derivatives.
     #[allow(clippy::too_many_arguments)]
     fn contracted_hessian_structured(
         &self,
@@ -94,6 +98,7 @@ pub trait Dynamics: Sync {
         _x: &[f64],
         _u: &[f64],
         _lambda: &[f64],
+        _first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
         _hxx: MatMut<'_, f64>,
         _hux: MatMut<'_, f64>,
         _huu: MatMut<'_, f64>,
@@ -147,6 +152,9 @@ pub trait SecondOrderSystem: Sync {
     /// `hess = ∂²(μᵀa)/∂z²` over `z = (q, v, u)` ((2·nq + nu) square, symmetric, full).
     /// Return `false` (the default) for generic [`HyperDual64`] AD through
     /// [`acceleration`](SecondOrderSystem::acceleration), one pass per pair of directions.
+    /// `acc_jac`, when given, is `∂a/∂z` at the same point (nq × (2·nq + nu)), which the
+    /// Hessian by the RNEA route needs and may reuse instead of recomputing.
+    #[allow(clippy::too_many_arguments)]
     fn acceleration_contracted_hessian(
         &self,
         _ws: SystemWorkspace<'_, Self>,
@@ -154,6 +162,7 @@ pub trait SecondOrderSystem: Sync {
         _v: &[f64],
         _u: &[f64],
         _mu: &[f64],
+        _acc_jac: Option<MatRef<'_, f64>>,
         _hess: MatMut<'_, f64>,
     ) -> bool
     where
@@ -434,12 +443,18 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     /// [`Integrator`]; `μ = dt·λ_v`, or `dt·λ_v + dt²·λ_q` for semi-implicit Euler), so the
     /// Hessian of `λᵀf` over `z = (x, u)` is `∂²(μᵀa)/∂z²`
     /// ([`SecondOrderSystem::acceleration_contracted_hessian`] or its AD default). RK4: `false`.
+    ///
+    /// With `first = (f_x, f_u)` the acceleration Jacobian is read back from their velocity
+    /// rows (both schemes: `v⁺ = v + dt·a`, so `A_{q,v} = (f_x[v⁺, ·] − [0, I]) / dt`,
+    /// `A_u = f_u[v⁺, ·] / dt`, exact up to the rounding of `1 + dt·A_v`) and handed to the
+    /// system's Hessian instead of being recomputed.
     fn contracted_hessian_structured(
         &self,
         ws: DynamicsWorkspace<'_, Self>,
         x: &[f64],
         u: &[f64],
         lambda: &[f64],
+        first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
         mut hxx: MatMut<'_, f64>,
         mut hux: MatMut<'_, f64>,
         mut huu: MatMut<'_, f64>,
@@ -460,6 +475,22 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         let h = &mut real.ahess;
         let mu = &mut real.mu;
         self.contraction_weights(lambda, mu);
+        let acc_jac = match first {
+            Some((fx, fu)) => {
+                let jac = &mut real.ajac;
+                let inv_dt = 1.0 / self.dt;
+                for i in 0..n {
+                    for j in 0..nx {
+                        jac[(i, j)] = (fx[(n + i, j)] - f64::from(n + i == j)) * inv_dt;
+                    }
+                    for j in 0..m {
+                        jac[(i, nx + j)] = fu[(n + i, j)] * inv_dt;
+                    }
+                }
+                Some(real.ajac.as_ref())
+            }
+            None => None,
+        };
         let sws = AdWorkspace {
             real: &mut real.system,
             dual: &mut dual.system,
@@ -468,7 +499,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         };
         if !self
             .system
-            .acceleration_contracted_hessian(sws, q, v, u, mu, h.as_mut())
+            .acceleration_contracted_hessian(sws, q, v, u, mu, acc_jac, h.as_mut())
         {
             acceleration_hessian_ad(&self.system, hyper, q, v, u, mu, h.as_mut());
         }

@@ -14,7 +14,7 @@
 #![warn(missing_docs)]
 
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives, SecondOrderTensors};
-use ddpkit_linalg::{Accum, Mat, MatMut};
+use ddpkit_linalg::{Accum, Mat, MatMut, MatRef};
 use ddpkit_ocp::{Curvature, Phase, Problem, ProblemError, Settings, SolveResult, Solver};
 
 /// When to use the exact second-order expansion.
@@ -128,6 +128,8 @@ where
         dynamics: &D,
         x: &[f64],
         u: &[f64],
+        fx: MatRef<'_, f64>,
+        fu: MatRef<'_, f64>,
         vx_next: &[f64],
         mut qxx: MatMut<'_, f64>,
         mut qux: MatMut<'_, f64>,
@@ -135,10 +137,12 @@ where
     ) {
         match self.options.path {
             SecondOrderPath::Contracted => {
-                self.engine.contracted_hessian(
+                self.engine.contracted_hessian_given(
                     dynamics,
                     x,
                     u,
+                    fx,
+                    fu,
                     vx_next,
                     self.hxx.as_mut(),
                     self.hux.as_mut(),

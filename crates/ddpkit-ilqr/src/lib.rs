@@ -10,7 +10,7 @@
 #![warn(missing_docs)]
 
 use ddpkit_ad::{Cost, Dynamics};
-use ddpkit_linalg::MatMut;
+use ddpkit_linalg::{MatMut, MatRef};
 use ddpkit_ocp::{Curvature, Phase, Problem, ProblemError, Settings, SolveResult, Solver};
 
 /// The iLQR curvature: Gauss–Newton expansion, no dynamics second-order terms.
@@ -27,6 +27,8 @@ impl<D: Dynamics> Curvature<D> for GaussNewton {
         _dynamics: &D,
         _x: &[f64],
         _u: &[f64],
+        _fx: MatRef<'_, f64>,
+        _fu: MatRef<'_, f64>,
         _vx_next: &[f64],
         _qxx: MatMut<'_, f64>,
         _qux: MatMut<'_, f64>,

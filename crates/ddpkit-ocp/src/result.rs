@@ -148,6 +148,7 @@ pub struct SolveResult {
     pub gains: Vec<Mat<f64>>,
     /// Per-iteration log.
     pub log: Vec<IterationRecord>,
-    /// Wall time of the solve.
+    /// Wall time of the solve, up to (not including) the copies of the trajectories, gains and
+    /// log into this result.
     pub solve_time: Duration,
 }

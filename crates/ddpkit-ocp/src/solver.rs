@@ -11,7 +11,8 @@ use crate::result::{ConvergenceTest, IterationRecord, Observer, Phase, SolveResu
 use crate::settings::Settings;
 use ddpkit_ad::{Cost, CostDerivatives, CostExpansion, CostHessian, Dynamics, DynamicsDerivatives};
 use ddpkit_linalg::{
-    gemm, gemv_t, sandwich, symmetrize, Accum, BoxQp, BoxQpStatus, Mat, MatMut, RegularizedCholesky,
+    gemm, gemv_t, sandwich, symmetrize, Accum, BoxQp, BoxQpStatus, Mat, MatMut, MatRef,
+    RegularizedCholesky,
 };
 use rayon::prelude::*;
 use std::time::Instant;
@@ -34,8 +35,9 @@ pub trait Curvature<D: Dynamics>: Send {
     /// Called after the derivatives at a new nominal trajectory were computed, when
     /// [`phase`](Curvature::phase) is [`Phase::Exact`] (e.g. to form explicit tensors).
     fn prepare(&mut self, _dynamics: &D, _xs: &[Vec<f64>], _us: &[Vec<f64>]) {}
-    /// Add the dynamics' second-order terms at knot `k`, with `vx_next = V_{x,k+1}`.
-    /// Only called in [`Phase::Exact`].
+    /// Add the dynamics' second-order terms at knot `k`, with `vx_next = V_{x,k+1}` and the
+    /// knot's first derivatives `fx`, `fu` (already computed at `(x, u)`, so that a model can
+    /// reuse them). Only called in [`Phase::Exact`].
     #[allow(clippy::too_many_arguments)]
     fn add_dynamics_terms(
         &mut self,
@@ -43,6 +45,8 @@ pub trait Curvature<D: Dynamics>: Send {
         dynamics: &D,
         x: &[f64],
         u: &[f64],
+        fx: MatRef<'_, f64>,
+        fu: MatRef<'_, f64>,
         vx_next: &[f64],
         qxx: MatMut<'_, f64>,
         qux: MatMut<'_, f64>,
@@ -424,6 +428,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         gradient_norm: f64,
         start: Instant,
     ) -> SolveResult {
+        // The solve's own time: taken before the result's copies of the trajectories and gains.
+        let solve_time = start.elapsed();
         SolveResult {
             status,
             iterations,
@@ -434,7 +440,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             k: self.knots.iter().map(|kn| kn.k.clone()).collect(),
             gains: self.knots.iter().map(|kn| kn.gain.clone()).collect(),
             log: self.log.clone(),
-            solve_time: start.elapsed(),
+            solve_time,
         }
     }
 
@@ -594,6 +600,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                     self.problem.dynamics(),
                     &self.xs[k],
                     &self.us[k],
+                    kn.fx.as_ref(),
+                    kn.fu.as_ref(),
                     &self.vx_next,
                     self.qxx.as_mut(),
                     self.qux.as_mut(),
@@ -657,11 +665,13 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             }
             gemv_t(&mut self.vx, Accum::Add, kn.gain.as_ref(), &self.tmp_u, 1.0);
             gemv_t(&mut self.vx, Accum::Add, self.qux.as_ref(), &kn.k, 1.0);
-            // V_xx = Q_xx + Kᵀ Q_uu K + Kᵀ Q_ux + Q_uxᵀ K, symmetrized
+            // V_xx = Q_xx + Kᵀ Q_uu K + Kᵀ Q_ux + Q_uxᵀ K = Q_xx + Kᵀ(Q_uu K + Q_ux) + Q_uxᵀ K,
+            // symmetrized
             self.vxx.copy_from(&self.qxx);
+            self.tmp_ux.copy_from(&self.qux);
             gemm(
                 self.tmp_ux.as_mut(),
-                Accum::Replace,
+                Accum::Add,
                 self.quu.as_ref(),
                 kn.gain.as_ref(),
                 1.0,
@@ -671,13 +681,6 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 Accum::Add,
                 kn.gain.as_ref().transpose(),
                 self.tmp_ux.as_ref(),
-                1.0,
-            );
-            gemm(
-                self.vxx.as_mut(),
-                Accum::Add,
-                kn.gain.as_ref().transpose(),
-                self.qux.as_ref(),
                 1.0,
             );
             gemm(
@@ -744,8 +747,14 @@ fn gemv(y: &mut [f64], a: ddpkit_linalg::MatRef<'_, f64>, x: &[f64]) {
     ddpkit_linalg::gemv(y, Accum::Add, a, x, 1.0);
 }
 
+/// Whether every entry is finite. A sum of the entries is finite when they all are (a NaN or
+/// an infinity propagates), and is computed without branches; only a non-finite sum (a bad
+/// entry, or an overflow of huge finite entries) falls back to the entrywise test.
 fn all_finite_mat(m: &Mat<f64>) -> bool {
-    (0..m.ncols()).all(|j| m.col_as_slice(j).iter().all(|v| v.is_finite()))
+    let sum: f64 = (0..m.ncols())
+        .map(|j| m.col_as_slice(j).iter().sum::<f64>())
+        .sum();
+    sum.is_finite() || (0..m.ncols()).all(|j| m.col_as_slice(j).iter().all(|v| v.is_finite()))
 }
 
 fn ms(t: Instant) -> f64 {

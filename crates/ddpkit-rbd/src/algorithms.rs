@@ -19,6 +19,7 @@ use crate::joint::{
     add6, compose_const, compose_joint, dot6, force_cross_ap, force_cross_pa, force_to_parent,
     inertia_mul_cf, joint_pair, joint_placement, motion_cross_ap, motion_to_child, scale6,
     subspace_cross_force, subspace_cross_motion, subspace_dot, subspace_times, world_axis,
+    JointMotion,
 };
 use crate::model::{FrameId, Model};
 use crate::spatial::{cross3, force_cross, inertia_mul, motion_cross, mv6};
@@ -100,6 +101,33 @@ pub fn forward_kinematics<T: Scalar>(
     Ok(())
 }
 
+/// [`forward_kinematics`] for one frame: the body placements [`Data::o_m_i`] and the
+/// placement of `frame` in [`Data::o_m_f`] only (other frames are left as they were), for
+/// callers that track a single frame (end-effector costs, [`frame_position_jacobian`]).
+pub fn frame_kinematics<T: Scalar>(
+    model: &Model,
+    data: &mut Data<T>,
+    q: &[T],
+    frame: FrameId,
+) -> Result<(), RbdError> {
+    let f = model.frame(frame)?;
+    check_data(model, data)?;
+    check_len("q", model.nq(), q.len())?;
+    for i in 0..data.nv {
+        let jc = &data.joints[i];
+        let (s, c) = joint_pair(jc, q[i]);
+        data.o_m_i[i] = match data.parents[i] {
+            Some(p) => compose_joint(&data.o_m_i[p], jc, s, c),
+            None => joint_placement(jc, s, c),
+        };
+    }
+    data.o_m_f[frame.0] = match data.frame_bodies[frame.0] {
+        Some(b) => compose_const(&data.o_m_i[b], &f.placement),
+        None => data.frame_local[frame.0],
+    };
+    Ok(())
+}
+
 /// World-from-frame rotation `R` and position `p` of `frame` (`x_world = R x_frame + p`),
 /// as computed by the last [`forward_kinematics`] call.
 pub fn frame_placement<T: Scalar>(
@@ -113,7 +141,7 @@ pub fn frame_placement<T: Scalar>(
     Ok((m.rotation, m.translation))
 }
 
-/// Runs [`forward_kinematics`] at `q` and writes the 3×nv world-axes Jacobian of the
+/// Runs [`frame_kinematics`] at `q` and writes the 3×nv world-axes Jacobian of the
 /// frame origin position `∂p_f/∂q` into `out`:
 /// column `j` (for every joint `j` supporting the frame) is `ωⱼ × (p_f − pⱼ)` for
 /// revolute and `ωⱼ` for prismatic joints, `ωⱼ = worldRⱼ axisⱼ`; other columns are zero.
@@ -127,7 +155,7 @@ pub fn frame_position_jacobian<T: Scalar>(
     model.frame(frame)?;
     check_len("jacobian rows", 3, out.nrows())?;
     check_len("jacobian columns", model.nv(), out.ncols())?;
-    forward_kinematics(model, data, q)?;
+    frame_kinematics(model, data, q, frame)?;
     out.fill(T::zero());
     let pf = data.o_m_f[frame.0].translation;
     let mut j = data.frame_bodies[frame.0];
@@ -483,9 +511,24 @@ pub fn aba<'d, T: Scalar>(
     let damp = model.apply_damping();
     for i in (0..n).rev() {
         let s = data.subspaces[i];
-        let u = mv6(&data.ia[i], &s);
-        let d_inv = T::one() / s.dot(&u);
-        let mut ui = tau[i] - s.dot(&data.pa[i]);
+        // Uᵢ = IᴬᵢSᵢ, Dᵢ = SᵢᵀUᵢ, Sᵢᵀpᴬᵢ: for z-axis joints a column and entries of Iᴬ, pᴬ.
+        let (u, d, sp) = if data.joints[i].motion == JointMotion::RevoluteZ {
+            let ia = &data.ia[i];
+            let u = Vector6::new(
+                ia[(0, 5)],
+                ia[(1, 5)],
+                ia[(2, 5)],
+                ia[(3, 5)],
+                ia[(4, 5)],
+                ia[(5, 5)],
+            );
+            (u, u[5], data.pa[i][5])
+        } else {
+            let u = mv6(&data.ia[i], &s);
+            (u, s.dot(&u), s.dot(&data.pa[i]))
+        };
+        let d_inv = T::one() / d;
+        let mut ui = tau[i] - sp;
         if damp {
             ui -= data.damping[i] * v[i];
         }
@@ -508,9 +551,9 @@ pub fn aba<'d, T: Scalar>(
             Some(p) => m.act_inv_motion(&data.a[p]),
             None => m.act_inv_motion(&a0),
         } + data.c[i];
-        let qdd = (data.u_scalar[i] - data.u_vec[i].dot(&ap)) * data.d_inv[i];
+        let qdd = (data.u_scalar[i] - dot6(&data.u_vec[i], &ap)) * data.d_inv[i];
         data.ddq[i] = qdd;
-        data.a[i] = ap + data.subspaces[i] * qdd;
+        data.a[i] = ap + subspace_times(&data.joints[i], qdd);
     }
     Ok(data.ddq.as_slice())
 }
@@ -617,23 +660,5 @@ pub(crate) fn cholesky_solve_rows(l: &DMatrix<f64>, b: &mut [f64], w: usize) {
         }
         let d = l[(i, i)];
         bi.iter_mut().for_each(|x| *x /= d);
-    }
-}
-
-pub(crate) fn cholesky_solve(l: &DMatrix<f64>, b: &mut [f64]) {
-    let n = l.nrows();
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[(i, k)] * b[k];
-        }
-        b[i] = s / l[(i, i)];
-    }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in (i + 1)..n {
-            s -= l[(k, i)] * b[k];
-        }
-        b[i] = s / l[(i, i)];
     }
 }

@@ -6,9 +6,13 @@
 //!   [`Model::from_urdf_file`], [`Model::panda`]). Fixed joints are merged into their
 //!   parent body; every link keeps a named frame.
 //! * [`Data<T>`] — per-scalar workspace, allocated once; algorithms never allocate.
-//! * Algorithms: [`forward_kinematics`], [`frame_placement`], [`frame_position_jacobian`],
-//!   [`rnea`], [`nonlinear_effects`], [`gravity_torque`], [`crba`], [`aba`],
+//! * Algorithms: [`forward_kinematics`], [`frame_kinematics`], [`frame_placement`],
+//!   [`frame_position_jacobian`], [`rnea`], [`rnea_vjp`] (its adjoint, the gradient of
+//!   `νᵀ·RNEA`), [`nonlinear_effects`], [`gravity_torque`], [`crba`], [`aba`],
 //!   [`forward_dynamics_crba`].
+//! * The recursions that run on dual numbers keep the model constants in `f64` and apply
+//!   each joint transform from `(sin qᵢ, cos qᵢ)` (mixed `f64 × dual` products; `z`-axis
+//!   joints specialized), see `docs/architecture.md`.
 //!
 //! Conventions (Pinocchio's, Featherstone's algorithms): body frames coincide with the
 //! joint frames; spatial vectors are `[linear; angular]` in local body coordinates (see
@@ -39,8 +43,8 @@ pub mod ocp;
 pub mod spatial;
 
 pub use algorithms::{
-    aba, crba, forward_dynamics_crba, forward_kinematics, frame_placement, frame_position_jacobian,
-    gravity_torque, nonlinear_effects, rnea, rnea_vjp,
+    aba, crba, forward_dynamics_crba, forward_kinematics, frame_kinematics, frame_placement,
+    frame_position_jacobian, gravity_torque, nonlinear_effects, rnea, rnea_vjp,
 };
 pub use data::Data;
 pub use error::RbdError;

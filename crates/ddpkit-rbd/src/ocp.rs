@@ -2,17 +2,17 @@
 //! manipulator costs, so that `f_x`, `f_u`, the second-order terms and every cost derivative of
 //! a discretized arm come from `ddpkit-ad` with no hand-written derivative.
 
-use crate::algorithms::{cholesky_in_place, cholesky_solve, cholesky_solve_rows, rnea_core_g};
+use crate::algorithms::{cholesky_in_place, cholesky_solve_rows, rnea_core_g};
 use crate::data::{AdjointLanes, ADJOINT_WIDTH};
 use crate::{
-    aba, crba, forward_kinematics, frame_placement, frame_position_jacobian, Data, FrameId, Model,
+    aba, crba, frame_kinematics, frame_placement, frame_position_jacobian, Data, FrameId, Model,
     RbdError,
 };
 use ddpkit_ad::num_dual::Dual64;
 use ddpkit_ad::{
     Cost, CostWorkspace, DenseDualWs, Scalar, SecondOrderSystem, SystemWorkspace, DENSE_WIDTH,
 };
-use ddpkit_linalg::MatMut;
+use ddpkit_linalg::{MatMut, MatRef};
 use nalgebra::DMatrix;
 
 /// Forward dynamics `q̈ = ABA(q, v, τ)` of a [`Model`], with the controls the joint torques.
@@ -64,10 +64,12 @@ impl SecondOrderSystem for ArmDynamics {
     ///
     /// `∂a/∂q = −M⁻¹ ∂RNEA/∂q`, `∂a/∂v = −M⁻¹ ∂RNEA/∂v` (at `(q, v, a)`), `∂a/∂τ = M⁻¹`,
     ///
-    /// with `M = CRBA(q)` factored once (Cholesky) and `∂RNEA/∂(q, v)` by one
-    /// [`DenseDualWs`] RNEA pass carrying all `2·nq` directions when `2·nq ≤` [`DENSE_WIDTH`]
-    /// (zero-padded), else by chunks of [`DENSE_WIDTH`] directions. The reference with one
-    /// [`Dual64`] pass per direction is [`ArmDynamics::acceleration_jacobian_reference`].
+    /// with `∂RNEA/∂(q, v)` and `M = ∂RNEA/∂a` by reverse mode: one `f64` RNEA pass at
+    /// `(q, v, a)`, then the adjoint sweep of [`crate::rnea_vjp`] with 8 weight vectors
+    /// `ν = eₖ` carried at once as the lanes of a dense dual (all rows for `nq ≤ 8`, chunks of
+    /// 8 rows beyond), `M` factored once (Cholesky) for the solves. The reference with one
+    /// [`Dual64`] pass per direction (and `M` by CRBA) is
+    /// [`ArmDynamics::acceleration_jacobian_reference`].
     fn acceleration_jacobian(
         &self,
         ws: SystemWorkspace<'_, Self>,
@@ -100,10 +102,29 @@ impl SecondOrderSystem for ArmDynamics {
         v: &[f64],
         u: &[f64],
         mu: &[f64],
+        acc_jac: Option<MatRef<'_, f64>>,
         hess: MatMut<'_, f64>,
     ) -> bool {
-        arm_acceleration_jacobian(&self.model, ws.real, RneaPasses::Reverse, q, v, u);
-        arm_contracted_hessian(&self.model, ws.real, ws.dense, q, v, mu, hess);
+        let d0 = ws.real;
+        let n = self.model.nv();
+        match acc_jac {
+            // ∂a/∂z given: only a = ABA(q, v, τ) is needed (ν = M⁻¹μ = A_τ μ below).
+            Some(a) if a.nrows() == n && a.ncols() == 3 * n => {
+                match aba(&self.model, d0, q, v, u) {
+                    Ok(_) => {
+                        d0.dd_acc.copy_from_slice(d0.ddq.as_slice());
+                        for j in 0..3 * n {
+                            for i in 0..n {
+                                d0.dd_jac[(i, j)] = a[(i, j)];
+                            }
+                        }
+                    }
+                    Err(_) => d0.dd_jac.fill(f64::NAN),
+                }
+            }
+            _ => arm_acceleration_jacobian(&self.model, d0, RneaPasses::Reverse, q, v, u),
+        }
+        arm_contracted_hessian(&self.model, d0, ws.dense, q, v, mu, hess);
         true
     }
 }
@@ -257,10 +278,11 @@ fn arm_contracted_hessian(
         hess.fill(f64::NAN);
         return;
     }
-    // ν = M⁻¹ μ.
+    // ν = M⁻¹ μ = A_τ μ (A_τ = ∂a/∂τ = M⁻¹, symmetric).
     let mut nu = std::mem::take(&mut d0.dd_nu);
-    nu.copy_from_slice(mu);
-    cholesky_solve(&d0.dd_chol, &mut nu);
+    for (i, x) in nu.iter_mut().enumerate() {
+        *x = (0..n).map(|j| d0.dd_jac[(i, 2 * n + j)] * mu[j]).sum();
+    }
     let mut blocks = std::mem::replace(&mut d0.dd_h, std::array::from_fn(|_| DMatrix::zeros(0, 0)));
     let [hqq, hqv, hqa, hvv] = &mut blocks;
     // Forward-over-reverse: the adjoint sweep of RNEA (∇_y φ) on dense duals seeded along
@@ -523,7 +545,7 @@ impl Cost for ReachCost {
     fn residuals<T: Scalar>(&self, data: &mut Data<T>, k: usize, x: &[T], u: &[T], r: &mut [T]) {
         let nq = self.model.nq();
         let target = self.target_at(k);
-        let p = forward_kinematics(&self.model, data, &x[..nq])
+        let p = frame_kinematics(&self.model, data, &x[..nq], self.frame)
             .and_then(|_| frame_placement(&self.model, data, self.frame));
         match p {
             Ok((_, p)) => {

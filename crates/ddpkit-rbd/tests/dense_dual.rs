@@ -1,7 +1,9 @@
 //! The rigid-body algorithms on `ddpkit_ad::DenseDual` (all directions in one pass) against one
-//! `num_dual::Dual64` pass per direction, and the arm's dense-dual acceleration Jacobian (RNEA
-//! route) against its `Dual64` reference, on the Panda (7 joints: one pass of
-//! `DenseDual<14>`) and on a 9-joint chain (18 directions: two chunks).
+//! `num_dual::Dual64` pass per direction; the arm's acceleration Jacobian (RNEA route, reverse
+//! mode with 8 weight vectors per adjoint sweep) against its `Dual64` reference, on the Panda
+//! (7 joints: one sweep) and on a 9-joint chain (two sweeps); and the chain's second-order term
+//! (forward-over-reverse, 18 directions: two `DenseDual<14>` chunks) against the hyper-dual
+//! reference.
 
 use ddpkit_ad::num_dual::{Dual64, HyperDual64};
 use ddpkit_ad::{AdWorkspace, DenseDual, DenseDualWs, SecondOrderSystem};

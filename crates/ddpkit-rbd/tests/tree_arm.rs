@@ -435,7 +435,8 @@ fn rnea_vjp_matches_forward_mode() {
 
 /// The arm's contracted second-order term (forward-over-reverse RNEA adjoint on dense duals)
 /// against the generic hyper-dual reference through ABA, on this irregular arm (prismatic and
-/// skewed axes, a branch, damping on): 1e-9 relative.
+/// skewed axes, a branch, damping on): 1e-9 relative; and the solver's path with `f_x`, `f_u`
+/// given equal to it, 1e-9 relative.
 #[test]
 fn contracted_hessian_fast_path_matches_reference_on_tree_arm() {
     use ddpkit_ad::{Discretized, DynamicsDerivatives, Integrator};
@@ -479,6 +480,40 @@ fn contracted_hessian_fast_path_matches_reference_on_tree_arm() {
             gux.as_mut(),
             guu.as_mut(),
         );
+        // With f_x, f_u given (the solver's path): ∂a/∂z read back from them, same blocks.
+        let (mut fx, mut fu) = (Mat::zeros(2 * n, 2 * n), Mat::zeros(2 * n, n));
+        e.jacobians(&dynamics, &x, &tau, fx.as_mut(), fu.as_mut());
+        let mut k = [
+            Mat::zeros(2 * n, 2 * n),
+            Mat::zeros(n, 2 * n),
+            Mat::zeros(n, n),
+        ];
+        {
+            let [kxx, kux, kuu] = &mut k;
+            e.contracted_hessian_given(
+                &dynamics,
+                &x,
+                &tau,
+                fx.as_ref(),
+                fu.as_ref(),
+                &lam,
+                kxx.as_mut(),
+                kux.as_mut(),
+                kuu.as_mut(),
+            );
+        }
+        for (h, k) in [&hxx, &hux, &huu].into_iter().zip(&k) {
+            for i in 0..h.nrows() {
+                for j in 0..h.ncols() {
+                    assert!(
+                        (h[(i, j)] - k[(i, j)]).abs() <= 1e-9 * h[(i, j)].abs().max(1.0),
+                        "given-Jacobian path ({i},{j}): {} vs {}",
+                        k[(i, j)],
+                        h[(i, j)]
+                    );
+                }
+            }
+        }
         for (what, h, g) in [
             ("h_xx", &hxx, &gxx),
             ("h_ux", &hux, &gux),
