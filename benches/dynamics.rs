@@ -79,21 +79,24 @@ fn knot_derivatives(c: &mut Criterion) {
         })
     });
     ad.jacobians(f, &x, &u, fx.as_mut(), fu.as_mut());
-    g.bench_function("contracted hessian, f_x/f_u given (the solver's path)", |b| {
-        b.iter(|| {
-            ad.contracted_hessian_given(
-                f,
-                &x,
-                &u,
-                fx.as_ref(),
-                fu.as_ref(),
-                &lambda,
-                hxx.as_mut(),
-                hux.as_mut(),
-                huu.as_mut(),
-            )
-        })
-    });
+    g.bench_function(
+        "contracted hessian, f_x/f_u given (the solver's path)",
+        |b| {
+            b.iter(|| {
+                ad.contracted_hessian_given(
+                    f,
+                    &x,
+                    &u,
+                    fx.as_ref(),
+                    fu.as_ref(),
+                    &lambda,
+                    hxx.as_mut(),
+                    hux.as_mut(),
+                    huu.as_mut(),
+                )
+            })
+        },
+    );
     let mut cd = CostDerivatives::new(p.running());
     let mut e = CostExpansion::zeros(14, 7);
     g.bench_function("cost expansion, Gauss-Newton", |b| {

@@ -228,28 +228,11 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         x: &[f64],
         u: &[f64],
         lambda: &[f64],
-        mut hxx: MatMut<'_, f64>,
-        mut hux: MatMut<'_, f64>,
-        mut huu: MatMut<'_, f64>,
+        hxx: MatMut<'_, f64>,
+        hux: MatMut<'_, f64>,
+        huu: MatMut<'_, f64>,
     ) {
-        let ws = AdWorkspace {
-            real: &mut self.d0,
-            dual: &mut self.d1,
-            hyper: &mut self.d2,
-            dense: &mut self.d3,
-        };
-        if !model.contracted_hessian_structured(
-            ws,
-            x,
-            u,
-            lambda,
-            None,
-            hxx.as_mut(),
-            hux.as_mut(),
-            huu.as_mut(),
-        ) {
-            self.contracted_hessian_reference(model, x, u, lambda, hxx, hux, huu);
-        }
+        self.contracted_hessian_with(model, x, u, None, lambda, hxx, hux, huu);
     }
 
     /// [`contracted_hessian`](Self::contracted_hessian) at a point where `f_x`, `f_u` are
@@ -264,6 +247,21 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         u: &[f64],
         fx: MatRef<'_, f64>,
         fu: MatRef<'_, f64>,
+        lambda: &[f64],
+        hxx: MatMut<'_, f64>,
+        hux: MatMut<'_, f64>,
+        huu: MatMut<'_, f64>,
+    ) {
+        self.contracted_hessian_with(model, x, u, Some((fx, fu)), lambda, hxx, hux, huu);
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn contracted_hessian_with(
+        &mut self,
+        model: &D,
+        x: &[f64],
+        u: &[f64],
+        first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
         lambda: &[f64],
         mut hxx: MatMut<'_, f64>,
         mut hux: MatMut<'_, f64>,
@@ -280,7 +278,7 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
             x,
             u,
             lambda,
-            Some((fx, fu)),
+            first,
             hxx.as_mut(),
             hux.as_mut(),
             huu.as_mut(),

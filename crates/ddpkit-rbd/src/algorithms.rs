@@ -248,20 +248,8 @@ pub(crate) fn rnea_core_g<T: Scalar>(
     }
 }
 
-/// The adjoint (reverse-mode) sweep of RNEA: the gradient of `φ = νᵀ·RNEA(q, v, a)` for a
-/// constant weight `ν`, written generically over the scalar so that running it on dual
-/// numbers gives rows of `∇²φ` (forward-over-reverse).
-///
-/// After the RNEA pass, with `F̄`, `ā`, `v̄` the adjoints of the total body force, acceleration
-/// and velocity, `wᵢ = Sᵢq̇ᵢ` and `aₚ' = ⁱXₚaₚ`, `vₚ' = ⁱXₚvₚ`:
-///
-/// * root to leaves: `F̄ᵢ = Sᵢνᵢ + ⁱXₚF̄ₚ`, `∂φ/∂qᵢ ← (ⁱXₚF̄ₚ)·(Sᵢ ×* Fᵢ)`;
-/// * leaves to root: `āᵢ = IᵢF̄ᵢ + Σ_c ⁱX_c* ā'_c`,
-///   `v̄ᵢ = Iᵢ(F̄ᵢ ×ₘ vᵢ) − F̄ᵢ ×* Iᵢvᵢ + wᵢ ×* āᵢ + Σ_c ⁱX_c* v̄'_c`,
-///   `∂φ/∂q̈ᵢ = Sᵢ·āᵢ`, `∂φ/∂q̇ᵢ = Sᵢ·(v̄ᵢ − vᵢ ×* āᵢ) (+ dᵢνᵢ with damping)`,
-///   `∂φ/∂qᵢ ← −āᵢ·(Sᵢ ×ₘ aₚ') − v̄ᵢ·(Sᵢ ×ₘ vₚ')`, and `ā'ᵢ = āᵢ`, `v̄'ᵢ = v̄ᵢ` go to the parent,
-///
-/// using `∂(ⁱXₚ m)/∂qᵢ = −Sᵢ ×ₘ ⁱXₚ m` and `∂(ᵖXᵢ* f)/∂qᵢ = ᵖXᵢ*(Sᵢ ×* f)`.
+/// [`rnea_vjp`] without size checks: the RNEA pass at `(q, v, a)`, then
+/// [`rnea_adjoint_sweep`] with the weights `ν` on the same scalar type.
 #[inline(always)]
 pub(crate) fn rnea_vjp_core<T: Scalar>(
     model: &Model,

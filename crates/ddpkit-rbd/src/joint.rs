@@ -14,7 +14,7 @@ use std::ops::Mul;
 
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 
-use crate::spatial::{ang, lin, stack, SE3};
+use crate::spatial::{ang, lin, mm3, mv3, stack, SE3};
 
 /// How a joint moves its body relative to the joint frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -268,34 +268,6 @@ impl JointConst {
     }
 }
 
-/// `a·b` with a constant right factor.
-#[inline(always)]
-pub(crate) fn mm3_tf<T: Scalar>(a: &Matrix3<T>, b: &Matrix3<f64>) -> Matrix3<T> {
-    let e =
-        |i: usize, j: usize| a[(i, 0)] * b[(0, j)] + a[(i, 1)] * b[(1, j)] + a[(i, 2)] * b[(2, j)];
-    Matrix3::new(
-        e(0, 0),
-        e(0, 1),
-        e(0, 2),
-        e(1, 0),
-        e(1, 1),
-        e(1, 2),
-        e(2, 0),
-        e(2, 1),
-        e(2, 2),
-    )
-}
-
-/// `m·x` with a constant vector.
-#[inline(always)]
-pub(crate) fn mv3_tf<T: Scalar>(m: &Matrix3<T>, x: &Vector3<f64>) -> Vector3<T> {
-    Vector3::new(
-        m[(0, 0)] * x[0] + m[(0, 1)] * x[1] + m[(0, 2)] * x[2],
-        m[(1, 0)] * x[0] + m[(1, 1)] * x[1] + m[(1, 2)] * x[2],
-        m[(2, 0)] * x[0] + m[(2, 1)] * x[1] + m[(2, 2)] * x[2],
-    )
-}
-
 /// `X · Rot(a, q)` for a rotation `X` of scalar type, given `(s, c)`: for the `z` axis the
 /// two first columns mix (`[c X₀ + s X₁, −s X₀ + c X₁, X₂]`), else Rodrigues
 /// `X + s X[a]× + (1 − c) X[a]×²`.
@@ -319,7 +291,7 @@ fn rotate_cols<T: Scalar>(jc: &JointConst, x: &Matrix3<T>, s: T, c: T) -> Matrix
                 let d = if i == j { 1.0 } else { 0.0 };
                 s * k[(i, j)] + omc * k2[(i, j)] + d
             });
-            crate::spatial::mm3(x, &rj)
+            mm3(x, &rj)
         }
     }
 }
@@ -358,11 +330,11 @@ pub(crate) fn joint_placement<T: Scalar>(jc: &JointConst, s: T, c: T) -> SE3<T> 
 #[inline(always)]
 pub(crate) fn compose_joint<T: Scalar>(o_m_p: &SE3<T>, jc: &JointConst, s: T, c: T) -> SE3<T> {
     let p = &jc.placement;
-    let x = mm3_tf(&o_m_p.rotation, &p.rotation);
-    let mut t = mv3_tf(&o_m_p.rotation, &p.translation) + o_m_p.translation;
+    let x = mm3(&o_m_p.rotation, &p.rotation);
+    let mut t = mv3(&o_m_p.rotation, &p.translation) + o_m_p.translation;
     let r = match jc.motion {
         JointMotion::Prismatic => {
-            t += mv3_tf(&x, &jc.axis) * s;
+            t += mv3(&x, &jc.axis) * s;
             x
         }
         _ => rotate_cols(jc, &x, s, c),
@@ -374,8 +346,8 @@ pub(crate) fn compose_joint<T: Scalar>(o_m_p: &SE3<T>, jc: &JointConst, s: T, c:
 #[inline(always)]
 pub(crate) fn compose_const<T: Scalar>(o_m_b: &SE3<T>, b_m_f: &SE3<f64>) -> SE3<T> {
     SE3::new(
-        mm3_tf(&o_m_b.rotation, &b_m_f.rotation),
-        mv3_tf(&o_m_b.rotation, &b_m_f.translation) + o_m_b.translation,
+        mm3(&o_m_b.rotation, &b_m_f.rotation),
+        mv3(&o_m_b.rotation, &b_m_f.translation) + o_m_b.translation,
     )
 }
 
@@ -384,7 +356,7 @@ pub(crate) fn compose_const<T: Scalar>(o_m_b: &SE3<T>, b_m_f: &SE3<f64>) -> SE3<
 pub(crate) fn world_axis<T: Scalar>(jc: &JointConst, o_r_i: &Matrix3<T>) -> Vector3<T> {
     match jc.motion {
         JointMotion::RevoluteZ => Vector3::new(o_r_i[(0, 2)], o_r_i[(1, 2)], o_r_i[(2, 2)]),
-        _ => mv3_tf(o_r_i, &jc.axis),
+        _ => mv3(o_r_i, &jc.axis),
     }
 }
 

@@ -27,9 +27,14 @@ pub fn skew<T: RealField + Copy>(a: &Vector3<T>) -> Matrix3<T> {
 // kernels (`y = a·x·c + β·y`, three multiplications per term and transposes copied), which
 // is cheap for `f64` but costs several times the necessary work on wide dual numbers.
 
-/// `m·x` for a 3×3 matrix.
+/// `m·x` for a 3×3 matrix (`x` may be of another scalar type `P` that `T` multiplies, e.g. an
+/// `f64` constant with a dual-number matrix).
 #[inline(always)]
-pub fn mv3<T: RealField + Copy>(m: &Matrix3<T>, x: &Vector3<T>) -> Vector3<T> {
+pub fn mv3<T, P>(m: &Matrix3<T>, x: &Vector3<P>) -> Vector3<T>
+where
+    T: RealField + Copy + std::ops::Mul<P, Output = T>,
+    P: nalgebra::Scalar + Copy,
+{
     Vector3::new(
         m[(0, 0)] * x[0] + m[(0, 1)] * x[1] + m[(0, 2)] * x[2],
         m[(1, 0)] * x[0] + m[(1, 1)] * x[1] + m[(1, 2)] * x[2],
@@ -47,9 +52,13 @@ pub fn mtv3<T: RealField + Copy>(m: &Matrix3<T>, x: &Vector3<T>) -> Vector3<T> {
     )
 }
 
-/// `a·b` for 3×3 matrices.
+/// `a·b` for 3×3 matrices (`b` may be of another scalar type `P` that `T` multiplies).
 #[inline(always)]
-pub fn mm3<T: RealField + Copy>(a: &Matrix3<T>, b: &Matrix3<T>) -> Matrix3<T> {
+pub fn mm3<T, P>(a: &Matrix3<T>, b: &Matrix3<P>) -> Matrix3<T>
+where
+    T: RealField + Copy + std::ops::Mul<P, Output = T>,
+    P: nalgebra::Scalar + Copy,
+{
     let e =
         |i: usize, j: usize| a[(i, 0)] * b[(0, j)] + a[(i, 1)] * b[(1, j)] + a[(i, 2)] * b[(2, j)];
     Matrix3::new(
