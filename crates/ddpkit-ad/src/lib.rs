@@ -17,7 +17,7 @@
 //! [`HyperDual64`], one directional pass per input direction (first order) or per pair of
 //! directions (second order), and this crate's [`DenseDual`]`<N>`, `N` first-order directions in
 //! one pass (the engines keep a [`DenseDualWs`] workspace, [`DENSE_WIDTH`] directions per pass,
-//! for the first-order fast paths).
+//! for the fast paths: first order, and the forward-over-reverse second-order pass of arms).
 //!
 //! [`Dual64`]: num_dual::Dual64
 //! [`HyperDual64`]: num_dual::HyperDual64

@@ -476,7 +476,9 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         let mu = &mut real.mu;
         self.contraction_weights(lambda, mu);
         let acc_jac = match first {
-            Some((fx, fu)) => {
+            Some((fx, fu))
+                if fx.nrows() == nx && fx.ncols() == nx && fu.nrows() == nx && fu.ncols() == m =>
+            {
                 let jac = &mut real.ajac;
                 let inv_dt = 1.0 / self.dt;
                 for i in 0..n {
@@ -489,7 +491,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
                 }
                 Some(real.ajac.as_ref())
             }
-            None => None,
+            _ => None,
         };
         let sws = AdWorkspace {
             real: &mut real.system,
@@ -630,8 +632,8 @@ pub trait Cost: Sync {
     /// and the residuals `r` into `r` (length [`n_residuals`](Cost::n_residuals)), for costs
     /// whose residual Jacobian is mostly structural (identity rows of tracking terms), where
     /// the dense products `J_rᵀ W J_r` would be mostly zeros. The exact Hessian then adds
-    /// [`residual_curvature`](Cost::residual_curvature) with `cᵢ = wᵢ rᵢ`, which a cost
-    /// implementing this must also provide. Return `false` (the default) for the generic
+    /// [`residual_curvature`](Cost::residual_curvature) with `cᵢ = wᵢ rᵢ` (without it the exact
+    /// Hessian falls back to the AD reference). Return `false` (the default) for the generic
     /// [`residual_jacobian`](Cost::residual_jacobian) route.
     fn gauss_newton_expansion(
         &self,

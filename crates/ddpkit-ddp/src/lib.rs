@@ -5,7 +5,9 @@
 //! where `V_x'·f_zz = Σᵢ V_{x,i}' ∂²fᵢ/∂z²` is the Hessian of the scalar `V_x'ᵀ f`, and the
 //! exact cost Hessian `∇²ℓ` replaces the Gauss–Newton one. Two ways to get the dynamics terms
 //! ([`SecondOrderPath`]): contract explicit tensors `f_xx, f_ux, f_uu`, or compute the Hessian
-//! of `V_x'ᵀf` directly by hyper-dual AD without forming a tensor (default).
+//! of `V_x'ᵀf` directly without forming a tensor (default): the model's structured path when it
+//! has one (the arm: one forward-over-reverse pass of the RNEA adjoint, reusing the knot's
+//! `f_x, f_u`), else hyper-dual AD.
 //!
 //! Far from the optimum the exact expansion makes `Q_uu` indefinite and λ fights it. The default
 //! [`Strategy::Globalized`] takes Gauss–Newton (iLQR) steps while the Gauss–Newton step's
@@ -39,7 +41,8 @@ impl Default for Strategy {
 /// How the dynamics' second-order terms are computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum SecondOrderPath {
-    /// Hessian of `λᵀf` directly by hyper-dual AD in the backward pass (no tensor formed).
+    /// Hessian of `λᵀf` directly in the backward pass (no tensor formed): the model's
+    /// structured path with the knot's `f_x, f_u` given, else hyper-dual AD.
     #[default]
     Contracted,
     /// Explicit tensors `f_xx, f_ux, f_uu` at every knot after the derivatives, contracted

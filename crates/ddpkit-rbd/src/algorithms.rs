@@ -129,7 +129,8 @@ pub fn frame_kinematics<T: Scalar>(
 }
 
 /// World-from-frame rotation `R` and position `p` of `frame` (`x_world = R x_frame + p`),
-/// as computed by the last [`forward_kinematics`] call.
+/// as computed by the last [`forward_kinematics`] (or, for this frame, [`frame_kinematics`])
+/// call.
 pub fn frame_placement<T: Scalar>(
     model: &Model,
     data: &Data<T>,
@@ -618,10 +619,9 @@ pub(crate) fn cholesky_in_place<T: RealField + Copy>(l: &mut DMatrix<T>) -> Resu
     Ok(())
 }
 
-/// Solve `L Lᵀ x = b` in place (`x` overwrites `b`) with the factor of [`cholesky_in_place`].
-/// [`cholesky_solve`] for `w` right-hand sides at once, stored row-major in `b`
-/// (`b[i·w + j]` is row `i` of right-hand side `j`); same operations per column, so the same
-/// results, with the inner loops running along the right-hand sides.
+/// Solve `L Lᵀ X = B` in place for `w` right-hand sides at once with the factor of
+/// [`cholesky_in_place`], `B` stored row-major in `b` (`b[i·w + j]` is row `i` of right-hand
+/// side `j`), the inner loops running along the right-hand sides.
 pub(crate) fn cholesky_solve_rows(l: &DMatrix<f64>, b: &mut [f64], w: usize) {
     let n = l.nrows();
     for i in 0..n {

@@ -9,10 +9,11 @@ use crate::spatial::{spatial_inertia, stack, SE3};
 /// Workspace of the algorithms for scalar `T` (Pinocchio's model/data split).
 ///
 /// Created once per model and scalar type with [`Data::new`] / [`Model::create_data`]; the
-/// algorithms never allocate. It caches the model constants already converted to `T`
-/// (joint placements, motion subspaces, spatial inertias, frame placements, damping), so
-/// it must be used only with the model (or a clone of the model) it was created from;
-/// gravity and the damping switch are read from the model at each call.
+/// algorithms never allocate. It caches the model constants, in `f64` for the mixed-precision
+/// kernels (joint placements, axes, inertias, damping) and converted to `T` where ABA and CRBA
+/// use them (motion subspaces, spatial inertias, frame placements), so it must be used only with
+/// the model (or a clone of the model) it was created from; gravity and the damping switch are
+/// read from the model at each call.
 ///
 /// Spatial vectors follow [`crate::spatial`]: `[linear; angular]`, in local body
 /// coordinates.
@@ -40,7 +41,9 @@ pub struct Data<T: RealField + Copy> {
     pub(crate) adj_lanes: Adjoint<AdjointLanes>,
 
     // ----- kinematics -----
-    /// `parentMi(q)`: placement of body `i` in its parent body (or the world).
+    /// `parentMi(q)`: placement of body `i` in its parent body (or the world), as of the last
+    /// [`crate::forward_kinematics`], [`crate::crba`] or [`crate::aba`] call (RNEA and
+    /// [`crate::frame_kinematics`] do not refresh it).
     pub li_m_i: Vec<SE3<T>>,
     /// `worldMi(q)`: placement of body `i` in the world (after [`crate::forward_kinematics`]).
     pub o_m_i: Vec<SE3<T>>,

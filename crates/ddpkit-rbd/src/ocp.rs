@@ -1,6 +1,10 @@
 //! The arm as an optimal-control model: forward dynamics as a [`SecondOrderSystem`] and the
 //! manipulator costs, so that `f_x`, `f_u`, the second-order terms and every cost derivative of
-//! a discretized arm come from `ddpkit-ad` with no hand-written derivative.
+//! a discretized arm come from automatic differentiation of the generic kernels, with no
+//! hand-written derivative of the dynamics: forward mode (`Dual64`, dense duals), the adjoint
+//! sweep of RNEA written generically over the scalar ([`crate::rnea_vjp`]) and run on dual
+//! numbers for second order. The reach cost's Gauss–Newton model and its frame Jacobian are in
+//! closed form (the Jacobian's curvature again by AD).
 
 use crate::algorithms::{cholesky_in_place, cholesky_solve_rows, rnea_core_g};
 use crate::data::{AdjointLanes, ADJOINT_WIDTH};
@@ -103,10 +107,15 @@ impl SecondOrderSystem for ArmDynamics {
         u: &[f64],
         mu: &[f64],
         acc_jac: Option<MatRef<'_, f64>>,
-        hess: MatMut<'_, f64>,
+        mut hess: MatMut<'_, f64>,
     ) -> bool {
         let d0 = ws.real;
         let n = self.model.nv();
+        if [q.len(), v.len(), u.len(), mu.len()] != [n; 4] {
+            // Only reachable with slices of the wrong length, which the solver never passes.
+            hess.fill(f64::NAN);
+            return true;
+        }
         match acc_jac {
             // ∂a/∂z given: only a = ABA(q, v, τ) is needed (ν = M⁻¹μ = A_τ μ below).
             Some(a) if a.nrows() == n && a.ncols() == 3 * n => {
@@ -274,7 +283,7 @@ fn arm_contracted_hessian(
     mut hess: MatMut<'_, f64>,
 ) {
     let n = model.nv();
-    if d0.dd_jac[(0, 0)].is_nan() {
+    if n > 0 && d0.dd_jac[(0, 0)].is_nan() {
         hess.fill(f64::NAN);
         return;
     }
@@ -301,20 +310,15 @@ fn arm_contracted_hessian(
                 qd[i] = DenseDualWs::variable(q[i], i.wrapping_sub(start));
                 vd[i] = DenseDualWs::variable(v[i], (n + i).wrapping_sub(start));
             }
-            let ok = model.nv() == n && nu.len() == n;
             simd::rnea_vjp_dense(model, dd, &qd, &vd, &ad, &nu);
             for j in start..(2 * n).min(start + DENSE_WIDTH) {
                 let l = j - start;
                 for k in 0..n {
-                    let (gq, gv, ga) = if ok {
-                        (
-                            dd.rnea_grad_q[k].eps[l],
-                            dd.rnea_grad_v[k].eps[l],
-                            dd.rnea_grad_a[k].eps[l],
-                        )
-                    } else {
-                        (f64::NAN, f64::NAN, f64::NAN)
-                    };
+                    let (gq, gv, ga) = (
+                        dd.rnea_grad_q[k].eps[l],
+                        dd.rnea_grad_v[k].eps[l],
+                        dd.rnea_grad_a[k].eps[l],
+                    );
                     if j < n {
                         // ∂/∂q_j of (∂φ/∂q_k, ∂φ/∂a_k).
                         hqq[(k, j)] = gq;
@@ -706,9 +710,10 @@ impl Cost for ReachCost {
     }
 }
 
-/// The dense-dual passes, compiled a second time with AVX2 + FMA and chosen at run time when the
-/// CPU has them (the generic kernels are inlined into these wrappers, so the wider vector
-/// instructions apply to the `[f64; N]` derivative loops of every dual operation).
+/// The dense-dual passes, compiled a second time with AVX2 enabled and chosen at run time when
+/// the CPU has it (the generic kernels are inlined into these wrappers, so the 256-bit vector
+/// instructions apply to the `[f64; N]` derivative loops of every dual operation; separate
+/// multiplies and adds are not fused, so FMA would not change the code).
 mod simd {
     use crate::algorithms::{rnea_adjoint_sweep, rnea_vjp_core};
     use crate::data::{Adjoint, AdjointLanes};
@@ -723,7 +728,7 @@ mod simd {
         v: &[f64],
     ) {
         #[cfg(target_arch = "x86_64")]
-        if has_avx2_fma() {
+        if has_avx2() {
             // SAFETY: the CPU supports the features the function is compiled for.
             unsafe { adjoint_sweep_avx2(model, primal, adj, v) };
             return;
@@ -731,8 +736,10 @@ mod simd {
         rnea_adjoint_sweep(model, primal, adj, v);
     }
 
+    /// # Safety
+    /// Only call when the CPU supports AVX2 (`has_avx2()`).
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
+    #[target_feature(enable = "avx2")]
     unsafe fn adjoint_sweep_avx2(
         model: &Model,
         primal: &Data<f64>,
@@ -743,11 +750,12 @@ mod simd {
     }
 
     #[cfg(target_arch = "x86_64")]
-    fn has_avx2_fma() -> bool {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    fn has_avx2() -> bool {
+        std::is_x86_feature_detected!("avx2")
     }
 
-    /// [`crate::rnea_vjp`] on dense duals (sizes checked by the caller).
+    /// [`crate::rnea_vjp`] on dense duals (sizes checked by the caller,
+    /// `ArmDynamics::acceleration_contracted_hessian`).
     pub(super) fn rnea_vjp_dense(
         model: &Model,
         dd: &mut Data<DenseDualWs>,
@@ -757,7 +765,7 @@ mod simd {
         nu: &[f64],
     ) {
         #[cfg(target_arch = "x86_64")]
-        if has_avx2_fma() {
+        if has_avx2() {
             // SAFETY: the CPU supports the features the function is compiled for.
             unsafe { rnea_vjp_dense_avx2(model, dd, q, v, a, nu) };
             return;
@@ -765,8 +773,10 @@ mod simd {
         rnea_vjp_core(model, dd, q, v, a, nu);
     }
 
+    /// # Safety
+    /// Only call when the CPU supports AVX2 (`has_avx2()`).
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
+    #[target_feature(enable = "avx2")]
     unsafe fn rnea_vjp_dense_avx2(
         model: &Model,
         dd: &mut Data<DenseDualWs>,

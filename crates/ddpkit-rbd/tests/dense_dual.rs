@@ -113,7 +113,7 @@ fn chain_rnea_and_aba_on_dense_dual_match_dual64_passes() {
     check_algorithms::<27>(&chain(9));
 }
 
-/// `ArmDynamics::acceleration_jacobian` (dense-dual RNEA passes) vs
+/// `ArmDynamics::acceleration_jacobian` (reverse mode, 8-lane adjoint sweeps) vs
 /// `acceleration_jacobian_reference` (one `Dual64` RNEA pass per direction).
 fn check_fast_path(model: Model) {
     let n = model.nv();
@@ -168,7 +168,7 @@ fn chunked_dense_acceleration_jacobian_matches_dual64_reference() {
 
 /// The contracted second-order term on a 9-joint chain (18 directions: two dense chunks of the
 /// forward-over-reverse pass) against the generic hyper-dual reference through ABA, 1e-9
-/// relative to the largest entry.
+/// relative to the largest entry, with and without `f_x, f_u` given.
 #[test]
 fn chunked_contracted_hessian_matches_reference() {
     use ddpkit_ad::{Discretized, DynamicsDerivatives, Integrator};
@@ -217,11 +217,33 @@ fn chunked_contracted_hessian_matches_reference() {
                 c.as_mut(),
             );
         }
-        for (h, g) in h.iter().zip(&g) {
+        // The solver's path: f_x, f_u given, ∂a/∂z read back from them.
+        let (mut fx, mut fu) = (Mat::zeros(2 * n, 2 * n), Mat::zeros(2 * n, n));
+        e.jacobians(&dynamics, &x, &tau, fx.as_mut(), fu.as_mut());
+        let mut k = [
+            Mat::zeros(2 * n, 2 * n),
+            Mat::zeros(n, 2 * n),
+            Mat::zeros(n, n),
+        ];
+        {
+            let [a, b, c] = &mut k;
+            e.contracted_hessian_given(
+                &dynamics,
+                &x,
+                &tau,
+                fx.as_ref(),
+                fu.as_ref(),
+                &lam,
+                a.as_mut(),
+                b.as_mut(),
+                c.as_mut(),
+            );
+        }
+        for (h, g) in k.iter().chain(&h).zip(g.iter().chain(&g)) {
             let scale = (0..g.nrows())
                 .flat_map(|i| (0..g.ncols()).map(move |j| (i, j)))
                 .map(|(i, j)| g[(i, j)].abs())
-                .fold(1.0, f64::max);
+                .fold(0.0, f64::max);
             for i in 0..g.nrows() {
                 for j in 0..g.ncols() {
                     assert!(

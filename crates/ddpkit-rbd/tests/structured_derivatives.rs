@@ -19,7 +19,7 @@ fn assert_close(what: &str, a: &Mat<f64>, b: &Mat<f64>) {
     let scale = (0..b.ncols())
         .flat_map(|j| (0..b.nrows()).map(move |i| (i, j)))
         .map(|(i, j)| b[(i, j)].abs())
-        .fold(1.0, f64::max);
+        .fold(0.0, f64::max);
     for j in 0..b.ncols() {
         for i in 0..b.nrows() {
             let (x, y) = (a[(i, j)], b[(i, j)]);

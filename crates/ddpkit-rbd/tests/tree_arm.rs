@@ -428,9 +428,15 @@ fn rnea_vjp_matches_forward_mode() {
         }
     }
     let mut d = model.create_data::<f64>();
-    assert!(
-        ddpkit_rbd::rnea_vjp(&model, &mut d, &[0.0; 4], &[0.0; 5], &[0.0; 5], &[0.0; 5]).is_err()
-    );
+    let (z4, z5) = ([0.0; 4], [0.0; 5]);
+    for (q, v, a, nu) in [
+        (&z4[..], &z5[..], &z5[..], &z5[..]),
+        (&z5, &z4, &z5, &z5),
+        (&z5, &z5, &z4, &z5),
+        (&z5, &z5, &z5, &z4),
+    ] {
+        assert!(ddpkit_rbd::rnea_vjp(&model, &mut d, q, v, a, nu).is_err());
+    }
 }
 
 /// The arm's contracted second-order term (forward-over-reverse RNEA adjoint on dense duals)
@@ -503,10 +509,14 @@ fn contracted_hessian_fast_path_matches_reference_on_tree_arm() {
             );
         }
         for (h, k) in [&hxx, &hux, &huu].into_iter().zip(&k) {
+            let scale = (0..h.nrows())
+                .flat_map(|i| (0..h.ncols()).map(move |j| (i, j)))
+                .map(|(i, j)| h[(i, j)].abs())
+                .fold(0.0, f64::max);
             for i in 0..h.nrows() {
                 for j in 0..h.ncols() {
                     assert!(
-                        (h[(i, j)] - k[(i, j)]).abs() <= 1e-9 * h[(i, j)].abs().max(1.0),
+                        (h[(i, j)] - k[(i, j)]).abs() <= 1e-9 * scale,
                         "given-Jacobian path ({i},{j}): {} vs {}",
                         k[(i, j)],
                         h[(i, j)]
@@ -522,7 +532,7 @@ fn contracted_hessian_fast_path_matches_reference_on_tree_arm() {
             let scale = (0..g.nrows())
                 .flat_map(|i| (0..g.ncols()).map(move |j| (i, j)))
                 .map(|(i, j)| g[(i, j)].abs())
-                .fold(1.0, f64::max);
+                .fold(0.0, f64::max);
             for i in 0..g.nrows() {
                 for j in 0..g.ncols() {
                     assert!(
@@ -532,6 +542,56 @@ fn contracted_hessian_fast_path_matches_reference_on_tree_arm() {
                         g[(i, j)]
                     );
                 }
+            }
+        }
+    }
+}
+
+/// The arm's acceleration Jacobian (reverse mode: one f64 RNEA pass and an 8-lane adjoint sweep,
+/// M from the same sweep) against its reference (one `Dual64` RNEA pass per direction, M by
+/// CRBA) on this irregular arm with damping: 1e-12 relative to the largest entry.
+#[test]
+fn reverse_acceleration_jacobian_matches_reference_on_tree_arm() {
+    use ddpkit_ad::num_dual::HyperDual64;
+    use ddpkit_ad::{AdWorkspace, DenseDualWs, SecondOrderSystem};
+    use ddpkit_linalg::Mat;
+    use ddpkit_rbd::ocp::ArmDynamics;
+    let mut m = model();
+    m.set_apply_damping(true);
+    let n = m.nv();
+    let arm = ArmDynamics::new(m);
+    let mut d0 = arm.create_data::<f64>();
+    let mut d1 = arm.create_data::<Dual64>();
+    let mut d2 = arm.create_data::<HyperDual64>();
+    let mut d3 = arm.create_data::<DenseDualWs>();
+    let (mut fast, mut reference) = (Mat::zeros(n, 3 * n), Mat::zeros(n, 3 * n));
+    for (q, v, tau) in samples().into_iter().take(6) {
+        let ws = AdWorkspace {
+            real: &mut d0,
+            dual: &mut d1,
+            hyper: &mut d2,
+            dense: &mut d3,
+        };
+        assert!(arm.acceleration_jacobian(ws, &q, &v, &tau, fast.as_mut()));
+        let ws = AdWorkspace {
+            real: &mut d0,
+            dual: &mut d1,
+            hyper: &mut d2,
+            dense: &mut d3,
+        };
+        arm.acceleration_jacobian_reference(ws, &q, &v, &tau, reference.as_mut());
+        let scale = (0..3 * n)
+            .flat_map(|j| (0..n).map(move |i| (i, j)))
+            .map(|(i, j)| reference[(i, j)].abs())
+            .fold(0.0, f64::max);
+        for j in 0..3 * n {
+            for i in 0..n {
+                assert!(
+                    (fast[(i, j)] - reference[(i, j)]).abs() <= 1e-12 * scale,
+                    "∂a[{i}]/∂z[{j}]: {} vs {}",
+                    fast[(i, j)],
+                    reference[(i, j)]
+                );
             }
         }
     }
