@@ -481,14 +481,7 @@ impl<C: Cost> CostDerivatives<C> {
                 for i in 0..nr {
                     self.c[i] = w[i] * self.r0[i];
                 }
-                let ws = AdWorkspace {
-                    real: &mut self.d0,
-                    dual: &mut self.d1,
-                    hyper: &mut self.d2,
-                    dense: &mut self.d3,
-                };
-                self.curv.fill(0.0);
-                if !cost.residual_curvature(ws, k, x, u, &self.c, self.curv.as_mut()) {
+                if !self.residual_curvature(cost, k, x, u) {
                     // A closed-form Gauss–Newton model without its curvature: exact by AD.
                     self.expand_reference(cost, k, x, u, hessian, out);
                     return;
@@ -567,14 +560,7 @@ impl<C: Cost> CostDerivatives<C> {
             }
         }
         if hessian == CostHessian::Exact {
-            let ws = AdWorkspace {
-                real: &mut self.d0,
-                dual: &mut self.d1,
-                hyper: &mut self.d2,
-                dense: &mut self.d3,
-            };
-            self.curv.fill(0.0);
-            if cost.residual_curvature(ws, k, x, u, &self.c, self.curv.as_mut()) {
+            if self.residual_curvature(cost, k, x, u) {
                 for b in 0..nz {
                     for a in 0..nz {
                         self.hess[(a, b)] += self.curv[(a, b)];
@@ -599,6 +585,19 @@ impl<C: Cost> CostDerivatives<C> {
             self.add_scalar_hessian(cost, k, x, u);
         }
         self.copy_hessian(out);
+    }
+
+    /// `Σᵢ cᵢ∇²rᵢ` with `c = self.c` into `self.curv` by the cost's
+    /// [`Cost::residual_curvature`] hook; `false` when the cost has none.
+    fn residual_curvature(&mut self, cost: &C, k: usize, x: &[f64], u: &[f64]) -> bool {
+        let ws = AdWorkspace {
+            real: &mut self.d0,
+            dual: &mut self.d1,
+            hyper: &mut self.d2,
+            dense: &mut self.d3,
+        };
+        self.curv.fill(0.0);
+        cost.residual_curvature(ws, k, x, u, &self.c, self.curv.as_mut())
     }
 
     fn add_scalar_hessian(&mut self, cost: &C, k: usize, x: &[f64], u: &[f64]) {

@@ -11,6 +11,9 @@ use ddpkit_linalg::Mat;
 use ddpkit_rbd::ocp::ArmDynamics;
 use ddpkit_rbd::{aba, rnea, Model};
 
+mod common;
+use common::assert_close_to_largest;
+
 const TOL: f64 = 1e-12;
 
 fn close(what: &str, x: f64, y: f64, scale: f64) {
@@ -239,21 +242,16 @@ fn chunked_contracted_hessian_matches_reference() {
                 c.as_mut(),
             );
         }
-        for (h, g) in k.iter().chain(&h).zip(g.iter().chain(&g)) {
-            let scale = (0..g.nrows())
-                .flat_map(|i| (0..g.ncols()).map(move |j| (i, j)))
-                .map(|(i, j)| g[(i, j)].abs())
-                .fold(0.0, f64::max);
-            for i in 0..g.nrows() {
-                for j in 0..g.ncols() {
-                    assert!(
-                        (h[(i, j)] - g[(i, j)]).abs() <= 1e-9 * scale,
-                        "({i},{j}): fast {} vs reference {}",
-                        h[(i, j)],
-                        g[(i, j)]
-                    );
-                }
-            }
+        for (i, (h, g)) in k.iter().chain(&h).zip(g.iter().chain(&g)).enumerate() {
+            let what = [
+                "given h_xx",
+                "given h_ux",
+                "given h_uu",
+                "h_xx",
+                "h_ux",
+                "h_uu",
+            ][i];
+            assert_close_to_largest(what, h, g, 1e-9);
         }
     }
 }

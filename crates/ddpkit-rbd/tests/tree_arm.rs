@@ -14,6 +14,9 @@ use ddpkit_rbd::{
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
 use num_dual::Dual64;
 
+mod common;
+use common::assert_close_to_largest;
+
 const LINK_L3: &str = r#"<link name="l3">
     <inertial>
       <origin xyz="0.01 0.03 0.12" rpy="-0.2 0.1 0.6"/>
@@ -508,42 +511,15 @@ fn contracted_hessian_fast_path_matches_reference_on_tree_arm() {
                 kuu.as_mut(),
             );
         }
-        for (h, k) in [&hxx, &hux, &huu].into_iter().zip(&k) {
-            let scale = (0..h.nrows())
-                .flat_map(|i| (0..h.ncols()).map(move |j| (i, j)))
-                .map(|(i, j)| h[(i, j)].abs())
-                .fold(0.0, f64::max);
-            for i in 0..h.nrows() {
-                for j in 0..h.ncols() {
-                    assert!(
-                        (h[(i, j)] - k[(i, j)]).abs() <= 1e-9 * scale,
-                        "given-Jacobian path ({i},{j}): {} vs {}",
-                        k[(i, j)],
-                        h[(i, j)]
-                    );
-                }
-            }
+        for ((what, h), k) in [("h_xx", &hxx), ("h_ux", &hux), ("h_uu", &huu)]
+            .into_iter()
+            .zip(&k)
+        {
+            assert_close_to_largest(&format!("given-Jacobian {what}"), k, h, 1e-9);
         }
-        for (what, h, g) in [
-            ("h_xx", &hxx, &gxx),
-            ("h_ux", &hux, &gux),
-            ("h_uu", &huu, &guu),
-        ] {
-            let scale = (0..g.nrows())
-                .flat_map(|i| (0..g.ncols()).map(move |j| (i, j)))
-                .map(|(i, j)| g[(i, j)].abs())
-                .fold(0.0, f64::max);
-            for i in 0..g.nrows() {
-                for j in 0..g.ncols() {
-                    assert!(
-                        (h[(i, j)] - g[(i, j)]).abs() <= 1e-9 * scale,
-                        "{what}({i},{j}): fast {} vs reference {}",
-                        h[(i, j)],
-                        g[(i, j)]
-                    );
-                }
-            }
-        }
+        assert_close_to_largest("h_xx", &hxx, &gxx, 1e-9);
+        assert_close_to_largest("h_ux", &hux, &gux, 1e-9);
+        assert_close_to_largest("h_uu", &huu, &guu, 1e-9);
     }
 }
 
@@ -580,19 +556,6 @@ fn reverse_acceleration_jacobian_matches_reference_on_tree_arm() {
             dense: &mut d3,
         };
         arm.acceleration_jacobian_reference(ws, &q, &v, &tau, reference.as_mut());
-        let scale = (0..3 * n)
-            .flat_map(|j| (0..n).map(move |i| (i, j)))
-            .map(|(i, j)| reference[(i, j)].abs())
-            .fold(0.0, f64::max);
-        for j in 0..3 * n {
-            for i in 0..n {
-                assert!(
-                    (fast[(i, j)] - reference[(i, j)]).abs() <= 1e-12 * scale,
-                    "∂a[{i}]/∂z[{j}]: {} vs {}",
-                    fast[(i, j)],
-                    reference[(i, j)]
-                );
-            }
-        }
+        assert_close_to_largest("∂a/∂z", &fast, &reference, 1e-12);
     }
 }
