@@ -12,7 +12,7 @@ use ddpkit_rbd::ocp::ArmDynamics;
 use ddpkit_rbd::{aba, rnea, Model};
 
 mod common;
-use common::assert_close_to_largest;
+use common::check_contracted_hessian_three_ways;
 
 const TOL: f64 = 1e-12;
 
@@ -186,72 +186,6 @@ fn chunked_contracted_hessian_matches_reference() {
         let lam: Vec<f64> = (0..2 * n)
             .map(|i| (0.37 * i as f64 + s as f64).sin())
             .collect();
-        let mut h = [
-            Mat::zeros(2 * n, 2 * n),
-            Mat::zeros(n, 2 * n),
-            Mat::zeros(n, n),
-        ];
-        let mut g = [
-            Mat::zeros(2 * n, 2 * n),
-            Mat::zeros(n, 2 * n),
-            Mat::zeros(n, n),
-        ];
-        {
-            let [a, b, c] = &mut h;
-            e.contracted_hessian(
-                &dynamics,
-                &x,
-                &tau,
-                &lam,
-                a.as_mut(),
-                b.as_mut(),
-                c.as_mut(),
-            );
-        }
-        {
-            let [a, b, c] = &mut g;
-            e.contracted_hessian_reference(
-                &dynamics,
-                &x,
-                &tau,
-                &lam,
-                a.as_mut(),
-                b.as_mut(),
-                c.as_mut(),
-            );
-        }
-        // The solver's path: f_x, f_u given, ∂a/∂z read back from them.
-        let (mut fx, mut fu) = (Mat::zeros(2 * n, 2 * n), Mat::zeros(2 * n, n));
-        e.jacobians(&dynamics, &x, &tau, fx.as_mut(), fu.as_mut());
-        let mut k = [
-            Mat::zeros(2 * n, 2 * n),
-            Mat::zeros(n, 2 * n),
-            Mat::zeros(n, n),
-        ];
-        {
-            let [a, b, c] = &mut k;
-            e.contracted_hessian_given(
-                &dynamics,
-                &x,
-                &tau,
-                fx.as_ref(),
-                fu.as_ref(),
-                &lam,
-                a.as_mut(),
-                b.as_mut(),
-                c.as_mut(),
-            );
-        }
-        for (i, (h, g)) in k.iter().chain(&h).zip(g.iter().chain(&g)).enumerate() {
-            let what = [
-                "given h_xx",
-                "given h_ux",
-                "given h_uu",
-                "h_xx",
-                "h_ux",
-                "h_uu",
-            ][i];
-            assert_close_to_largest(what, h, g, 1e-9);
-        }
+        check_contracted_hessian_three_ways(&mut e, &dynamics, &x, &tau, &lam, 1e-9);
     }
 }

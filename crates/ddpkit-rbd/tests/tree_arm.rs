@@ -15,7 +15,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
 use num_dual::Dual64;
 
 mod common;
-use common::assert_close_to_largest;
+use common::{assert_close_to_largest, check_contracted_hessian_three_ways};
 
 const LINK_L3: &str = r#"<link name="l3">
     <inertial>
@@ -449,7 +449,6 @@ fn rnea_vjp_matches_forward_mode() {
 #[test]
 fn contracted_hessian_fast_path_matches_reference_on_tree_arm() {
     use ddpkit_ad::{Discretized, DynamicsDerivatives, Integrator};
-    use ddpkit_linalg::Mat;
     use ddpkit_rbd::ocp::ArmDynamics;
     let mut m = model();
     m.set_apply_damping(true);
@@ -461,65 +460,7 @@ fn contracted_hessian_fast_path_matches_reference_on_tree_arm() {
     for (q, v, tau) in samples().into_iter().take(5) {
         let x: Vec<f64> = q.iter().chain(&v).copied().collect();
         let lam = rng.vec(2 * n, 3.0);
-        let (mut hxx, mut hux, mut huu) = (
-            Mat::zeros(2 * n, 2 * n),
-            Mat::zeros(n, 2 * n),
-            Mat::zeros(n, n),
-        );
-        let (mut gxx, mut gux, mut guu) = (
-            Mat::zeros(2 * n, 2 * n),
-            Mat::zeros(n, 2 * n),
-            Mat::zeros(n, n),
-        );
-        e.contracted_hessian(
-            &dynamics,
-            &x,
-            &tau,
-            &lam,
-            hxx.as_mut(),
-            hux.as_mut(),
-            huu.as_mut(),
-        );
-        e.contracted_hessian_reference(
-            &dynamics,
-            &x,
-            &tau,
-            &lam,
-            gxx.as_mut(),
-            gux.as_mut(),
-            guu.as_mut(),
-        );
-        // With f_x, f_u given (the solver's path): ∂a/∂z read back from them, same blocks.
-        let (mut fx, mut fu) = (Mat::zeros(2 * n, 2 * n), Mat::zeros(2 * n, n));
-        e.jacobians(&dynamics, &x, &tau, fx.as_mut(), fu.as_mut());
-        let mut k = [
-            Mat::zeros(2 * n, 2 * n),
-            Mat::zeros(n, 2 * n),
-            Mat::zeros(n, n),
-        ];
-        {
-            let [kxx, kux, kuu] = &mut k;
-            e.contracted_hessian_given(
-                &dynamics,
-                &x,
-                &tau,
-                fx.as_ref(),
-                fu.as_ref(),
-                &lam,
-                kxx.as_mut(),
-                kux.as_mut(),
-                kuu.as_mut(),
-            );
-        }
-        for ((what, h), k) in [("h_xx", &hxx), ("h_ux", &hux), ("h_uu", &huu)]
-            .into_iter()
-            .zip(&k)
-        {
-            assert_close_to_largest(&format!("given-Jacobian {what}"), k, h, 1e-9);
-        }
-        assert_close_to_largest("h_xx", &hxx, &gxx, 1e-9);
-        assert_close_to_largest("h_ux", &hux, &gux, 1e-9);
-        assert_close_to_largest("h_uu", &huu, &guu, 1e-9);
+        check_contracted_hessian_three_ways(&mut e, &dynamics, &x, &tau, &lam, 1e-9);
     }
 }
 
