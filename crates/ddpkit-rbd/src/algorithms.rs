@@ -174,6 +174,56 @@ pub fn frame_position_jacobian<T: Scalar>(
     Ok(())
 }
 
+/// Runs [`frame_position_jacobian`] at `q` (leaving `∂p_f/∂q` in `jac`) and writes the
+/// contracted Hessian of the frame origin position, `H = ∇²_q (cᵀ p_f(q))` (nv×nv, symmetric),
+/// into `out`, in closed form.
+///
+/// With `Jⱼ` the Jacobian column of joint `j` and `ωᵢ` the world axis of joint `i`, for joints
+/// `i ⪯ j` on the frame's supporting chain (`i` an ancestor of `j`, or `i = j`):
+///
+/// `∂²p_f/∂qᵢ∂qⱼ = ωᵢ × Jⱼ` when joint `i` is revolute, `0` when it is prismatic,
+///
+/// because turning joint `i` rotates everything after it about its axis (for `Jⱼ = ωⱼ × (p_f − pⱼ)`
+/// by the Jacobi identity, for a prismatic `Jⱼ = ωⱼ` directly) and sliding it translates them;
+/// hence `Hᵢⱼ = Hⱼᵢ = cᵀ(ωᵢ × Jⱼ) = Jⱼᵀ(c × ωᵢ)`. Entries of joints off the chain are zero.
+/// This is the residual curvature `Σᵢ cᵢ ∇²rᵢ` of a frame-position residual with `c = W r`.
+pub fn frame_position_hessian<T: Scalar>(
+    model: &Model,
+    data: &mut Data<T>,
+    q: &[T],
+    frame: FrameId,
+    c: &[T; 3],
+    jac: &mut DMatrix<T>,
+    out: &mut DMatrix<T>,
+) -> Result<(), RbdError> {
+    check_len("hessian rows", model.nv(), out.nrows())?;
+    check_len("hessian columns", model.nv(), out.ncols())?;
+    frame_position_jacobian(model, data, q, frame, jac)?;
+    out.fill(T::zero());
+    let c = Vector3::new(c[0], c[1], c[2]);
+    let first = data.frame_bodies[frame.0];
+    let mut i = first;
+    while let Some(a) = i {
+        if data.revolute[a] {
+            let w = world_axis(&data.joints[a], &data.o_m_i[a].rotation);
+            let u = cross3(&c, &w);
+            // Joints j from the frame's body up to a itself: a ⪯ j.
+            let mut j = first;
+            while let Some(b) = j {
+                let h = u[0] * jac[(0, b)] + u[1] * jac[(1, b)] + u[2] * jac[(2, b)];
+                out[(a, b)] = h;
+                out[(b, a)] = h;
+                if b == a {
+                    break;
+                }
+                j = data.parents[b];
+            }
+        }
+        i = data.parents[a];
+    }
+    Ok(())
+}
+
 /// Recursive Newton–Euler core; result in `data.scratch`. `v`/`a` `None` mean zero.
 fn rnea_core<T: Scalar>(
     model: &Model,

@@ -94,6 +94,8 @@ pub struct Data<T: RealField + Copy> {
     pub(crate) ad_a: Vec<T>,
     /// Frame position Jacobian (3 × nv).
     pub(crate) pos_jac: DMatrix<T>,
+    /// Contracted frame position Hessian (nv × nv).
+    pub(crate) pos_hess: DMatrix<T>,
     /// `f64` results: acceleration, Cholesky factor of `M`, `∂a/∂(q, v, τ)` (nv × 3nv),
     /// Hessian blocks of `νᵀ·RNEA` (`qq`, `qv`, `qa`, `vv`, nv × nv each), `ν`.
     pub(crate) dd_acc: Vec<f64>,
@@ -233,6 +235,7 @@ impl<T: RealField + Copy> Data<T> {
             ad_v: vec![T::zero(); nv],
             ad_a: vec![T::zero(); nv],
             pos_jac: DMatrix::zeros(3, nv),
+            pos_hess: DMatrix::zeros(nv, nv),
             dd_acc: vec![0.0; nv],
             dd_chol: DMatrix::zeros(nv, nv),
             dd_jac: DMatrix::zeros(nv, 3 * nv),

@@ -9,8 +9,8 @@
 use crate::algorithms::{cholesky_in_place, cholesky_solve_rows, rnea_core_g};
 use crate::data::{AdjointLanes, ADJOINT_WIDTH};
 use crate::{
-    aba, crba, frame_kinematics, frame_placement, frame_position_jacobian, Data, FrameId, Model,
-    RbdError,
+    aba, crba, frame_kinematics, frame_placement, frame_position_hessian, frame_position_jacobian,
+    Data, FrameId, Model, RbdError,
 };
 use ddpkit_ad::num_dual::Dual64;
 use ddpkit_ad::{
@@ -661,9 +661,8 @@ impl Cost for ReachCost {
         true
     }
 
-    /// `Σᵢ cᵢ∇²rᵢ = ∇²_q (c₀..₂ · p_f(q))` in the `q` block (the other residuals are affine):
-    /// column `j` is `(∂J_p/∂q_j)ᵀ c₀..₂`, all columns by one [`DenseDualWs`] pass of the
-    /// analytic position Jacobian (chunks of [`DENSE_WIDTH`] columns beyond that; symmetrized).
+    /// `Σᵢ cᵢ∇²rᵢ = ∇²_q (c₀..₂ · p_f(q))` in the `q` block (the other residuals are affine),
+    /// in closed form by [`frame_position_hessian`] (one `f64` forward-kinematics pass).
     fn residual_curvature(
         &self,
         ws: CostWorkspace<'_, Self>,
@@ -678,34 +677,20 @@ impl Cost for ReachCost {
         if c[..3].iter().all(|&ci| ci == 0.0) {
             return true;
         }
-        let d = ws.dense;
+        let d = ws.real;
         let mut pj = std::mem::replace(&mut d.pos_jac, DMatrix::zeros(0, 0));
-        let mut qd = std::mem::take(&mut d.ad_q);
-        // Direction q_j is lane j − start of a chunk of DENSE_WIDTH directions.
-        for start in (0..nq).step_by(DENSE_WIDTH) {
+        let mut ph = std::mem::replace(&mut d.pos_hess, DMatrix::zeros(0, 0));
+        let cp = [c[0], c[1], c[2]];
+        let ok =
+            frame_position_hessian(&self.model, d, &x[..nq], self.frame, &cp, &mut pj, &mut ph)
+                .is_ok();
+        for j in 0..nq {
             for i in 0..nq {
-                qd[i] = DenseDualWs::variable(x[i], i.wrapping_sub(start));
-            }
-            let ok = frame_position_jacobian(&self.model, d, &qd, self.frame, &mut pj).is_ok();
-            for j in start..nq.min(start + DENSE_WIDTH) {
-                for i in 0..nq {
-                    hess[(i, j)] = if ok {
-                        (0..3).map(|r| c[r] * pj[(r, i)].eps[j - start]).sum()
-                    } else {
-                        f64::NAN
-                    };
-                }
-            }
-        }
-        for i in 0..nq {
-            for j in (i + 1)..nq {
-                let s = 0.5 * (hess[(i, j)] + hess[(j, i)]);
-                hess[(i, j)] = s;
-                hess[(j, i)] = s;
+                hess[(i, j)] = if ok { ph[(i, j)] } else { f64::NAN };
             }
         }
         d.pos_jac = pj;
-        d.ad_q = qd;
+        d.pos_hess = ph;
         true
     }
 }

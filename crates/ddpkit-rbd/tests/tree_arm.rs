@@ -8,8 +8,8 @@
 
 use ddpkit_rbd::spatial::spatial_inertia;
 use ddpkit_rbd::{
-    aba, crba, forward_dynamics_crba, forward_kinematics, frame_placement, frame_position_jacobian,
-    gravity_torque, nonlinear_effects, rnea, JointKind, Model,
+    aba, crba, forward_dynamics_crba, forward_kinematics, frame_placement, frame_position_hessian,
+    frame_position_jacobian, gravity_torque, nonlinear_effects, rnea, JointKind, Model,
 };
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
 use num_dual::Dual64;
@@ -499,4 +499,44 @@ fn reverse_acceleration_jacobian_matches_reference_on_tree_arm() {
         arm.acceleration_jacobian_reference(ws, &q, &v, &tau, reference.as_mut());
         assert_close_to_largest("∂a/∂z", &fast, &reference, 1e-12);
     }
+}
+
+/// The closed-form contracted frame-position Hessian `∇²_q(cᵀp_f)` equals forward-mode AD of
+/// the analytic Jacobian (`Σ_r c_r ∂J_r/∂q_k`, Dual64) at every frame of the tree arm (revolute
+/// and prismatic joints, skew axes, a branch), to 1e-12 relative to the largest entry.
+#[test]
+fn frame_position_hessian_matches_forward_mode_on_tree_arm() {
+    let m = model();
+    let n = m.nv();
+    let mut df = m.create_data::<f64>();
+    let mut dd = m.create_data::<Dual64>();
+    let mut rng = Lcg(29);
+    let (mut jac, mut hess) = (DMatrix::zeros(3, n), DMatrix::zeros(n, n));
+    let mut jd = DMatrix::from_element(3, n, Dual64::from(0.0));
+    let frames: Vec<String> = m.frames().iter().map(|f| f.name.clone()).collect();
+    assert!(frames.len() >= 3);
+    for name in &frames {
+        let frame = m.frame_id(name).unwrap();
+        for (q, _, _) in samples().into_iter().take(6) {
+            let c = [rng.next(), rng.next(), rng.next()];
+            frame_position_hessian(&m, &mut df, &q, frame, &c, &mut jac, &mut hess).unwrap();
+            let mut reference = ddpkit_linalg::Mat::zeros(n, n);
+            for k in 0..n {
+                frame_position_jacobian(&m, &mut dd, &dual(&q, Some(k)), frame, &mut jd).unwrap();
+                for i in 0..n {
+                    reference[(i, k)] = (0..3).map(|r| c[r] * jd[(r, i)].eps).sum();
+                }
+            }
+            let got = ddpkit_linalg::Mat::from_fn(n, n, |i, j| hess[(i, j)]);
+            assert_close_to_largest(&format!("H({name})"), &got, &reference, 1e-12);
+            let jac_ref = ddpkit_linalg::Mat::from_fn(3, n, |r, i| jd[(r, i)].re);
+            let jac_got = ddpkit_linalg::Mat::from_fn(3, n, |r, i| jac[(r, i)]);
+            assert_close_to_largest(&format!("J({name})"), &jac_got, &jac_ref, 1e-14);
+        }
+    }
+    // Wrong output shape: a typed error, no panic.
+    let mut small = DMatrix::zeros(n - 1, n);
+    let tip = m.frame_id("tip").unwrap();
+    let q = vec![0.1; n];
+    assert!(frame_position_hessian(&m, &mut df, &q, tip, &[1.0; 3], &mut jac, &mut small).is_err());
 }
