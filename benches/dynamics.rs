@@ -49,8 +49,12 @@ fn kernels(c: &mut Criterion) {
     let dense = |x: &[f64; 7], off: usize| -> [DenseDualWs; 7] {
         std::array::from_fn(|j| DenseDualWs::variable(x[j], off + j))
     };
-    let (qw, vw, aw) = (dense(&Q, 0), dense(&V, 7), A.map(DenseDualWs::constant));
-    g.bench_function("rnea/DenseDual<14> (all (q, v) directions)", |b| {
+    let (qw, vw, aw) = (
+        dense(&Q, 0),
+        V.map(DenseDualWs::constant),
+        A.map(DenseDualWs::constant),
+    );
+    g.bench_function("rnea/DenseDual<8> (the q directions)", |b| {
         b.iter(|| black_box(rnea(&m, &mut dw, &qw, &vw, &aw).unwrap()[0].re))
     });
     g.finish();

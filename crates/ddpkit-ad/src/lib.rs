@@ -40,9 +40,9 @@ pub use num_dual;
 pub use scalar::Scalar;
 
 /// Number of directions of the dense dual number kept in every derivative workspace
-/// ([`AdWorkspace::dense`]): `2·7` covers the `(q, v)` directions of a 7-joint arm in one pass;
-/// larger direction sets are processed in chunks of this width.
-pub const DENSE_WIDTH: usize = 14;
+/// ([`AdWorkspace::dense`]): the `q` directions of a 7-joint arm in one pass, in two 256-bit
+/// vectors per dual number; larger direction sets are processed in chunks of this width.
+pub const DENSE_WIDTH: usize = 8;
 
 /// The dense dual number of the derivative workspaces, [`DenseDual`]`<`[`DENSE_WIDTH`]`>`.
 pub type DenseDualWs = DenseDual<DENSE_WIDTH>;

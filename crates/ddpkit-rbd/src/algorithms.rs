@@ -353,8 +353,11 @@ pub(crate) fn rnea_adjoint_sweep<P: Scalar, A: Scalar + std::ops::Mul<P, Output 
             A::zero()
         };
         adj.fbar[i] = fbar;
-        adj.abar[i] = Vector6::zeros();
-        adj.vbar[i] = Vector6::zeros();
+        // Entry by entry: `Vector6::zeros()` goes through nalgebra's iterator constructor, a
+        // memcpy per call on wide dual numbers.
+        for e in adj.abar[i].iter_mut().chain(adj.vbar[i].iter_mut()) {
+            *e = A::zero();
+        }
     }
     for i in (0..n).rev() {
         let jc = &primal.joints[i];

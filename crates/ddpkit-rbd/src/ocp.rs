@@ -95,10 +95,13 @@ impl SecondOrderSystem for ArmDynamics {
     /// RNEA `= M(q)a + C(q, v)v + g(q) (+ D v)` is linear in `a` and quadratic in `v`, so
     /// `φ_aa = 0`, `φ_va = 0`, and with `H = ∇²φ` the blocks are
     /// `G_qq = H_qq + H_qa A_q + (H_qa A_q)ᵀ`, `G_qv = H_qv + H_qa A_v`, `G_qτ = H_qa A_τ`,
-    /// `G_vv = H_vv`, `G_vτ = G_ττ = 0`, result `−G`. All of `H_qq`, `H_qv`, `H_vv` and
+    /// `G_vv = H_vv`, `G_vτ = G_ττ = 0`, result `−G`. `H_qq`, `H_qv` and
     /// `H_qa = ∂(M(q)ν)/∂q` come from one forward-over-reverse pass: the adjoint sweep
-    /// [`crate::rnea_vjp`] (`∇_y φ`) run on [`DenseDualWs`] inputs seeded along the `2·nq`
-    /// directions of `(q, v)` (chunks of [`DENSE_WIDTH`] beyond that).
+    /// [`crate::rnea_vjp`] (`∇_y φ`) run on [`DenseDualWs`] inputs seeded along the `nq`
+    /// directions of `q` (chunks of [`DENSE_WIDTH`] beyond that). `H_vv` needs no `v`
+    /// directions: RNEA's velocity terms are the Euler–Lagrange ones,
+    /// `C(q, v)v = Ṁv − ½∇_q(vᵀMv)`, so with `P = H_qaᵀ = [∂M/∂q₁ ν … ∂M/∂q_n ν]`,
+    /// `H_vv = P + Pᵀ − Σₖ νₖ ∂M/∂qₖ`, the last term one `Dual64` CRBA pass along `ν`.
     fn acceleration_contracted_hessian(
         &self,
         ws: SystemWorkspace<'_, Self>,
@@ -133,7 +136,7 @@ impl SecondOrderSystem for ArmDynamics {
             }
             _ => arm_acceleration_jacobian(&self.model, d0, RneaPasses::Reverse, q, v, u),
         }
-        arm_contracted_hessian(&self.model, d0, ws.dense, q, v, mu, hess);
+        arm_contracted_hessian(&self.model, d0, ws.dual, ws.dense, q, v, mu, hess);
         true
     }
 }
@@ -273,9 +276,11 @@ fn arm_acceleration_jacobian(
 
 /// See [`ArmDynamics::acceleration_contracted_hessian`]; needs [`arm_acceleration_jacobian`]
 /// at the same point first.
+#[allow(clippy::too_many_arguments)]
 fn arm_contracted_hessian(
     model: &Model,
     d0: &mut Data<f64>,
+    d1: &mut Data<Dual64>,
     dd: &mut Data<DenseDualWs>,
     q: &[f64],
     v: &[f64],
@@ -294,8 +299,8 @@ fn arm_contracted_hessian(
     }
     let mut blocks = std::mem::replace(&mut d0.dd_h, std::array::from_fn(|_| DMatrix::zeros(0, 0)));
     let [hqq, hqv, hqa, hvv] = &mut blocks;
-    // Forward-over-reverse: the adjoint sweep of RNEA (∇_y φ) on dense duals seeded along
-    // (q, v) gives the rows of ∇²φ for those directions, DENSE_WIDTH directions per pass.
+    // Forward-over-reverse: the adjoint sweep of RNEA (∇_y φ) on dense duals seeded along q
+    // gives the rows of ∇²φ for the q directions, DENSE_WIDTH directions per pass.
     {
         let (mut qd, mut vd, mut ad) = (
             std::mem::take(&mut dd.ad_q),
@@ -303,36 +308,49 @@ fn arm_contracted_hessian(
             std::mem::take(&mut dd.ad_a),
         );
         for i in 0..n {
+            vd[i] = DenseDualWs::constant(v[i]);
             ad[i] = DenseDualWs::constant(d0.dd_acc[i]);
         }
-        for start in (0..2 * n).step_by(DENSE_WIDTH) {
+        for start in (0..n).step_by(DENSE_WIDTH) {
             for i in 0..n {
                 qd[i] = DenseDualWs::variable(q[i], i.wrapping_sub(start));
-                vd[i] = DenseDualWs::variable(v[i], (n + i).wrapping_sub(start));
             }
             simd::rnea_vjp_dense(model, dd, &qd, &vd, &ad, &nu);
-            for j in start..(2 * n).min(start + DENSE_WIDTH) {
+            for j in start..n.min(start + DENSE_WIDTH) {
                 let l = j - start;
                 for k in 0..n {
-                    let (gq, gv, ga) = (
-                        dd.rnea_grad_q[k].eps[l],
-                        dd.rnea_grad_v[k].eps[l],
-                        dd.rnea_grad_a[k].eps[l],
-                    );
-                    if j < n {
-                        // ∂/∂q_j of (∂φ/∂q_k, ∂φ/∂a_k).
-                        hqq[(k, j)] = gq;
-                        hqa[(j, k)] = ga;
-                    } else {
-                        hqv[(k, j - n)] = gq;
-                        hvv[(k, j - n)] = gv;
-                    }
+                    // ∂/∂q_j of (∂φ/∂q_k, ∂φ/∂v_k, ∂φ/∂a_k).
+                    hqq[(k, j)] = dd.rnea_grad_q[k].eps[l];
+                    hqv[(j, k)] = dd.rnea_grad_v[k].eps[l];
+                    hqa[(j, k)] = dd.rnea_grad_a[k].eps[l];
                 }
             }
         }
         dd.ad_q = qd;
         dd.ad_v = vd;
         dd.ad_a = ad;
+    }
+    // H_vv without v directions: RNEA's velocity terms are the Euler–Lagrange ones,
+    // C(q, v)v = Ṁv − ½∇_q(vᵀMv), so with N_k = ∂M/∂q_k and P = [N_1ν … N_nν] = H_qaᵀ,
+    // H_vv = ∇²_v(νᵀC(q, v)v) = P + Pᵀ − Σ_k ν_k N_k; the last term is the derivative of M along
+    // ν, one Dual64 CRBA pass (damping D v is linear in v and adds nothing).
+    {
+        let mut qd = std::mem::take(&mut d1.ad_q);
+        for i in 0..n {
+            qd[i] = Dual64::new(q[i], nu[i]);
+        }
+        let ok = crba(model, d1, &qd).is_ok();
+        for b in 0..n {
+            for a in 0..n {
+                let dm = if ok {
+                    d1.mass_matrix[(a, b)].eps
+                } else {
+                    f64::NAN
+                };
+                hvv[(a, b)] = hqa[(b, a)] + hqa[(a, b)] - dm;
+            }
+        }
+        d1.ad_q = qd;
     }
     // Exact symmetry of the symmetric blocks (they agree to rounding).
     for h in [&mut *hqq, &mut *hvv] {

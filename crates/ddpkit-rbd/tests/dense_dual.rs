@@ -2,7 +2,7 @@
 //! `num_dual::Dual64` pass per direction; the arm's acceleration Jacobian (RNEA route, reverse
 //! mode with 8 weight vectors per adjoint sweep) against its `Dual64` reference, on the Panda
 //! (7 joints: one sweep) and on a 9-joint chain (two sweeps); and the chain's second-order term
-//! (forward-over-reverse, 18 directions: two `DenseDual<14>` chunks) against the hyper-dual
+//! (forward-over-reverse, 9 q directions: two `DenseDualWs` chunks) against the hyper-dual
 //! reference.
 
 use ddpkit_ad::num_dual::{Dual64, HyperDual64};
@@ -169,7 +169,7 @@ fn chunked_dense_acceleration_jacobian_matches_dual64_reference() {
     check_fast_path(chain(9));
 }
 
-/// The contracted second-order term on a 9-joint chain (18 directions: two dense chunks of the
+/// The contracted second-order term on a 9-joint chain (9 q directions: two dense chunks of the
 /// forward-over-reverse pass) against the generic hyper-dual reference through ABA, 1e-9
 /// relative to the largest entry, with and without `f_x, f_u` given.
 #[test]
