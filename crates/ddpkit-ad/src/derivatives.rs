@@ -156,6 +156,45 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         model.step(&mut self.d0, x, u, xnext);
     }
 
+    /// [`eval`](Self::eval) that also writes the model's per-knot record
+    /// ([`Dynamics::step_recorded`], [`Dynamics::record_len`] values) into `record`.
+    pub fn eval_recorded(
+        &mut self,
+        model: &D,
+        x: &[f64],
+        u: &[f64],
+        xnext: &mut [f64],
+        record: &mut [f64],
+    ) {
+        model.step_recorded(&mut self.d0, x, u, xnext, record);
+    }
+
+    /// [`jacobians`](Self::jacobians) at a point whose [`eval_recorded`](Self::eval_recorded)
+    /// wrote `record` ([`Dynamics::jacobians_recorded`]; a record of the wrong length is
+    /// ignored). Same result as [`jacobians`](Self::jacobians).
+    pub fn jacobians_recorded(
+        &mut self,
+        model: &D,
+        x: &[f64],
+        u: &[f64],
+        record: &[f64],
+        mut fx: MatMut<'_, f64>,
+        mut fu: MatMut<'_, f64>,
+    ) {
+        if record.len() != model.record_len() {
+            return self.jacobians(model, x, u, fx, fu);
+        }
+        let ws = AdWorkspace {
+            real: &mut self.d0,
+            dual: &mut self.d1,
+            hyper: &mut self.d2,
+            dense: &mut self.d3,
+        };
+        if !model.jacobians_recorded(ws, x, u, record, fx.as_mut(), fu.as_mut()) {
+            self.jacobians_reference(model, x, u, fx, fu);
+        }
+    }
+
     /// `f_x = ∂f/∂x` (nx × nx) and `f_u = ∂f/∂u` (nx × nu): the model's structured fast path
     /// ([`Dynamics::jacobians_structured`], e.g. the chain rule through a [`Discretized`]
     /// Euler scheme) when it has one, else [`jacobians_reference`](Self::jacobians_reference).

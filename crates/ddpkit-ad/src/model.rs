@@ -83,6 +83,45 @@ pub trait Dynamics: Sync {
         false
     }
 
+    /// Length of the per-knot record that [`step_recorded`](Dynamics::step_recorded) writes
+    /// for [`jacobians_recorded`](Dynamics::jacobians_recorded) (default 0: no record).
+    fn record_len(&self) -> usize {
+        0
+    }
+
+    /// [`step`](Dynamics::step) in `f64` that also writes into `record`
+    /// ([`record_len`](Dynamics::record_len) values) what the derivatives at the same `(x, u)`
+    /// can reuse, e.g. the acceleration of a [`Discretized`] Euler scheme: the solvers keep one
+    /// record per knot of the rollout that produced the nominal trajectory. Default: `step`.
+    fn step_recorded(
+        &self,
+        data: &mut Self::Data<f64>,
+        x: &[f64],
+        u: &[f64],
+        xnext: &mut [f64],
+        _record: &mut [f64],
+    ) {
+        self.step(data, x, u, xnext);
+    }
+
+    /// [`jacobians_structured`](Dynamics::jacobians_structured) at a point `(x, u)` whose
+    /// [`step_recorded`](Dynamics::step_recorded) wrote `record`; same contract and result
+    /// (to rounding). Default: ignores the record.
+    fn jacobians_recorded(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        _record: &[f64],
+        fx: MatMut<'_, f64>,
+        fu: MatMut<'_, f64>,
+    ) -> bool
+    where
+        Self: Sized,
+    {
+        self.jacobians_structured(ws, x, u, fx, fu)
+    }
+
     /// Optional fast path for the Hessian blocks of the scalar `λᵀf(x, u)`: `hxx = (λᵀf)_xx`
     /// (nx × nx), `hux = (λᵀf)_ux` (nu × nx), `huu = (λᵀf)_uu` (nu × nu). Return `false` (the
     /// default) for generic hyper-dual AD through [`step`](Dynamics::step). [`Discretized`]
@@ -146,6 +185,24 @@ pub trait SecondOrderSystem: Sync {
         Self: Sized,
     {
         false
+    }
+
+    /// [`acceleration_jacobian`](SecondOrderSystem::acceleration_jacobian) when `acc = a(q, v, u)`
+    /// is already known (computed by the step that produced the point), which a system may use
+    /// instead of recomputing it; same contract and result. Default: ignores `acc`.
+    fn acceleration_jacobian_at(
+        &self,
+        ws: SystemWorkspace<'_, Self>,
+        q: &[f64],
+        v: &[f64],
+        u: &[f64],
+        _acc: &[f64],
+        jac: MatMut<'_, f64>,
+    ) -> bool
+    where
+        Self: Sized,
+    {
+        self.acceleration_jacobian(ws, q, v, u, jac)
     }
 
     /// Optional fast path for the contracted acceleration Hessian
@@ -345,6 +402,71 @@ fn acceleration_hessian_ad<S: SecondOrderSystem>(
     }
 }
 
+impl<S: SecondOrderSystem> Discretized<S> {
+    /// The chain rule of [`Dynamics::jacobians_structured`] for the Euler schemes, with the
+    /// step's acceleration when known; `false` for RK4.
+    fn euler_jacobians(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        acc: Option<&[f64]>,
+        mut fx: MatMut<'_, f64>,
+        mut fu: MatMut<'_, f64>,
+    ) -> bool {
+        if matches!(self.integrator, Integrator::Rk4) {
+            return false;
+        }
+        let n = self.system.nq();
+        let m = self.system.nu();
+        let (q, v) = x.split_at(n);
+        let dt = self.dt;
+        let AdWorkspace {
+            real,
+            dual,
+            hyper,
+            dense,
+        } = ws;
+        let jac = &mut real.ajac;
+        let sws = AdWorkspace {
+            real: &mut real.system,
+            dual: &mut dual.system,
+            hyper: &mut hyper.system,
+            dense: &mut dense.system,
+        };
+        let structured = match acc {
+            Some(a) => self
+                .system
+                .acceleration_jacobian_at(sws, q, v, u, a, jac.as_mut()),
+            None => self
+                .system
+                .acceleration_jacobian(sws, q, v, u, jac.as_mut()),
+        };
+        if !structured {
+            acceleration_jacobian_ad(&self.system, dense, q, v, u, jac.as_mut());
+        }
+        let semi = matches!(self.integrator, Integrator::SemiImplicitEuler);
+        let c = if semi { dt * dt } else { 0.0 };
+        for j in 0..2 * n {
+            for i in 0..n {
+                let a = jac[(i, j)];
+                let id = |r: usize| f64::from(r == j);
+                // q⁺ row i, v⁺ row i.
+                fx[(i, j)] = id(i) + dt * id(i + n) + c * a;
+                fx[(n + i, j)] = id(i + n) + dt * a;
+            }
+        }
+        for j in 0..m {
+            for i in 0..n {
+                let a = jac[(i, 2 * n + j)];
+                fu[(i, j)] = c * a;
+                fu[(n + i, j)] = dt * a;
+            }
+        }
+        true
+    }
+}
+
 impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     type Data<T: Scalar> = DiscretizedData<S::Data<T>, T>;
 
@@ -389,54 +511,47 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         ws: DynamicsWorkspace<'_, Self>,
         x: &[f64],
         u: &[f64],
-        mut fx: MatMut<'_, f64>,
-        mut fu: MatMut<'_, f64>,
+        fx: MatMut<'_, f64>,
+        fu: MatMut<'_, f64>,
     ) -> bool {
-        if matches!(self.integrator, Integrator::Rk4) {
-            return false;
+        self.euler_jacobians(ws, x, u, None, fx, fu)
+    }
+
+    /// Euler schemes: `a(q, v, u)`, the first (and only) acceleration of the step.
+    fn record_len(&self) -> usize {
+        match self.integrator {
+            Integrator::Rk4 => 0,
+            Integrator::Euler | Integrator::SemiImplicitEuler => self.system.nq(),
         }
-        let n = self.system.nq();
-        let m = self.system.nu();
-        let (q, v) = x.split_at(n);
-        let dt = self.dt;
-        let AdWorkspace {
-            real,
-            dual,
-            hyper,
-            dense,
-        } = ws;
-        let jac = &mut real.ajac;
-        let sws = AdWorkspace {
-            real: &mut real.system,
-            dual: &mut dual.system,
-            hyper: &mut hyper.system,
-            dense: &mut dense.system,
-        };
-        if !self
-            .system
-            .acceleration_jacobian(sws, q, v, u, jac.as_mut())
-        {
-            acceleration_jacobian_ad(&self.system, dense, q, v, u, jac.as_mut());
+    }
+
+    fn step_recorded(
+        &self,
+        data: &mut Self::Data<f64>,
+        x: &[f64],
+        u: &[f64],
+        xnext: &mut [f64],
+        record: &mut [f64],
+    ) {
+        self.step(data, x, u, xnext);
+        if record.len() == data.acc.len() && self.record_len() == record.len() {
+            record.copy_from_slice(&data.acc);
         }
-        let semi = matches!(self.integrator, Integrator::SemiImplicitEuler);
-        let c = if semi { dt * dt } else { 0.0 };
-        for j in 0..2 * n {
-            for i in 0..n {
-                let a = jac[(i, j)];
-                let id = |r: usize| f64::from(r == j);
-                // q⁺ row i, v⁺ row i.
-                fx[(i, j)] = id(i) + dt * id(i + n) + c * a;
-                fx[(n + i, j)] = id(i + n) + dt * a;
-            }
-        }
-        for j in 0..m {
-            for i in 0..n {
-                let a = jac[(i, 2 * n + j)];
-                fu[(i, j)] = c * a;
-                fu[(n + i, j)] = dt * a;
-            }
-        }
-        true
+    }
+
+    /// [`jacobians_structured`](Dynamics::jacobians_structured) with the recorded acceleration
+    /// handed to [`SecondOrderSystem::acceleration_jacobian_at`].
+    fn jacobians_recorded(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        record: &[f64],
+        fx: MatMut<'_, f64>,
+        fu: MatMut<'_, f64>,
+    ) -> bool {
+        let acc = (record.len() == self.record_len() && !record.is_empty()).then_some(record);
+        self.euler_jacobians(ws, x, u, acc, fx, fu)
     }
 
     /// Euler schemes: `λᵀf = (terms linear in x) + μᵀa(q, v, u)` (see

@@ -91,6 +91,10 @@ pub struct Solver<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
     us: Vec<Vec<f64>>,
     xs_trial: Vec<Vec<f64>>,
     us_trial: Vec<Vec<f64>>,
+    /// Per-knot records of the rollout that produced the nominal ([`Dynamics::step_recorded`],
+    /// e.g. the acceleration), reused by the derivatives at the same points; and the trial's.
+    recs: Vec<Vec<f64>>,
+    recs_trial: Vec<Vec<f64>>,
     vx: Vec<f64>,
     vx_next: Vec<f64>,
     vxx: Mat<f64>,
@@ -173,6 +177,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             us: vec![vec![0.0; nu]; n],
             xs_trial: vec![problem.x0().to_vec(); n + 1],
             us_trial: vec![vec![0.0; nu]; n],
+            recs: vec![vec![0.0; problem.dynamics().record_len()]; n],
+            recs_trial: vec![vec![0.0; problem.dynamics().record_len()]; n],
             vx: vec![0.0; nx],
             vx_next: vec![0.0; nx],
             vxx: Mat::zeros(nx, nx),
@@ -256,8 +262,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             kn.gain.fill(0.0);
         }
         let mut cost = self.forward(0.0);
-        std::mem::swap(&mut self.xs, &mut self.xs_trial);
-        std::mem::swap(&mut self.us, &mut self.us_trial);
+        self.accept_trial();
         let mut status = Status::IterationLimit;
         let mut iterations = 0;
         let mut gradient_norm = f64::NAN;
@@ -363,8 +368,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             let rec_lambda = lambda;
             let (alpha, expected, actual) = match accepted {
                 Some((alpha, trial, expected, actual)) => {
-                    std::mem::swap(&mut self.xs, &mut self.xs_trial);
-                    std::mem::swap(&mut self.us, &mut self.us_trial);
+                    self.accept_trial();
                     cost = trial;
                     stale = true;
                     delta = (delta / s.lambda_factor).min(1.0 / s.lambda_factor);
@@ -456,12 +460,19 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         };
         let xs = &self.xs;
         let us = &self.us;
+        let recs = &self.recs;
         let offset = self.offset;
         let work = |k: usize, kn: &mut Knot, eng: &mut Engine<D, C>| {
             let (x, u) = (&xs[k], &us[k]);
             if dynamics {
-                eng.dyn_ad
-                    .jacobians(problem.dynamics(), x, u, kn.fx.as_mut(), kn.fu.as_mut());
+                eng.dyn_ad.jacobians_recorded(
+                    problem.dynamics(),
+                    x,
+                    u,
+                    &recs[k],
+                    kn.fx.as_mut(),
+                    kn.fu.as_mut(),
+                );
             }
             eng.cost_ad
                 .expand(problem.running(), k + offset, x, u, hess, &mut kn.cost);
@@ -697,6 +708,13 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         Ok((d1, d2))
     }
 
+    /// The trial trajectory (and its per-knot records) becomes the nominal.
+    fn accept_trial(&mut self) {
+        std::mem::swap(&mut self.xs, &mut self.xs_trial);
+        std::mem::swap(&mut self.us, &mut self.us_trial);
+        std::mem::swap(&mut self.recs, &mut self.recs_trial);
+    }
+
     /// Forward pass (lesson §6): `u_k = ū_k + α k_k + K_k (x_k − x̄_k)`, `x_{k+1} = f(x_k, u_k)`,
     /// into the trial buffers. Returns the trial cost (+∞ when a state or cost is not finite).
     fn forward(&mut self, alpha: f64) -> f64 {
@@ -720,8 +738,13 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             }
             let (head, tail) = self.xs_trial.split_at_mut(k + 1);
             let eng = &mut self.engines[0];
-            eng.dyn_ad
-                .eval(problem.dynamics(), &head[k], u, &mut tail[0]);
+            eng.dyn_ad.eval_recorded(
+                problem.dynamics(),
+                &head[k],
+                u,
+                &mut tail[0],
+                &mut self.recs_trial[k],
+            );
             total += eng
                 .cost_ad
                 .value(problem.running(), k + self.offset, &head[k], u);

@@ -82,7 +82,32 @@ impl SecondOrderSystem for ArmDynamics {
         u: &[f64],
         mut jac: MatMut<'_, f64>,
     ) -> bool {
-        arm_acceleration_jacobian(&self.model, ws.real, RneaPasses::Reverse, q, v, u);
+        arm_acceleration_jacobian(&self.model, ws.real, RneaPasses::Reverse, q, v, u, None);
+        copy_jacobian(ws.real, self.model.nv(), jac.as_mut());
+        true
+    }
+
+    /// [`acceleration_jacobian`](SecondOrderSystem::acceleration_jacobian) with `a` given:
+    /// the ABA pass is skipped (the rollout that produced the knot computed `a` by the same
+    /// ABA, so the result is identical).
+    fn acceleration_jacobian_at(
+        &self,
+        ws: SystemWorkspace<'_, Self>,
+        q: &[f64],
+        v: &[f64],
+        u: &[f64],
+        acc: &[f64],
+        mut jac: MatMut<'_, f64>,
+    ) -> bool {
+        arm_acceleration_jacobian(
+            &self.model,
+            ws.real,
+            RneaPasses::Reverse,
+            q,
+            v,
+            u,
+            Some(acc),
+        );
         copy_jacobian(ws.real, self.model.nv(), jac.as_mut());
         true
     }
@@ -134,7 +159,7 @@ impl SecondOrderSystem for ArmDynamics {
                     Err(_) => d0.dd_jac.fill(f64::NAN),
                 }
             }
-            _ => arm_acceleration_jacobian(&self.model, d0, RneaPasses::Reverse, q, v, u),
+            _ => arm_acceleration_jacobian(&self.model, d0, RneaPasses::Reverse, q, v, u, None),
         }
         arm_contracted_hessian(&self.model, d0, ws.dual, ws.dense, q, v, mu, hess);
         true
@@ -152,7 +177,15 @@ impl ArmDynamics {
         u: &[f64],
         jac: MatMut<'_, f64>,
     ) {
-        arm_acceleration_jacobian(&self.model, ws.real, RneaPasses::Dual(ws.dual), q, v, u);
+        arm_acceleration_jacobian(
+            &self.model,
+            ws.real,
+            RneaPasses::Dual(ws.dual),
+            q,
+            v,
+            u,
+            None,
+        );
         copy_jacobian(ws.real, self.model.nv(), jac);
     }
 }
@@ -175,7 +208,8 @@ enum RneaPasses<'a> {
     Reverse,
 }
 
-/// Fills `d0.dd_acc = ABA(q, v, τ)`, `d0.dd_chol = chol(M(q))`, `d0.dd_jac = ∂a/∂(q, v, τ)`.
+/// Fills `d0.dd_acc = ABA(q, v, τ)` (or `acc` when given and of length nv),
+/// `d0.dd_chol = chol(M(q))`, `d0.dd_jac = ∂a/∂(q, v, τ)`.
 fn arm_acceleration_jacobian(
     model: &Model,
     d0: &mut Data<f64>,
@@ -183,14 +217,20 @@ fn arm_acceleration_jacobian(
     q: &[f64],
     v: &[f64],
     tau: &[f64],
+    acc: Option<&[f64]>,
 ) {
     let n = model.nv();
-    match aba(model, d0, q, v, tau) {
-        Ok(_) => d0.dd_acc.copy_from_slice(d0.ddq.as_slice()),
-        Err(_) => {
-            d0.dd_jac.fill(f64::NAN);
-            return;
+    match acc {
+        Some(a) if a.len() == n && [q.len(), v.len(), tau.len()] == [n; 3] => {
+            d0.dd_acc.copy_from_slice(a);
         }
+        _ => match aba(model, d0, q, v, tau) {
+            Ok(_) => d0.dd_acc.copy_from_slice(d0.ddq.as_slice()),
+            Err(_) => {
+                d0.dd_jac.fill(f64::NAN);
+                return;
+            }
+        },
     }
     // Columns j < 2n of dd_jac first hold −∂RNEA/∂(q, v)_j, then M⁻¹ times that.
     match passes {

@@ -147,3 +147,58 @@ fn reach_cost_matches_reference() {
     let terminal = ReachCost::new(&model, &frame, [0.4, 0.2, 0.5], w, x0, None, 1.0).unwrap();
     check_cost(&terminal, 0);
 }
+
+/// The rollout's record (the step's acceleration) lets the Jacobians skip ABA: the step is the
+/// same with and without the record, the record is `a(q, v, τ)`, and `jacobians_recorded`
+/// equals `jacobians` exactly (the same ABA produced both accelerations); a record of the wrong
+/// length is ignored. RK4 keeps no record (its step has four accelerations).
+#[test]
+fn recorded_acceleration_gives_identical_jacobians() {
+    use ddpkit_ad::Dynamics;
+    for integrator in [
+        Integrator::SemiImplicitEuler,
+        Integrator::Euler,
+        Integrator::Rk4,
+    ] {
+        let mut model = Model::panda();
+        model.set_apply_damping(true);
+        let dynamics = Discretized::new(ArmDynamics::new(model), integrator, 0.01).unwrap();
+        let len = dynamics.record_len();
+        assert_eq!(len, if integrator == Integrator::Rk4 { 0 } else { 7 });
+        let mut e = DynamicsDerivatives::new(&dynamics);
+        for (x, u, _) in points() {
+            let (mut next, mut next_rec) = (vec![0.0; 14], vec![0.0; 14]);
+            let mut record = vec![f64::NAN; len];
+            e.eval(&dynamics, &x, &u, &mut next);
+            e.eval_recorded(&dynamics, &x, &u, &mut next_rec, &mut record);
+            assert_eq!(next, next_rec, "{integrator:?}: step with a record");
+            if len > 0 {
+                // v⁺ = v + dt·a for both Euler schemes.
+                for i in 0..7 {
+                    let a = (next[7 + i] - x[7 + i]) / 0.01;
+                    assert!((record[i] - a).abs() <= 1e-9 * a.abs().max(1.0), "a[{i}]");
+                }
+            }
+            let (mut fx, mut fu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
+            let (mut gx, mut gu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
+            e.jacobians(&dynamics, &x, &u, fx.as_mut(), fu.as_mut());
+            e.jacobians_recorded(&dynamics, &x, &u, &record, gx.as_mut(), gu.as_mut());
+            assert!(
+                fx == gx && fu == gu,
+                "{integrator:?}: recorded Jacobians differ"
+            );
+            if len > 0 {
+                // The record is what the Jacobian uses for `a` (∂a/∂q depends on it).
+                let other: Vec<f64> = record.iter().map(|a| a + 1.0).collect();
+                e.jacobians_recorded(&dynamics, &x, &u, &other, gx.as_mut(), gu.as_mut());
+                assert!(fx != gx, "{integrator:?}: the record was not used");
+            }
+            let wrong = vec![1e3; len + 1];
+            e.jacobians_recorded(&dynamics, &x, &u, &wrong, gx.as_mut(), gu.as_mut());
+            assert!(
+                fx == gx && fu == gu,
+                "{integrator:?}: a wrong-length record was used"
+            );
+        }
+    }
+}
