@@ -23,7 +23,7 @@ use ddpkit_ocp::{Curvature, Phase, Problem, ProblemError, Settings, SolveResult,
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Strategy {
     /// Gauss–Newton steps while the predicted reduction `ΔJ_exp > τ·max(1, |J|)`, then exact
-    /// DDP to convergence (the default, with τ = 1e-2).
+    /// DDP to convergence (the default, with τ = 1e-3).
     Globalized {
         /// The switching threshold τ (relative to the cost).
         tau: f64,
@@ -34,7 +34,7 @@ pub enum Strategy {
 
 impl Default for Strategy {
     fn default() -> Self {
-        Strategy::Globalized { tau: 1e-2 }
+        Strategy::Globalized { tau: 1e-3 }
     }
 }
 
