@@ -3,7 +3,9 @@
 //! second-order term (V_x'·f_zz), and the cost expansions.
 use criterion::{criterion_group, criterion_main, Criterion};
 use ddpkit::ad::num_dual::{Dual64, HyperDual64};
-use ddpkit::ad::{CostDerivatives, CostExpansion, CostHessian, DenseDualWs, DynamicsDerivatives};
+use ddpkit::ad::{
+    CostDerivatives, CostExpansion, CostHessian, DenseDualWs, Dynamics, DynamicsDerivatives,
+};
 use ddpkit::linalg::Mat;
 use ddpkit::problems::ReachSpec;
 use ddpkit::rbd::{aba, crba, rnea, Model};
@@ -74,6 +76,13 @@ fn knot_derivatives(c: &mut Criterion) {
     g.bench_function("jacobians (f_x, f_u)", |b| {
         b.iter(|| ad.jacobians(f, &x, &u, fx.as_mut(), fu.as_mut()))
     });
+    let mut record = vec![0.0; f.record_len()];
+    let mut xnext = vec![0.0; 14];
+    ad.eval_recorded(f, &x, &u, &mut xnext, &mut record);
+    g.bench_function(
+        "jacobians, acceleration recorded by the rollout (the solver's path)",
+        |b| b.iter(|| ad.jacobians_recorded(f, &x, &u, &record, fx.as_mut(), fu.as_mut())),
+    );
     g.bench_function("jacobians reference (21 Dual64 passes of the step)", |b| {
         b.iter(|| ad.jacobians_reference(f, &x, &u, fx.as_mut(), fu.as_mut()))
     });

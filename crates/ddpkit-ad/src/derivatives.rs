@@ -178,21 +178,10 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         x: &[f64],
         u: &[f64],
         record: &[f64],
-        mut fx: MatMut<'_, f64>,
-        mut fu: MatMut<'_, f64>,
+        fx: MatMut<'_, f64>,
+        fu: MatMut<'_, f64>,
     ) {
-        if record.len() != model.record_len() {
-            return self.jacobians(model, x, u, fx, fu);
-        }
-        let ws = AdWorkspace {
-            real: &mut self.d0,
-            dual: &mut self.d1,
-            hyper: &mut self.d2,
-            dense: &mut self.d3,
-        };
-        if !model.jacobians_recorded(ws, x, u, record, fx.as_mut(), fu.as_mut()) {
-            self.jacobians_reference(model, x, u, fx, fu);
-        }
+        self.jacobians_with(model, x, u, Some(record), fx, fu);
     }
 
     /// `f_x = ∂f/∂x` (nx × nx) and `f_u = ∂f/∂u` (nx × nu): the model's structured fast path
@@ -205,6 +194,18 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         model: &D,
         x: &[f64],
         u: &[f64],
+        fx: MatMut<'_, f64>,
+        fu: MatMut<'_, f64>,
+    ) {
+        self.jacobians_with(model, x, u, None, fx, fu);
+    }
+
+    fn jacobians_with(
+        &mut self,
+        model: &D,
+        x: &[f64],
+        u: &[f64],
+        record: Option<&[f64]>,
         mut fx: MatMut<'_, f64>,
         mut fu: MatMut<'_, f64>,
     ) {
@@ -214,7 +215,11 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
             hyper: &mut self.d2,
             dense: &mut self.d3,
         };
-        if !model.jacobians_structured(ws, x, u, fx.as_mut(), fu.as_mut()) {
+        let structured = match record {
+            Some(r) => model.jacobians_recorded(ws, x, u, r, fx.as_mut(), fu.as_mut()),
+            None => model.jacobians_structured(ws, x, u, fx.as_mut(), fu.as_mut()),
+        };
+        if !structured {
             self.jacobians_reference(model, x, u, fx, fu);
         }
     }

@@ -324,6 +324,69 @@ pub struct DiscretizedData<D, T> {
 }
 
 impl<S: SecondOrderSystem> Discretized<S> {
+    /// The chain rule of [`Dynamics::jacobians_structured`] for the Euler schemes, with the
+    /// step's acceleration when known; `false` for RK4.
+    fn euler_jacobians(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        acc: Option<&[f64]>,
+        mut fx: MatMut<'_, f64>,
+        mut fu: MatMut<'_, f64>,
+    ) -> bool {
+        if matches!(self.integrator, Integrator::Rk4) {
+            return false;
+        }
+        let n = self.system.nq();
+        let m = self.system.nu();
+        let (q, v) = x.split_at(n);
+        let dt = self.dt;
+        let AdWorkspace {
+            real,
+            dual,
+            hyper,
+            dense,
+        } = ws;
+        let jac = &mut real.ajac;
+        let sws = AdWorkspace {
+            real: &mut real.system,
+            dual: &mut dual.system,
+            hyper: &mut hyper.system,
+            dense: &mut dense.system,
+        };
+        let structured = match acc {
+            Some(a) => self
+                .system
+                .acceleration_jacobian_at(sws, q, v, u, a, jac.as_mut()),
+            None => self
+                .system
+                .acceleration_jacobian(sws, q, v, u, jac.as_mut()),
+        };
+        if !structured {
+            acceleration_jacobian_ad(&self.system, dense, q, v, u, jac.as_mut());
+        }
+        let semi = matches!(self.integrator, Integrator::SemiImplicitEuler);
+        let c = if semi { dt * dt } else { 0.0 };
+        for j in 0..2 * n {
+            for i in 0..n {
+                let a = jac[(i, j)];
+                let id = |r: usize| f64::from(r == j);
+                // q⁺ row i, v⁺ row i.
+                fx[(i, j)] = id(i) + dt * id(i + n) + c * a;
+                fx[(n + i, j)] = id(i + n) + dt * a;
+            }
+        }
+        for j in 0..m {
+            for i in 0..n {
+                let a = jac[(i, 2 * n + j)];
+                fu[(i, j)] = c * a;
+                fu[(n + i, j)] = dt * a;
+            }
+        }
+        true
+    }
+
     /// `μ` of `λᵀf = (terms linear in x) + μᵀa(q, v, u)`: `μ = dt·λ_v` (explicit Euler),
     /// `μ = dt·λ_v + dt²·λ_q` (semi-implicit Euler), since `v⁺ = v + dt·a` and `q⁺ = q + dt·v`
     /// resp. `q⁺ = q + dt·v + dt²·a`.
@@ -402,71 +465,6 @@ fn acceleration_hessian_ad<S: SecondOrderSystem>(
     }
 }
 
-impl<S: SecondOrderSystem> Discretized<S> {
-    /// The chain rule of [`Dynamics::jacobians_structured`] for the Euler schemes, with the
-    /// step's acceleration when known; `false` for RK4.
-    fn euler_jacobians(
-        &self,
-        ws: DynamicsWorkspace<'_, Self>,
-        x: &[f64],
-        u: &[f64],
-        acc: Option<&[f64]>,
-        mut fx: MatMut<'_, f64>,
-        mut fu: MatMut<'_, f64>,
-    ) -> bool {
-        if matches!(self.integrator, Integrator::Rk4) {
-            return false;
-        }
-        let n = self.system.nq();
-        let m = self.system.nu();
-        let (q, v) = x.split_at(n);
-        let dt = self.dt;
-        let AdWorkspace {
-            real,
-            dual,
-            hyper,
-            dense,
-        } = ws;
-        let jac = &mut real.ajac;
-        let sws = AdWorkspace {
-            real: &mut real.system,
-            dual: &mut dual.system,
-            hyper: &mut hyper.system,
-            dense: &mut dense.system,
-        };
-        let structured = match acc {
-            Some(a) => self
-                .system
-                .acceleration_jacobian_at(sws, q, v, u, a, jac.as_mut()),
-            None => self
-                .system
-                .acceleration_jacobian(sws, q, v, u, jac.as_mut()),
-        };
-        if !structured {
-            acceleration_jacobian_ad(&self.system, dense, q, v, u, jac.as_mut());
-        }
-        let semi = matches!(self.integrator, Integrator::SemiImplicitEuler);
-        let c = if semi { dt * dt } else { 0.0 };
-        for j in 0..2 * n {
-            for i in 0..n {
-                let a = jac[(i, j)];
-                let id = |r: usize| f64::from(r == j);
-                // q⁺ row i, v⁺ row i.
-                fx[(i, j)] = id(i) + dt * id(i + n) + c * a;
-                fx[(n + i, j)] = id(i + n) + dt * a;
-            }
-        }
-        for j in 0..m {
-            for i in 0..n {
-                let a = jac[(i, 2 * n + j)];
-                fu[(i, j)] = c * a;
-                fu[(n + i, j)] = dt * a;
-            }
-        }
-        true
-    }
-}
-
 impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     type Data<T: Scalar> = DiscretizedData<S::Data<T>, T>;
 
@@ -534,7 +532,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         record: &mut [f64],
     ) {
         self.step(data, x, u, xnext);
-        if record.len() == data.acc.len() && self.record_len() == record.len() {
+        if record.len() == self.record_len() && !record.is_empty() {
             record.copy_from_slice(&data.acc);
         }
     }

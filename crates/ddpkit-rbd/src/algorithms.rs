@@ -389,9 +389,10 @@ pub(crate) fn rnea_adjoint_sweep<P: Scalar, A: Scalar + std::ops::Mul<P, Output 
 /// the equations below). Results in [`Data::rnea_grad_q`] `= (∂τ/∂q)ᵀν`, [`Data::rnea_grad_v`]
 /// `= (∂τ/∂v)ᵀν` and [`Data::rnea_grad_a`] `= M(q)ν`; leaves [`Data::tau`] untouched.
 ///
-/// Generic over the scalar: on [`ddpkit_ad::DenseDual`] inputs seeded along `(q, v)` it gives
-/// `∇²φ` row blocks in one pass (forward-over-reverse), which is how
-/// [`crate::ocp::ArmDynamics`] computes DDP's second-order term.
+/// Generic over the scalar: on [`ddpkit_ad::DenseDual`] inputs seeded along `q` (or `(q, v)`)
+/// it gives `∇²φ` row blocks in one pass (forward-over-reverse); [`crate::ocp::ArmDynamics`]
+/// computes DDP's second-order term this way, seeded along `q`, with the `v`–`v` block from
+/// the Euler–Lagrange identity and one `Dual64` CRBA pass.
 ///
 /// Adjoint sweep, with `F̄`, `ā`, `v̄` the adjoints of the total body force, acceleration and
 /// velocity, `wᵢ = Sᵢq̇ᵢ`, `aₚ' = ⁱXₚaₚ`, `vₚ' = ⁱXₚvₚ`:

@@ -3,8 +3,8 @@
 //! a discretized arm come from automatic differentiation of the generic kernels, with no
 //! hand-written derivative of the dynamics: forward mode (`Dual64`, dense duals), the adjoint
 //! sweep of RNEA written generically over the scalar ([`crate::rnea_vjp`]) and run on dual
-//! numbers for second order. The reach cost's Gauss–Newton model and its frame Jacobian are in
-//! closed form (the Jacobian's curvature again by AD).
+//! numbers for second order. The reach cost's Gauss–Newton model, its frame Jacobian and the
+//! Jacobian's curvature are in closed form (tested against AD).
 
 use crate::algorithms::{cholesky_in_place, cholesky_solve_rows, rnea_core_g};
 use crate::data::{AdjointLanes, ADJOINT_WIDTH};
@@ -379,27 +379,24 @@ fn arm_contracted_hessian(
         for i in 0..n {
             qd[i] = Dual64::new(q[i], nu[i]);
         }
-        let ok = crba(model, d1, &qd).is_ok();
-        for b in 0..n {
-            for a in 0..n {
-                let dm = if ok {
-                    d1.mass_matrix[(a, b)].eps
-                } else {
-                    f64::NAN
-                };
-                hvv[(a, b)] = hqa[(b, a)] + hqa[(a, b)] - dm;
+        if crba(model, d1, &qd).is_ok() {
+            // Symmetric by construction (CRBA writes both triangles).
+            for b in 0..n {
+                for a in 0..n {
+                    hvv[(a, b)] = hqa[(b, a)] + hqa[(a, b)] - d1.mass_matrix[(a, b)].eps;
+                }
             }
+        } else {
+            hvv.fill(f64::NAN);
         }
         d1.ad_q = qd;
     }
-    // Exact symmetry of the symmetric blocks (they agree to rounding).
-    for h in [&mut *hqq, &mut *hvv] {
-        for i in 0..n {
-            for j in (i + 1)..n {
-                let s = 0.5 * (h[(i, j)] + h[(j, i)]);
-                h[(i, j)] = s;
-                h[(j, i)] = s;
-            }
+    // Exact symmetry of H_qq (its two triangles agree to rounding).
+    for i in 0..n {
+        for j in (i + 1)..n {
+            let s = 0.5 * (hqq[(i, j)] + hqq[(j, i)]);
+            hqq[(i, j)] = s;
+            hqq[(j, i)] = s;
         }
     }
     // Assemble −G over z = (q, v, τ).
@@ -744,8 +741,11 @@ impl Cost for ReachCost {
                 .is_ok();
         for j in 0..nq {
             for i in 0..nq {
-                hess[(i, j)] = if ok { ph[(i, j)] } else { f64::NAN };
+                hess[(i, j)] = ph[(i, j)];
             }
+        }
+        if !ok {
+            hess.fill(f64::NAN);
         }
         d.pos_jac = pj;
         d.pos_hess = ph;
