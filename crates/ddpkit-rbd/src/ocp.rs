@@ -80,10 +80,9 @@ impl SecondOrderSystem for ArmDynamics {
         q: &[f64],
         v: &[f64],
         u: &[f64],
-        mut jac: MatMut<'_, f64>,
+        jac: MatMut<'_, f64>,
     ) -> bool {
-        arm_acceleration_jacobian(&self.model, ws.real, RneaPasses::Reverse, q, v, u, None);
-        copy_jacobian(ws.real, self.model.nv(), jac.as_mut());
+        self.reverse_jacobian(ws.real, q, v, u, None, jac);
         true
     }
 
@@ -97,18 +96,9 @@ impl SecondOrderSystem for ArmDynamics {
         v: &[f64],
         u: &[f64],
         acc: &[f64],
-        mut jac: MatMut<'_, f64>,
+        jac: MatMut<'_, f64>,
     ) -> bool {
-        arm_acceleration_jacobian(
-            &self.model,
-            ws.real,
-            RneaPasses::Reverse,
-            q,
-            v,
-            u,
-            Some(acc),
-        );
-        copy_jacobian(ws.real, self.model.nv(), jac.as_mut());
+        self.reverse_jacobian(ws.real, q, v, u, Some(acc), jac);
         true
     }
 
@@ -167,6 +157,20 @@ impl SecondOrderSystem for ArmDynamics {
 }
 
 impl ArmDynamics {
+    /// `∂a/∂(q, v, τ)` by the reverse-mode RNEA route into `jac` (`acc`: `a`, when known).
+    fn reverse_jacobian(
+        &self,
+        d0: &mut Data<f64>,
+        q: &[f64],
+        v: &[f64],
+        u: &[f64],
+        acc: Option<&[f64]>,
+        mut jac: MatMut<'_, f64>,
+    ) {
+        arm_acceleration_jacobian(&self.model, d0, RneaPasses::Reverse, q, v, u, acc);
+        copy_jacobian(d0, self.model.nv(), jac.as_mut());
+    }
+
     /// The reference for [`SecondOrderSystem::acceleration_jacobian`]: the same RNEA route, with
     /// `∂RNEA/∂(q, v)` by `2·nq` [`Dual64`] RNEA passes, one direction each.
     pub fn acceleration_jacobian_reference(
