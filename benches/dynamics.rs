@@ -92,16 +92,32 @@ fn knot_derivatives(c: &mut Criterion) {
         })
     });
     ad.jacobians(f, &x, &u, fx.as_mut(), fu.as_mut());
+    g.bench_function("contracted hessian, f_x/f_u given", |b| {
+        b.iter(|| {
+            ad.contracted_hessian_given(
+                f,
+                &x,
+                &u,
+                fx.as_ref(),
+                fu.as_ref(),
+                &lambda,
+                hxx.as_mut(),
+                hux.as_mut(),
+                huu.as_mut(),
+            )
+        })
+    });
     g.bench_function(
-        "contracted hessian, f_x/f_u given (the solver's path)",
+        "contracted hessian, f_x/f_u given, acceleration recorded (the solver's path)",
         |b| {
             b.iter(|| {
-                ad.contracted_hessian_given(
+                ad.contracted_hessian_recorded(
                     f,
                     &x,
                     &u,
                     fx.as_ref(),
                     fu.as_ref(),
+                    &record,
                     &lambda,
                     hxx.as_mut(),
                     hux.as_mut(),

@@ -276,7 +276,7 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         hux: MatMut<'_, f64>,
         huu: MatMut<'_, f64>,
     ) {
-        self.contracted_hessian_with(model, x, u, None, lambda, hxx, hux, huu);
+        self.contracted_hessian_with(model, x, u, None, &[], lambda, hxx, hux, huu);
     }
 
     /// [`contracted_hessian`](Self::contracted_hessian) at a point where `f_x`, `f_u` are
@@ -296,7 +296,28 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         hux: MatMut<'_, f64>,
         huu: MatMut<'_, f64>,
     ) {
-        self.contracted_hessian_with(model, x, u, Some((fx, fu)), lambda, hxx, hux, huu);
+        self.contracted_hessian_with(model, x, u, Some((fx, fu)), &[], lambda, hxx, hux, huu);
+    }
+
+    /// [`contracted_hessian_given`](Self::contracted_hessian_given) at a point whose
+    /// [`eval_recorded`](Self::eval_recorded) wrote `record` (the solvers keep one per knot):
+    /// the model may reuse it (the arm then skips its ABA pass for `a`). Same result; a record
+    /// of the wrong length is ignored.
+    #[allow(clippy::too_many_arguments)]
+    pub fn contracted_hessian_recorded(
+        &mut self,
+        model: &D,
+        x: &[f64],
+        u: &[f64],
+        fx: MatRef<'_, f64>,
+        fu: MatRef<'_, f64>,
+        record: &[f64],
+        lambda: &[f64],
+        hxx: MatMut<'_, f64>,
+        hux: MatMut<'_, f64>,
+        huu: MatMut<'_, f64>,
+    ) {
+        self.contracted_hessian_with(model, x, u, Some((fx, fu)), record, lambda, hxx, hux, huu);
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -306,6 +327,7 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         x: &[f64],
         u: &[f64],
         first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
+        record: &[f64],
         lambda: &[f64],
         mut hxx: MatMut<'_, f64>,
         mut hux: MatMut<'_, f64>,
@@ -323,6 +345,7 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
             u,
             lambda,
             first,
+            record,
             hxx.as_mut(),
             hux.as_mut(),
             huu.as_mut(),

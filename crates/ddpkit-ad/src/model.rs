@@ -129,7 +129,9 @@ pub trait Dynamics: Sync {
     ///
     /// `first`, when given, holds `(f_x, f_u)` at the same `(x, u)` (computed before by
     /// [`DynamicsDerivatives::jacobians`](crate::DynamicsDerivatives::jacobians)), which a model
-    /// may reuse instead of recomputing first derivatives.
+    /// may reuse instead of recomputing first derivatives; `record`, when not empty, is what
+    /// [`step_recorded`](Dynamics::step_recorded) wrote at `(x, u)` (a model ignores a record
+    /// of the wrong length).
     #[allow(clippy::too_many_arguments)]
     fn contracted_hessian_structured(
         &self,
@@ -138,6 +140,7 @@ pub trait Dynamics: Sync {
         _u: &[f64],
         _lambda: &[f64],
         _first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
+        _record: &[f64],
         _hxx: MatMut<'_, f64>,
         _hux: MatMut<'_, f64>,
         _huu: MatMut<'_, f64>,
@@ -210,7 +213,8 @@ pub trait SecondOrderSystem: Sync {
     /// Return `false` (the default) for generic [`HyperDual64`] AD through
     /// [`acceleration`](SecondOrderSystem::acceleration), one pass per pair of directions.
     /// `acc_jac`, when given, is `∂a/∂z` at the same point (nq × (2·nq + nu)), which the
-    /// Hessian by the RNEA route needs and may reuse instead of recomputing.
+    /// Hessian by the RNEA route needs and may reuse instead of recomputing; `acc`, when
+    /// given, is `a(q, v, u)` itself (from the step that produced the point).
     #[allow(clippy::too_many_arguments)]
     fn acceleration_contracted_hessian(
         &self,
@@ -220,6 +224,7 @@ pub trait SecondOrderSystem: Sync {
         _u: &[f64],
         _mu: &[f64],
         _acc_jac: Option<MatRef<'_, f64>>,
+        _acc: Option<&[f64]>,
         _hess: MatMut<'_, f64>,
     ) -> bool
     where
@@ -560,7 +565,8 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     /// With `first = (f_x, f_u)` the acceleration Jacobian is read back from their velocity
     /// rows (both schemes: `v⁺ = v + dt·a`, so `A_{q,v} = (f_x[v⁺, ·] − [0, I]) / dt`,
     /// `A_u = f_u[v⁺, ·] / dt`, exact up to the rounding of `1 + dt·A_v`) and handed to the
-    /// system's Hessian instead of being recomputed.
+    /// system's Hessian instead of being recomputed; a record of the step (the acceleration)
+    /// is handed over as `a` itself.
     fn contracted_hessian_structured(
         &self,
         ws: DynamicsWorkspace<'_, Self>,
@@ -568,6 +574,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         u: &[f64],
         lambda: &[f64],
         first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
+        record: &[f64],
         mut hxx: MatMut<'_, f64>,
         mut hux: MatMut<'_, f64>,
         mut huu: MatMut<'_, f64>,
@@ -606,6 +613,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
             }
             _ => None,
         };
+        let acc = (record.len() == self.record_len() && !record.is_empty()).then_some(record);
         let sws = AdWorkspace {
             real: &mut real.system,
             dual: &mut dual.system,
@@ -614,7 +622,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         };
         if !self
             .system
-            .acceleration_contracted_hessian(sws, q, v, u, mu, acc_jac, h.as_mut())
+            .acceleration_contracted_hessian(sws, q, v, u, mu, acc_jac, acc, h.as_mut())
         {
             acceleration_hessian_ad(&self.system, hyper, q, v, u, mu, h.as_mut());
         }

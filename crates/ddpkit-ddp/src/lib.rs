@@ -134,6 +134,7 @@ where
         u: &[f64],
         fx: MatRef<'_, f64>,
         fu: MatRef<'_, f64>,
+        record: &[f64],
         vx_next: &[f64],
         mut qxx: MatMut<'_, f64>,
         mut qux: MatMut<'_, f64>,
@@ -141,12 +142,13 @@ where
     ) {
         match self.options.path {
             SecondOrderPath::Contracted => {
-                self.engine.contracted_hessian_given(
+                self.engine.contracted_hessian_recorded(
                     dynamics,
                     x,
                     u,
                     fx,
                     fu,
+                    record,
                     vx_next,
                     self.hxx.as_mut(),
                     self.hux.as_mut(),

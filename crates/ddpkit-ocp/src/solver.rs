@@ -35,9 +35,10 @@ pub trait Curvature<D: Dynamics>: Send {
     /// Called after the derivatives at a new nominal trajectory were computed, when
     /// [`phase`](Curvature::phase) is [`Phase::Exact`] (e.g. to form explicit tensors).
     fn prepare(&mut self, _dynamics: &D, _xs: &[Vec<f64>], _us: &[Vec<f64>]) {}
-    /// Add the dynamics' second-order terms at knot `k`, with `vx_next = V_{x,k+1}` and the
+    /// Add the dynamics' second-order terms at knot `k`, with `vx_next = V_{x,k+1}`, the
     /// knot's first derivatives `fx`, `fu` (already computed at `(x, u)`, so that a model can
-    /// reuse them). Only called in [`Phase::Exact`].
+    /// reuse them) and the record of the rollout's step at `(x, u)`
+    /// ([`Dynamics::step_recorded`]). Only called in [`Phase::Exact`].
     #[allow(clippy::too_many_arguments)]
     fn add_dynamics_terms(
         &mut self,
@@ -47,6 +48,7 @@ pub trait Curvature<D: Dynamics>: Send {
         u: &[f64],
         fx: MatRef<'_, f64>,
         fu: MatRef<'_, f64>,
+        record: &[f64],
         vx_next: &[f64],
         qxx: MatMut<'_, f64>,
         qux: MatMut<'_, f64>,
@@ -613,6 +615,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                     &self.us[k],
                     kn.fx.as_ref(),
                     kn.fu.as_ref(),
+                    &self.recs[k],
                     &self.vx_next,
                     self.qxx.as_mut(),
                     self.qux.as_mut(),

@@ -117,6 +117,7 @@ impl SecondOrderSystem for ArmDynamics {
     /// directions: RNEA's velocity terms are the Euler–Lagrange ones,
     /// `C(q, v)v = Ṁv − ½∇_q(vᵀMv)`, so with `P = H_qaᵀ = [∂M/∂q₁ ν … ∂M/∂q_n ν]`,
     /// `H_vv = P + Pᵀ − Σₖ νₖ ∂M/∂qₖ`, the last term one `Dual64` CRBA pass along `ν`.
+    /// `a` itself is the recorded `acc` when given, else one ABA pass.
     fn acceleration_contracted_hessian(
         &self,
         ws: SystemWorkspace<'_, Self>,
@@ -125,6 +126,7 @@ impl SecondOrderSystem for ArmDynamics {
         u: &[f64],
         mu: &[f64],
         acc_jac: Option<MatRef<'_, f64>>,
+        acc: Option<&[f64]>,
         mut hess: MatMut<'_, f64>,
     ) -> bool {
         let d0 = ws.real;
@@ -135,21 +137,20 @@ impl SecondOrderSystem for ArmDynamics {
             return true;
         }
         match acc_jac {
-            // ∂a/∂z given: only a = ABA(q, v, τ) is needed (ν = M⁻¹μ = A_τ μ below).
+            // ∂a/∂z given: only a = ABA(q, v, τ) is needed (ν = M⁻¹μ = A_τ μ below), and not
+            // even that when the step recorded it.
             Some(a) if a.nrows() == n && a.ncols() == 3 * n => {
-                match aba(&self.model, d0, q, v, u) {
-                    Ok(_) => {
-                        d0.dd_acc.copy_from_slice(d0.ddq.as_slice());
-                        for j in 0..3 * n {
-                            for i in 0..n {
-                                d0.dd_jac[(i, j)] = a[(i, j)];
-                            }
+                if load_acceleration(&self.model, d0, q, v, u, acc) {
+                    for j in 0..3 * n {
+                        for i in 0..n {
+                            d0.dd_jac[(i, j)] = a[(i, j)];
                         }
                     }
-                    Err(_) => d0.dd_jac.fill(f64::NAN),
+                } else {
+                    d0.dd_jac.fill(f64::NAN);
                 }
             }
-            _ => arm_acceleration_jacobian(&self.model, d0, RneaPasses::Reverse, q, v, u, None),
+            _ => arm_acceleration_jacobian(&self.model, d0, RneaPasses::Reverse, q, v, u, acc),
         }
         arm_contracted_hessian(&self.model, d0, ws.dual, ws.dense, q, v, mu, hess);
         true
@@ -214,6 +215,32 @@ enum RneaPasses<'a> {
 
 /// Fills `d0.dd_acc = ABA(q, v, τ)` (or `acc` when given and of length nv),
 /// `d0.dd_chol = chol(M(q))`, `d0.dd_jac = ∂a/∂(q, v, τ)`.
+/// `d0.dd_acc = a(q, v, τ)`: the recorded `acc` when it has the right length, else one ABA
+/// pass. `false` if ABA fails (sizes, or a mass matrix that is not positive definite).
+fn load_acceleration(
+    model: &Model,
+    d0: &mut Data<f64>,
+    q: &[f64],
+    v: &[f64],
+    tau: &[f64],
+    acc: Option<&[f64]>,
+) -> bool {
+    let n = model.nv();
+    match acc {
+        Some(a) if a.len() == n && [q.len(), v.len(), tau.len()] == [n; 3] => {
+            d0.dd_acc.copy_from_slice(a);
+            true
+        }
+        _ => match aba(model, d0, q, v, tau) {
+            Ok(_) => {
+                d0.dd_acc.copy_from_slice(d0.ddq.as_slice());
+                true
+            }
+            Err(_) => false,
+        },
+    }
+}
+
 fn arm_acceleration_jacobian(
     model: &Model,
     d0: &mut Data<f64>,
@@ -224,17 +251,9 @@ fn arm_acceleration_jacobian(
     acc: Option<&[f64]>,
 ) {
     let n = model.nv();
-    match acc {
-        Some(a) if a.len() == n && [q.len(), v.len(), tau.len()] == [n; 3] => {
-            d0.dd_acc.copy_from_slice(a);
-        }
-        _ => match aba(model, d0, q, v, tau) {
-            Ok(_) => d0.dd_acc.copy_from_slice(d0.ddq.as_slice()),
-            Err(_) => {
-                d0.dd_jac.fill(f64::NAN);
-                return;
-            }
-        },
+    if !load_acceleration(model, d0, q, v, tau, acc) {
+        d0.dd_jac.fill(f64::NAN);
+        return;
     }
     // Columns j < 2n of dd_jac first hold −∂RNEA/∂(q, v)_j, then M⁻¹ times that.
     match passes {

@@ -153,6 +153,102 @@ fn reach_cost_matches_reference() {
 /// equals `jacobians` exactly (the same ABA produced both accelerations); a record of the wrong
 /// length is ignored. RK4 keeps no record (its step has four accelerations).
 #[test]
+fn recorded_acceleration_gives_identical_contracted_hessian() {
+    use ddpkit_ad::Dynamics;
+    for integrator in [
+        Integrator::SemiImplicitEuler,
+        Integrator::Euler,
+        Integrator::Rk4,
+    ] {
+        let mut model = Model::panda();
+        model.set_apply_damping(true);
+        let dynamics = Discretized::new(ArmDynamics::new(model), integrator, 0.01).unwrap();
+        let len = dynamics.record_len();
+        let mut e = DynamicsDerivatives::new(&dynamics);
+        let blocks = || [Mat::zeros(14, 14), Mat::zeros(7, 14), Mat::zeros(7, 7)];
+        for (s, (x, u, _)) in points().into_iter().enumerate() {
+            let lambda: Vec<f64> = (0..14).map(|i| ((i + 3 * s) as f64 * 0.37).cos()).collect();
+            let mut next = vec![0.0; 14];
+            let mut record = vec![f64::NAN; len];
+            e.eval_recorded(&dynamics, &x, &u, &mut next, &mut record);
+            let (mut fx, mut fu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
+            e.jacobians_recorded(&dynamics, &x, &u, &record, fx.as_mut(), fu.as_mut());
+            let (fx, fu) = (fx.as_ref(), fu.as_ref());
+            let (mut given, mut recorded) = (blocks(), blocks());
+            let [a, b, c] = &mut given;
+            e.contracted_hessian_given(
+                &dynamics,
+                &x,
+                &u,
+                fx,
+                fu,
+                &lambda,
+                a.as_mut(),
+                b.as_mut(),
+                c.as_mut(),
+            );
+            let [a, b, c] = &mut recorded;
+            e.contracted_hessian_recorded(
+                &dynamics,
+                &x,
+                &u,
+                fx,
+                fu,
+                &record,
+                &lambda,
+                a.as_mut(),
+                b.as_mut(),
+                c.as_mut(),
+            );
+            // The step's acceleration is ABA's to the last bit, so the blocks are identical.
+            assert!(
+                given == recorded,
+                "{integrator:?}: the recorded acceleration changed the Hessian"
+            );
+            if len > 0 {
+                // The record is what the Hessian uses for `a` (H_qq depends on it).
+                let other: Vec<f64> = record.iter().map(|a| a + 1.0).collect();
+                let [a, b, c] = &mut recorded;
+                e.contracted_hessian_recorded(
+                    &dynamics,
+                    &x,
+                    &u,
+                    fx,
+                    fu,
+                    &other,
+                    &lambda,
+                    a.as_mut(),
+                    b.as_mut(),
+                    c.as_mut(),
+                );
+                assert!(
+                    given[0] != recorded[0],
+                    "{integrator:?}: the record was not used"
+                );
+            }
+            let wrong = vec![1e3; len + 1];
+            let [a, b, c] = &mut recorded;
+            e.contracted_hessian_recorded(
+                &dynamics,
+                &x,
+                &u,
+                fx,
+                fu,
+                &wrong,
+                &lambda,
+                a.as_mut(),
+                b.as_mut(),
+                c.as_mut(),
+            );
+            assert!(
+                given == recorded,
+                "{integrator:?}: a wrong-length record was used"
+            );
+        }
+    }
+}
+
+#[test]
 fn recorded_acceleration_gives_identical_jacobians() {
     use ddpkit_ad::Dynamics;
     for integrator in [
