@@ -36,6 +36,15 @@ pub struct BenchResult {
     pub backward_ms_median: f64,
     /// Median time of the forward pass with line search (ms).
     pub forward_ms_median: f64,
+    /// Backward passes the timed iteration ran (more than 1 when λ had to be raised).
+    pub backward_passes: usize,
+    /// Median wall time (ms) of the full solves' iterations that needed a single backward
+    /// pass (derivatives, one backward pass, forward pass; the nominal's rollout is the previous
+    /// iteration's forward pass): the cost of an iteration without the λ search. `null` when
+    /// there were none.
+    pub one_pass_iter_ms_median: f64,
+    /// How many iterations of the full solves that median is over.
+    pub one_pass_iterations: usize,
     /// Median wall time of a full solve (ms).
     pub solve_ms_median: f64,
     /// Iterations of the full solve.
@@ -60,8 +69,10 @@ pub fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-/// Per-trial `[iteration, derivatives, backward, forward]` times, full-solve times, last solve.
-type Timings = (Vec<[f64; 4]>, Vec<f64>, SolveResult);
+/// Per-trial `[iteration, derivatives, backward, forward]` times and the backward passes of
+/// the first trial, full-solve times, the times of the full solves' one-pass iterations, last
+/// solve.
+type Timings = (Vec<[f64; 4]>, usize, Vec<f64>, Vec<f64>, SolveResult);
 
 fn time_solver<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
     mut one: Solver<'_, D, C, CT, S>,
@@ -73,9 +84,11 @@ fn time_solver<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
     // Warm-up (page faults, thread pool start-up).
     one.solve(us)?;
     let mut parts = Vec::with_capacity(trials);
+    let mut passes = 0;
     for _ in 0..trials {
         let r = one.solve(us)?;
         let it = r.log.first().copied();
+        passes = it.map_or(0, |l| l.backward_passes);
         parts.push([
             r.solve_time.as_secs_f64() * 1e3,
             it.map_or(f64::NAN, |l| l.derivatives_ms),
@@ -84,13 +97,21 @@ fn time_solver<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
         ]);
     }
     let mut solves = Vec::with_capacity(solve_trials);
+    let mut one_pass = Vec::new();
     let mut last = full.solve(us)?;
-    solves.push(last.solve_time.as_secs_f64() * 1e3);
-    for _ in 1..solve_trials {
-        last = full.solve(us)?;
+    for t in 0..solve_trials {
+        if t > 0 {
+            last = full.solve(us)?;
+        }
         solves.push(last.solve_time.as_secs_f64() * 1e3);
+        one_pass.extend(
+            last.log
+                .iter()
+                .filter(|l| l.backward_passes == 1)
+                .map(|l| l.time_ms),
+        );
     }
-    Ok((parts, solves, last))
+    Ok((parts, passes, solves, one_pass, last))
 }
 
 /// Benchmark `kind` on `problem` from `us_init` with `trials` one-iteration trials and
@@ -115,7 +136,7 @@ where
         .clone()
         .with_max_iterations(1)
         .with_final_gradient(false);
-    let (parts, mut solves, last) = match kind.ddp_options() {
+    let (parts, passes, mut solves, mut one_pass, last) = match kind.ddp_options() {
         None => time_solver(
             ddpkit_ilqr::ilqr(problem, one_s)?,
             ddpkit_ilqr::ilqr(problem, full_s)?,
@@ -145,6 +166,9 @@ where
         derivatives_ms_median: median(&mut col(1)),
         backward_ms_median: median(&mut col(2)),
         forward_ms_median: median(&mut col(3)),
+        backward_passes: passes,
+        one_pass_iter_ms_median: median(&mut one_pass),
+        one_pass_iterations: one_pass.len(),
         solve_ms_median: median(&mut solves),
         iterations: last.iterations,
         cost: last.cost,
@@ -156,7 +180,7 @@ impl BenchResult {
     /// A human-readable block.
     pub fn describe(&self) -> String {
         format!(
-            "{} / {} (N = {}, threads = {}, {} trials)\n  one iteration: median {:.3} ms, min {:.3} ms\n    derivatives {:.3} ms, backward {:.3} ms, forward {:.3} ms (medians)\n  full solve: median {:.1} ms, {} iterations, cost {:.10} ({})",
+            "{} / {} (N = {}, threads = {}, {} trials)\n  one iteration: median {:.3} ms, min {:.3} ms, {} backward pass(es)\n    derivatives {:.3} ms, backward {:.3} ms, forward {:.3} ms (medians)\n  full solve: median {:.1} ms, {} iterations, cost {:.10} ({})\n    iterations with one backward pass: median {:.3} ms ({} of them)",
             self.problem,
             self.solver,
             self.horizon,
@@ -164,13 +188,16 @@ impl BenchResult {
             self.trials,
             self.iter_ms_median,
             self.iter_ms_min,
+            self.backward_passes,
             self.derivatives_ms_median,
             self.backward_ms_median,
             self.forward_ms_median,
             self.solve_ms_median,
             self.iterations,
             self.cost,
-            self.status
+            self.status,
+            self.one_pass_iter_ms_median,
+            self.one_pass_iterations
         )
     }
 }

@@ -41,13 +41,13 @@ pub fn write_all(dir: &Path, c: &Comparison) -> Result<PathBuf, Error> {
 /// The per-iteration logs of every solver as CSV.
 pub fn log_csv(c: &Comparison) -> String {
     let mut s = String::from(
-        "problem,solver,iteration,cost_before,cost,gradient_norm,lambda,alpha,expected_reduction,actual_reduction,accepted,phase,time_ms,derivatives_ms,backward_ms,forward_ms\n",
+        "problem,solver,iteration,cost_before,cost,gradient_norm,lambda,alpha,expected_reduction,actual_reduction,accepted,phase,time_ms,derivatives_ms,backward_ms,forward_ms,backward_passes\n",
     );
     for r in &c.solvers {
         for l in &r.log {
             let _ = writeln!(
                 s,
-                "{},{},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{:.6},{:.6},{:.6},{:.6}",
+                "{},{},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{:.6},{:.6},{:.6},{:.6},{}",
                 c.problem,
                 r.name,
                 l.iteration,
@@ -66,7 +66,8 @@ pub fn log_csv(c: &Comparison) -> String {
                 l.time_ms,
                 l.derivatives_ms,
                 l.backward_ms,
-                l.forward_ms
+                l.forward_ms,
+                l.backward_passes
             );
         }
     }

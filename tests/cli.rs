@@ -337,3 +337,48 @@ fn unknown_problem_and_solver_names() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown solver 'sqp'"));
 }
+
+#[test]
+fn bench_json_has_the_documented_fields() {
+    let out = ddpkit(&[
+        "bench",
+        "pendulum",
+        "--solver",
+        "ddp-exact",
+        "--trials",
+        "3",
+        "--solve-trials",
+        "2",
+        "--json",
+    ]);
+    let doc = json(&out);
+    for key in [
+        "iter_ms_median",
+        "iter_ms_min",
+        "derivatives_ms_median",
+        "backward_ms_median",
+        "forward_ms_median",
+        "solve_ms_median",
+        "cost",
+        "one_pass_iter_ms_median",
+    ] {
+        let v = doc[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{key}: {}", doc[key]));
+        assert!(v.is_finite() && v > 0.0, "{key} = {v}");
+    }
+    assert_eq!(doc["problem"], "pendulum");
+    assert_eq!(doc["solver"], "ddp-exact");
+    assert_eq!(doc["threads"], 1);
+    assert_eq!(doc["trials"], 3);
+    let iterations = doc["iterations"].as_u64().unwrap();
+    let passes = doc["backward_passes"].as_u64().unwrap();
+    let one_pass = doc["one_pass_iterations"].as_u64().unwrap();
+    assert!(iterations > 0 && passes >= 1);
+    // Two solves of `iterations` iterations each, some of which may have raised λ.
+    assert!(
+        one_pass > 0 && one_pass <= 2 * iterations,
+        "{one_pass} of 2 × {iterations}"
+    );
+    assert!(doc["iter_ms_min"].as_f64() <= doc["iter_ms_median"].as_f64());
+}

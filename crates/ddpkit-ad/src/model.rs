@@ -600,15 +600,16 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
                 if fx.nrows() == nx && fx.ncols() == nx && fu.nrows() == nx && fu.ncols() == m =>
             {
                 let jac = &mut real.ajac;
-                let inv_dt = 1.0 / self.dt;
+                jac.as_mut()
+                    .submatrix_mut(0, 0, n, nx)
+                    .copy_from(fx.submatrix(n, 0, n, nx));
+                jac.as_mut()
+                    .submatrix_mut(0, nx, n, m)
+                    .copy_from(fu.submatrix(n, 0, n, m));
                 for i in 0..n {
-                    for j in 0..nx {
-                        jac[(i, j)] = (fx[(n + i, j)] - f64::from(n + i == j)) * inv_dt;
-                    }
-                    for j in 0..m {
-                        jac[(i, nx + j)] = fu[(n + i, j)] * inv_dt;
-                    }
+                    jac[(i, n + i)] -= 1.0;
                 }
+                *jac *= ddpkit_linalg::Scale(1.0 / self.dt);
                 Some(real.ajac.as_ref())
             }
             _ => None,
@@ -626,19 +627,10 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         {
             acceleration_hessian_ad(&self.system, hyper, q, v, u, mu, h.as_mut());
         }
-        for b in 0..nx {
-            for a in 0..nx {
-                hxx[(a, b)] = h[(a, b)];
-            }
-            for a in 0..m {
-                hux[(a, b)] = h[(nx + a, b)];
-            }
-        }
-        for b in 0..m {
-            for a in 0..m {
-                huu[(a, b)] = h[(nx + a, nx + b)];
-            }
-        }
+        let h = h.as_ref();
+        hxx.copy_from(h.submatrix(0, 0, nx, nx));
+        hux.copy_from(h.submatrix(nx, 0, m, nx));
+        huu.copy_from(h.submatrix(nx, nx, m, m));
         true
     }
 

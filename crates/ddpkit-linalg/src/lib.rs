@@ -17,7 +17,7 @@
 //! The crate re-exports the faer types it speaks in ([`Mat`], [`MatRef`], [`MatMut`]).
 #![warn(missing_docs)]
 
-pub use faer::{Accum, Mat, MatMut, MatRef, Par};
+pub use faer::{Accum, Mat, MatMut, MatRef, Par, Scale};
 
 mod boxqp;
 pub use boxqp::{BoxQp, BoxQpStatus};

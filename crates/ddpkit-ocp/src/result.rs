@@ -112,6 +112,9 @@ pub struct IterationRecord {
     pub backward_ms: f64,
     /// Of which: forward pass / line search.
     pub forward_ms: f64,
+    /// Backward passes run: 1, plus one per failed pass (λ raised and the pass restarted) and
+    /// one per redo after a phase change of the curvature.
+    pub backward_passes: usize,
 }
 
 /// Receives each iteration as it happens (argmin-style observer; it never holds the solver).

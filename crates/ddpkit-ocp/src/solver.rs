@@ -289,6 +289,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             let t_iter = Instant::now();
             let mut t_deriv = 0.0;
             let mut t_back = 0.0;
+            let mut passes = 0;
             if stale {
                 let t = Instant::now();
                 if let Err(knot) = self.derivatives(true) {
@@ -308,6 +309,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 let t = Instant::now();
                 let res = self.backward(lambda);
                 t_back += ms(t);
+                passes += 1;
                 match res {
                     Ok((d1, d2)) => {
                         if self.curvature.review(-(d1 + d2), cost) {
@@ -407,6 +409,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 derivatives_ms: t_deriv,
                 backward_ms: t_back,
                 forward_ms: t_fwd,
+                backward_passes: passes,
             };
             if self.log.len() < self.log.capacity() {
                 self.log.push(record);
