@@ -7,8 +7,8 @@
 //! ([`SecondOrderPath`]): contract explicit tensors `f_xx, f_ux, f_uu`, or compute the Hessian
 //! of `V_x'ᵀf` directly without forming a tensor (default): the model's structured path when it
 //! has one (the arm: one forward-over-reverse pass of the RNEA adjoint seeded along `q` and
-//! one `Dual64` CRBA pass for the `v`–`v` block, reusing the knot's `f_x, f_u`), else
-//! hyper-dual AD.
+//! one tangent CRBA pass for the `v`–`v` block, reusing the knot's `f_x, f_u` and the
+//! rollout's acceleration), else hyper-dual AD.
 //!
 //! Far from the optimum the exact expansion makes `Q_uu` indefinite and λ fights it. The default
 //! [`Strategy::Globalized`] takes Gauss–Newton (iLQR) steps while the Gauss–Newton step's

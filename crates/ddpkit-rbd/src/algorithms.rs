@@ -392,7 +392,7 @@ pub(crate) fn rnea_adjoint_sweep<P: Scalar, A: Scalar + std::ops::Mul<P, Output 
 /// Generic over the scalar: on [`ddpkit_ad::DenseDual`] inputs seeded along `q` (or `(q, v)`)
 /// it gives `∇²φ` row blocks in one pass (forward-over-reverse); [`crate::ocp::ArmDynamics`]
 /// computes DDP's second-order term this way, seeded along `q`, with the `v`–`v` block from
-/// the Euler–Lagrange identity and one `Dual64` CRBA pass.
+/// the Euler–Lagrange identity and one [`crba_derivative`] pass.
 ///
 /// Adjoint sweep, with `F̄`, `ā`, `v̄` the adjoints of the total body force, acceleration and
 /// velocity, `wᵢ = Sᵢq̇ᵢ`, `aₚ' = ⁱXₚaₚ`, `vₚ' = ⁱXₚvₚ`:
@@ -504,6 +504,81 @@ fn crba_core<T: Scalar>(data: &mut Data<T>, q: &[T]) {
         if let Some(p) = data.parents[i] {
             let y = data.li_m_i[i].act_inertia(&data.ycrb[i]);
             data.ycrb[p] += y;
+        }
+    }
+}
+
+/// The mass matrix and its directional derivative `δM = Σₖ (∂M/∂qₖ) δqₖ` along `dq`, by the
+/// tangent of the composite-rigid-body algorithm ([`crba`]), in one pass on the same scalar.
+///
+/// Moving `qᵢ` by `δqᵢ` turns body `i` (and its subtree) by `Sᵢδqᵢ` in its own coordinates, so
+/// the tangents of the two transforms CRBA applies are
+/// `δ(ᵖXᵢ* Y ⁱXₚ) = ᵖXᵢ* (δY + δqᵢ (Sᵢ ×* Y − Y Sᵢ ×ₘ)) ⁱXₚ` and
+/// `δ(ᵖXⱼ* f) = ᵖXⱼ* (δf + δqⱼ Sⱼ ×* f)`; with `C = Sᵢ ×* Y` and `Y` symmetric,
+/// `Sᵢ ×* Y − Y Sᵢ ×ₘ = C + Cᵀ`. Hence `δIᶜᵢ = Σ_children ⁱXⱼ* (δIᶜⱼ + δqⱼ(Cⱼ + Cⱼᵀ)) ʲXᵢ`,
+/// `δFᵢ = δIᶜᵢ Sᵢ` carried to the ancestors like `Fᵢ`, and `δMᵢⱼ = Sⱼᵀ δFᵢ` (`Sⱼ` is constant
+/// in its own coordinates). Results in [`Data::mass_matrix`] and
+/// [`Data::mass_matrix_derivative`]. With `δq = ν`, `δM = Σₖ νₖ ∂M/∂qₖ` is the term of
+/// DDP's velocity block that [`crate::ocp::ArmDynamics`] needs; it equals the dual part of
+/// [`crba`] run on `Dual64` inputs `q + ε δq` (tested to 1e-12), at about half the cost.
+pub fn crba_derivative<'d, T: Scalar>(
+    model: &Model,
+    data: &'d mut Data<T>,
+    q: &[T],
+    dq: &[T],
+) -> Result<&'d DMatrix<T>, RbdError> {
+    check_data(model, data)?;
+    check_len("q", model.nq(), q.len())?;
+    check_len("dq", model.nv(), dq.len())?;
+    crba_derivative_core(data, q, dq);
+    Ok(&data.mass_matrix_derivative)
+}
+
+pub(crate) fn crba_derivative_core<T: Scalar>(data: &mut Data<T>, q: &[T], dq: &[T]) {
+    update_joint_transforms(data, q);
+    let n = data.nv;
+    data.ycrb.copy_from_slice(&data.inertias);
+    for y in data.dycrb.iter_mut() {
+        y.fill(T::zero());
+    }
+    data.mass_matrix.fill(T::zero());
+    data.mass_matrix_derivative.fill(T::zero());
+    for i in (0..n).rev() {
+        let s = data.subspaces[i];
+        let mut f = mv6(&data.ycrb[i], &s);
+        let mut df = mv6(&data.dycrb[i], &s);
+        data.mass_matrix[(i, i)] = s.dot(&f);
+        data.mass_matrix_derivative[(i, i)] = s.dot(&df);
+        let mut j = i;
+        while let Some(p) = data.parents[j] {
+            let mut g = df;
+            add6(
+                &mut g,
+                &scale6(&subspace_cross_force(&data.joints[j], &f), dq[j]),
+            );
+            df = data.li_m_i[j].act_force(&g);
+            f = data.li_m_i[j].act_force(&f);
+            j = p;
+            let (mij, dmij) = (data.subspaces[j].dot(&f), data.subspaces[j].dot(&df));
+            data.mass_matrix[(i, j)] = mij;
+            data.mass_matrix[(j, i)] = mij;
+            data.mass_matrix_derivative[(i, j)] = dmij;
+            data.mass_matrix_derivative[(j, i)] = dmij;
+        }
+        if let Some(p) = data.parents[i] {
+            // δY + δqᵢ (C + Cᵀ), C = Sᵢ ×* Y column by column.
+            let y = data.ycrb[i];
+            let mut dy = data.dycrb[i];
+            let mut c = Matrix6::zeros();
+            for col in 0..6 {
+                let v = subspace_cross_force(&data.joints[i], &y.column(col).into_owned());
+                c.set_column(col, &v);
+            }
+            dy += (c + c.transpose()) * dq[i];
+            let up = data.li_m_i[i].act_inertia(&y);
+            let dup = data.li_m_i[i].act_inertia(&dy);
+            data.ycrb[p] += up;
+            data.dycrb[p] += dup;
         }
     }
 }

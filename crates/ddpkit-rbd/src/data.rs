@@ -65,6 +65,8 @@ pub struct Data<T: RealField + Copy> {
     pub(crate) d_inv: Vec<T>,
     pub(crate) u_scalar: Vec<T>,
     pub(crate) ycrb: Vec<Matrix6<T>>,
+    /// Directional derivatives of the composite inertias ([`crate::crba_derivative`]).
+    pub(crate) dycrb: Vec<Matrix6<T>>,
     pub(crate) chol: DMatrix<T>,
     pub(crate) rhs: DVector<T>,
     pub(crate) scratch: DVector<T>,
@@ -78,8 +80,12 @@ pub struct Data<T: RealField + Copy> {
     pub nle: DVector<T>,
     /// Generalized gravity `g(q)` of the last [`crate::gravity_torque`] call.
     pub gravity_torque: DVector<T>,
-    /// Joint-space mass matrix `M(q)` (full, symmetric) of the last [`crate::crba`] call.
+    /// Joint-space mass matrix `M(q)` (full, symmetric) of the last [`crate::crba`] or
+    /// [`crate::crba_derivative`] call.
     pub mass_matrix: DMatrix<T>,
+    /// Directional derivative `Σₖ (∂M/∂qₖ) δqₖ` (full, symmetric) of the last
+    /// [`crate::crba_derivative`] call.
+    pub mass_matrix_derivative: DMatrix<T>,
     /// `∂(νᵀ·RNEA)/∂q` of the last [`crate::rnea_vjp`] call.
     pub rnea_grad_q: DVector<T>,
     /// `∂(νᵀ·RNEA)/∂v` of the last [`crate::rnea_vjp`] call.
@@ -220,6 +226,7 @@ impl<T: RealField + Copy> Data<T> {
             d_inv: vec![T::zero(); nv],
             u_scalar: vec![T::zero(); nv],
             ycrb: vec![zero66; nv],
+            dycrb: vec![zero66; nv],
             chol: DMatrix::zeros(nv, nv),
             rhs: DVector::zeros(nv),
             scratch: DVector::zeros(nv),
@@ -228,6 +235,7 @@ impl<T: RealField + Copy> Data<T> {
             nle: DVector::zeros(nv),
             gravity_torque: DVector::zeros(nv),
             mass_matrix: DMatrix::zeros(nv, nv),
+            mass_matrix_derivative: DMatrix::zeros(nv, nv),
             rnea_grad_q: DVector::zeros(nv),
             rnea_grad_v: DVector::zeros(nv),
             rnea_grad_a: DVector::zeros(nv),

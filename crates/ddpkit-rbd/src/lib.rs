@@ -43,9 +43,9 @@ pub mod ocp;
 pub mod spatial;
 
 pub use algorithms::{
-    aba, crba, forward_dynamics_crba, forward_kinematics, frame_kinematics, frame_placement,
-    frame_position_hessian, frame_position_jacobian, gravity_torque, nonlinear_effects, rnea,
-    rnea_vjp,
+    aba, crba, crba_derivative, forward_dynamics_crba, forward_kinematics, frame_kinematics,
+    frame_placement, frame_position_hessian, frame_position_jacobian, gravity_torque,
+    nonlinear_effects, rnea, rnea_vjp,
 };
 pub use data::Data;
 pub use error::RbdError;

@@ -6,7 +6,9 @@
 //! numbers for second order. The reach cost's Gauss–Newton model, its frame Jacobian and the
 //! Jacobian's curvature are in closed form (tested against AD).
 
-use crate::algorithms::{cholesky_in_place, cholesky_solve_rows, rnea_core_g};
+use crate::algorithms::{
+    cholesky_in_place, cholesky_solve_rows, crba_derivative_core, rnea_core_g,
+};
 use crate::data::{AdjointLanes, ADJOINT_WIDTH};
 use crate::{
     aba, crba, frame_kinematics, frame_placement, frame_position_hessian, frame_position_jacobian,
@@ -116,7 +118,8 @@ impl SecondOrderSystem for ArmDynamics {
     /// directions of `q` (chunks of [`DENSE_WIDTH`] beyond that). `H_vv` needs no `v`
     /// directions: RNEA's velocity terms are the Euler–Lagrange ones,
     /// `C(q, v)v = Ṁv − ½∇_q(vᵀMv)`, so with `P = H_qaᵀ = [∂M/∂q₁ ν … ∂M/∂q_n ν]`,
-    /// `H_vv = P + Pᵀ − Σₖ νₖ ∂M/∂qₖ`, the last term one `Dual64` CRBA pass along `ν`.
+    /// `H_vv = P + Pᵀ − Σₖ νₖ ∂M/∂qₖ`, the last term one tangent CRBA pass along `ν`
+    /// ([`crate::crba_derivative`]).
     /// `a` itself is the recorded `acc` when given, else one ABA pass.
     fn acceleration_contracted_hessian(
         &self,
@@ -152,7 +155,7 @@ impl SecondOrderSystem for ArmDynamics {
             }
             _ => arm_acceleration_jacobian(&self.model, d0, RneaPasses::Reverse, q, v, u, acc),
         }
-        arm_contracted_hessian(&self.model, d0, ws.dual, ws.dense, q, v, mu, hess);
+        arm_contracted_hessian(&self.model, d0, ws.dense, q, v, mu, hess);
         true
     }
 }
@@ -343,7 +346,6 @@ fn arm_acceleration_jacobian(
 fn arm_contracted_hessian(
     model: &Model,
     d0: &mut Data<f64>,
-    d1: &mut Data<Dual64>,
     dd: &mut Data<DenseDualWs>,
     q: &[f64],
     v: &[f64],
@@ -396,23 +398,13 @@ fn arm_contracted_hessian(
     // H_vv without v directions: RNEA's velocity terms are the Euler–Lagrange ones,
     // C(q, v)v = Ṁv − ½∇_q(vᵀMv), so with N_k = ∂M/∂q_k and P = [N_1ν … N_nν] = H_qaᵀ,
     // H_vv = ∇²_v(νᵀC(q, v)v) = P + Pᵀ − Σ_k ν_k N_k; the last term is the derivative of M along
-    // ν, one Dual64 CRBA pass (damping D v is linear in v and adds nothing).
-    {
-        let mut qd = std::mem::take(&mut d1.ad_q);
-        for i in 0..n {
-            qd[i] = Dual64::new(q[i], nu[i]);
+    // ν, one tangent CRBA pass in f64 (damping D v is linear in v and adds nothing). Symmetric
+    // by construction (both triangles are written).
+    crba_derivative_core(d0, q, &nu);
+    for b in 0..n {
+        for a in 0..n {
+            hvv[(a, b)] = hqa[(b, a)] + hqa[(a, b)] - d0.mass_matrix_derivative[(a, b)];
         }
-        if crba(model, d1, &qd).is_ok() {
-            // Symmetric by construction (CRBA writes both triangles).
-            for b in 0..n {
-                for a in 0..n {
-                    hvv[(a, b)] = hqa[(b, a)] + hqa[(a, b)] - d1.mass_matrix[(a, b)].eps;
-                }
-            }
-        } else {
-            hvv.fill(f64::NAN);
-        }
-        d1.ad_q = qd;
     }
     // Exact symmetry of H_qq (its two triangles agree to rounding).
     for i in 0..n {

@@ -540,3 +540,42 @@ fn frame_position_hessian_matches_forward_mode_on_tree_arm() {
     let q = vec![0.1; n];
     assert!(frame_position_hessian(&m, &mut df, &q, tip, &[1.0; 3], &mut jac, &mut small).is_err());
 }
+
+/// `crba_derivative` (the hand-written tangent of CRBA, f64) against forward-mode AD of
+/// `crba` on `Dual64` inputs `q + ε δq`, on this arm (prismatic joint, skewed axes, a branch)
+/// and on the Panda, to 1e-12 of the largest entry; the mass matrix it returns is `crba`'s.
+#[test]
+fn crba_derivative_matches_forward_mode() {
+    use ddpkit_rbd::crba_derivative;
+    for (name, m) in [("tree arm", model()), ("panda", Model::panda())] {
+        let n = m.nv();
+        let mut rng = Lcg(11);
+        let (mut d, mut d1) = (m.create_data::<f64>(), m.create_data::<Dual64>());
+        for _ in 0..10 {
+            let (q, dq) = (rng.vec(n, 1.5), rng.vec(n, 2.0));
+            let qd: Vec<Dual64> = q
+                .iter()
+                .zip(&dq)
+                .map(|(&a, &b)| Dual64::new(a, b))
+                .collect();
+            let ad = crba(&m, &mut d1, &qd).unwrap().clone();
+            let mass = crba(&m, &mut d, &q).unwrap().clone();
+            let dm = crba_derivative(&m, &mut d, &q, &dq).unwrap().clone();
+            let scale = ad.iter().map(|x| x.eps.abs()).fold(0.0, f64::max);
+            assert!(scale > 1e-3, "{name}: a trivial direction");
+            for i in 0..n {
+                for j in 0..n {
+                    let (got, want) = (dm[(i, j)], ad[(i, j)].eps);
+                    assert!(
+                        (got - want).abs() <= 1e-12 * scale,
+                        "{name}: δM[{i},{j}] {got:.15e} vs AD {want:.15e}"
+                    );
+                    assert!(
+                        (d.mass_matrix[(i, j)] - mass[(i, j)]).abs() <= 1e-14 * mass.amax(),
+                        "{name}: M[{i},{j}]"
+                    );
+                }
+            }
+        }
+    }
+}
