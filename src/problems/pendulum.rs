@@ -36,6 +36,10 @@ impl SecondOrderSystem for Pendulum {
         1
     }
     fn create_data<T: Scalar>(&self) {}
+    /// `a = −(g/l) sin θ + u/(m l²)`: affine in `u`.
+    fn control_affine(&self) -> bool {
+        true
+    }
     fn acceleration<T: Scalar>(&self, _: &mut (), q: &[T], _v: &[T], u: &[T], a: &mut [T]) {
         let (m, l, g) = (self.mass, self.length, self.gravity);
         a[0] = q[0].sin() * (-g / l) + u[0] / (m * l * l);

@@ -89,6 +89,14 @@ pub trait Dynamics: Sync {
         0
     }
 
+    /// `true` when `f(x, u)` is affine in `u` for every `x`, so that `(λᵀf)_uu = 0` and DDP's
+    /// `Q_uu` does not depend on the second-order terms of its knot: the solver then checks
+    /// `Q_uu + λI` before computing them, and a backward pass that fails at a knot does not
+    /// pay for that knot's terms. Default `false` (always correct; only slower).
+    fn control_affine(&self) -> bool {
+        false
+    }
+
     /// [`step`](Dynamics::step) in `f64` that also writes into `record`
     /// ([`record_len`](Dynamics::record_len) values) what the derivatives at the same `(x, u)`
     /// can reuse, e.g. the acceleration of a [`Discretized`] Euler scheme: the solvers keep one
@@ -162,6 +170,11 @@ pub trait SecondOrderSystem: Sync {
     fn nu(&self) -> usize;
     /// Allocate a workspace for scalar `T`.
     fn create_data<T: Scalar>(&self) -> Self::Data<T>;
+    /// `true` when `a(q, v, u)` is affine in `u` (e.g. `M(q)⁻¹(u − h(q, v))`), which makes the
+    /// Euler schemes' step affine in `u` ([`Dynamics::control_affine`]). Default `false`.
+    fn control_affine(&self) -> bool {
+        false
+    }
     /// Write the acceleration `a(q, v, u)` into `acc` (length `nq`).
     fn acceleration<T: Scalar>(
         &self,
@@ -521,6 +534,12 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     }
 
     /// Euler schemes: `a(q, v, u)`, the first (and only) acceleration of the step.
+    /// Euler schemes: affine in `u` when the acceleration is (`v⁺ = v + dt·a`, and `q⁺` is
+    /// affine in `v⁺`); RK4 evaluates `a` at states that depend on `u`, so `false`.
+    fn control_affine(&self) -> bool {
+        !matches!(self.integrator, Integrator::Rk4) && self.system.control_affine()
+    }
+
     fn record_len(&self) -> usize {
         match self.integrator {
             Integrator::Rk4 => 0,

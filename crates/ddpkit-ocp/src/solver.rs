@@ -106,6 +106,9 @@ pub struct Solver<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
     qxx: Mat<f64>,
     qux: Mat<f64>,
     quu: Mat<f64>,
+    /// Receives the (zero) `(λᵀf)_uu` of a control-affine model, so that `quu` stays the
+    /// matrix that was factored.
+    quu_dyn: Mat<f64>,
     tmp_xx: Mat<f64>,
     tmp_xu: Mat<f64>,
     tmp_ux: Mat<f64>,
@@ -190,6 +193,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             qxx: Mat::zeros(nx, nx),
             qux: Mat::zeros(nu, nx),
             quu: Mat::zeros(nu, nu),
+            quu_dyn: Mat::zeros(nu, nu),
             tmp_xx: Mat::zeros(nx, nx),
             tmp_xu: Mat::zeros(nx, nu),
             tmp_ux: Mat::zeros(nu, nx),
@@ -570,6 +574,9 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
     /// Returns `(Σ kᵀQ_u, Σ ½ kᵀQ_uu k)` or the knot where `Q_uu + λI` is not positive definite.
     fn backward(&mut self, lambda: f64) -> Result<(f64, f64), usize> {
         let exact = self.curvature.phase() == Phase::Exact;
+        // Control-affine dynamics: (λᵀf)_uu = 0, so Q_uu is final before the knot's
+        // second-order terms, which are then added after the check (a failing knot skips them).
+        let deferred = exact && self.problem.dynamics().control_affine();
         self.vx_next.copy_from_slice(&self.term.lx);
         self.vxx_next.copy_from(&self.term.lxx);
         let (mut d1, mut d2) = (0.0, 0.0);
@@ -610,7 +617,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 1.0,
             );
             // tmp_xx still holds V_xx' f_x from the first sandwich: Q_ux += f_uᵀ (V_xx' f_x).
-            if exact {
+            if exact && !deferred {
                 self.curvature.add_dynamics_terms(
                     k,
                     self.problem.dynamics(),
@@ -626,6 +633,30 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 );
                 symmetrize(self.qxx.as_mut());
                 symmetrize(self.quu.as_mut());
+            } else if deferred {
+                // As in the other order: the exact phase factors a symmetrized Q_uu.
+                symmetrize(self.quu.as_mut());
+            }
+            // The deferred terms (Q_xx, Q_ux only), once Q_uu + λI has passed its check.
+            macro_rules! add_deferred_terms {
+                () => {
+                    if deferred {
+                        self.curvature.add_dynamics_terms(
+                            k,
+                            self.problem.dynamics(),
+                            &self.xs[k],
+                            &self.us[k],
+                            kn.fx.as_ref(),
+                            kn.fu.as_ref(),
+                            &self.recs[k],
+                            &self.vx_next,
+                            self.qxx.as_mut(),
+                            self.qux.as_mut(),
+                            self.quu_dyn.as_mut(),
+                        );
+                        symmetrize(self.qxx.as_mut());
+                    }
+                };
             }
             if let Some(b) = self.problem.control_bounds() {
                 // Control-limited DDP (Tassa, Mansard & Todorov 2014): k from the box-QP
@@ -641,6 +672,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 if status == BoxQpStatus::NotPositiveDefinite {
                     return Err(k);
                 }
+                add_deferred_terms!();
                 kn.k.copy_from_slice(self.boxqp.solution());
                 let qux = &self.qux;
                 let gain = &mut kn.gain;
@@ -651,6 +683,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 if self.chol.factor(self.quu.as_ref(), lambda).is_err() {
                     return Err(k);
                 }
+                add_deferred_terms!();
                 for (i, q) in self.qu.iter().enumerate() {
                     self.rhs[(i, 0)] = *q;
                 }

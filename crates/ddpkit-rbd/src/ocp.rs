@@ -49,6 +49,10 @@ impl SecondOrderSystem for ArmDynamics {
     fn create_data<T: Scalar>(&self) -> Data<T> {
         self.model.create_data()
     }
+    /// `a = M(q)⁻¹(τ − h(q, v))`: affine in `τ`.
+    fn control_affine(&self) -> bool {
+        true
+    }
     fn acceleration<T: Scalar>(
         &self,
         data: &mut Data<T>,

@@ -1,0 +1,157 @@
+//! `Dynamics::control_affine`: the claim holds for the models that make it (their exact
+//! `(λᵀf)_uu` is zero), and the solver's reordering (Q_uu checked before the knot's
+//! second-order terms) changes no iterate.
+
+use ddpkit::ad::{Dynamics, DynamicsDerivatives, DynamicsWorkspace, Integrator, Scalar};
+use ddpkit::ddp::{self, DdpOptions, Strategy};
+use ddpkit::linalg::{Mat, MatMut, MatRef};
+use ddpkit::ocp::{Problem, Settings};
+use ddpkit::problems::{PendulumSpec, ReachSpec};
+
+/// Delegates everything to `D` but claims nothing about the control.
+struct NotAffine<D>(D);
+
+impl<D: Dynamics> Dynamics for NotAffine<D> {
+    type Data<T: Scalar> = D::Data<T>;
+    fn nx(&self) -> usize {
+        self.0.nx()
+    }
+    fn nu(&self) -> usize {
+        self.0.nu()
+    }
+    fn create_data<T: Scalar>(&self) -> Self::Data<T> {
+        self.0.create_data()
+    }
+    fn step<T: Scalar>(&self, d: &mut Self::Data<T>, x: &[T], u: &[T], xnext: &mut [T]) {
+        self.0.step(d, x, u, xnext)
+    }
+    fn jacobians_structured(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        fx: MatMut<'_, f64>,
+        fu: MatMut<'_, f64>,
+    ) -> bool {
+        self.0.jacobians_structured(ws, x, u, fx, fu)
+    }
+    fn record_len(&self) -> usize {
+        self.0.record_len()
+    }
+    fn step_recorded(
+        &self,
+        d: &mut Self::Data<f64>,
+        x: &[f64],
+        u: &[f64],
+        xnext: &mut [f64],
+        record: &mut [f64],
+    ) {
+        self.0.step_recorded(d, x, u, xnext, record)
+    }
+    fn jacobians_recorded(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        record: &[f64],
+        fx: MatMut<'_, f64>,
+        fu: MatMut<'_, f64>,
+    ) -> bool {
+        self.0.jacobians_recorded(ws, x, u, record, fx, fu)
+    }
+    fn contracted_hessian_structured(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        lambda: &[f64],
+        first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
+        record: &[f64],
+        hxx: MatMut<'_, f64>,
+        hux: MatMut<'_, f64>,
+        huu: MatMut<'_, f64>,
+    ) -> bool {
+        self.0
+            .contracted_hessian_structured(ws, x, u, lambda, first, record, hxx, hux, huu)
+    }
+}
+
+/// The generic hyper-dual `(λᵀf)_uu` at a few points: exactly zero for a model that claims
+/// `control_affine` (no product of two u-dependent terms exists in its step).
+fn check_huu_zero<D: Dynamics>(name: &str, d: &D, scale: f64) {
+    assert!(d.control_affine(), "{name}");
+    let (nx, nu) = (d.nx(), d.nu());
+    let mut e = DynamicsDerivatives::new(d);
+    let (mut hxx, mut hux, mut huu) = (Mat::zeros(nx, nx), Mat::zeros(nu, nx), Mat::zeros(nu, nu));
+    for s in 0..3 {
+        let f = |i: usize| ((i + 5 * s + 1) as f64 * 0.61).sin();
+        let x: Vec<f64> = (0..nx).map(f).collect();
+        let u: Vec<f64> = (0..nu).map(|i| scale * f(i + 3)).collect();
+        let lambda: Vec<f64> = (0..nx).map(|i| f(i + 11)).collect();
+        e.contracted_hessian_reference(
+            d,
+            &x,
+            &u,
+            &lambda,
+            hxx.as_mut(),
+            hux.as_mut(),
+            huu.as_mut(),
+        );
+        let hmax = (0..nx)
+            .flat_map(|j| (0..nx).map(move |i| (i, j)))
+            .map(|(i, j)| hxx[(i, j)].abs())
+            .fold(0.0, f64::max);
+        assert!(hmax > 0.0, "{name}: a trivial point");
+        for j in 0..nu {
+            for i in 0..nu {
+                assert_eq!(huu[(i, j)], 0.0, "{name}: (λᵀf)_uu[{i},{j}]");
+            }
+        }
+    }
+}
+
+#[test]
+fn affine_claims_hold() {
+    let panda = ReachSpec::panda().build().unwrap();
+    check_huu_zero("panda", panda.problem.dynamics(), 10.0);
+    let pend = PendulumSpec::swingup().built().unwrap();
+    check_huu_zero("pendulum", pend.problem.dynamics(), 1.0);
+    // RK4 evaluates a at states that depend on u: not affine.
+    let rk4 = ddpkit::ad::Discretized::new(
+        ddpkit::rbd::ocp::ArmDynamics::new(ddpkit::rbd::Model::panda()),
+        Integrator::Rk4,
+        0.01,
+    )
+    .unwrap();
+    assert!(!rk4.control_affine());
+}
+
+#[test]
+fn checking_quu_first_changes_no_iterate() {
+    let built = ReachSpec::panda().build().unwrap();
+    let p = &built.problem;
+    let wrapped = Problem::new(
+        NotAffine(p.dynamics().clone()),
+        p.running().clone(),
+        p.terminal().clone(),
+        p.x0().to_vec(),
+        p.horizon(),
+    )
+    .unwrap();
+    let exact = DdpOptions {
+        strategy: Strategy::Exact,
+        ..Default::default()
+    };
+    let s = Settings::default().with_max_iterations(6);
+    let a = ddp::solve(p, s.clone(), exact, &built.us_init).unwrap();
+    let b = ddp::solve(&wrapped, s, exact, &built.us_init).unwrap();
+    assert!(a.log[0].backward_passes > 1, "the first iteration raises λ");
+    assert_eq!(a.log.len(), b.log.len());
+    for (x, y) in a.log.iter().zip(&b.log) {
+        assert_eq!(x.backward_passes, y.backward_passes);
+        assert_eq!(x.cost, y.cost, "iteration {}", x.iteration);
+        assert_eq!(x.lambda, y.lambda);
+    }
+    assert_eq!(a.xs, b.xs);
+    assert_eq!(a.us, b.us);
+}
