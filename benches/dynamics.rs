@@ -8,7 +8,7 @@ use ddpkit::ad::{
 };
 use ddpkit::linalg::Mat;
 use ddpkit::problems::ReachSpec;
-use ddpkit::rbd::{aba, crba, rnea, Model};
+use ddpkit::rbd::{aba, crba, crba_derivative, rnea, Model};
 use std::hint::black_box;
 
 const Q: [f64; 7] = [0.1, -0.7, 0.2, -2.2, 0.1, 1.6, 0.8];
@@ -38,6 +38,14 @@ fn kernels(c: &mut Criterion) {
     });
     g.bench_function("aba/Dual64 (one direction)", |b| {
         b.iter(|| black_box(aba(&m, &mut dd, &qd, &vd, &ad).unwrap()[0]))
+    });
+    // δM along a direction: CRBA on Dual64 against its hand-written tangent in f64.
+    let qv: [Dual64; 7] = std::array::from_fn(|j| Dual64::new(Q[j], V[j]));
+    g.bench_function("crba/Dual64 (one direction)", |b| {
+        b.iter(|| black_box(crba(&m, &mut dd, &qv).unwrap()[(0, 1)].eps))
+    });
+    g.bench_function("crba_derivative/f64 (the same direction)", |b| {
+        b.iter(|| black_box(crba_derivative(&m, &mut d, &Q, &V).unwrap()[(0, 1)]))
     });
     let mut dh = m.create_data::<HyperDual64>();
     let h = |x: &[f64; 7]| -> [HyperDual64; 7] {
