@@ -553,20 +553,10 @@ impl<C: Cost> CostDerivatives<C> {
                     self.expand_reference(cost, k, x, u, hessian, out);
                     return;
                 }
-                let c = &self.curv;
-                for b in 0..nx {
-                    for a in 0..nx {
-                        out.lxx[(a, b)] += c[(a, b)];
-                    }
-                    for a in 0..nu {
-                        out.lux[(a, b)] += c[(nx + a, b)];
-                    }
-                }
-                for b in 0..nu {
-                    for a in 0..nu {
-                        out.luu[(a, b)] += c[(nx + a, nx + b)];
-                    }
-                }
+                let c = self.curv.as_ref();
+                out.lxx += c.submatrix(0, 0, nx, nx);
+                out.lux += c.submatrix(nx, 0, nu, nx);
+                out.luu += c.submatrix(nx, nx, nu, nu);
             }
             return;
         }
@@ -628,11 +618,7 @@ impl<C: Cost> CostDerivatives<C> {
         }
         if hessian == CostHessian::Exact {
             if self.residual_curvature(cost, k, x, u) {
-                for b in 0..nz {
-                    for a in 0..nz {
-                        self.hess[(a, b)] += self.curv[(a, b)];
-                    }
-                }
+                self.hess += self.curv.as_ref();
             } else {
                 // No structured curvature: the exact Hessian of the whole cost by AD.
                 for a in 0..nz {

@@ -17,7 +17,7 @@
 #![warn(missing_docs)]
 
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives, SecondOrderTensors};
-use ddpkit_linalg::{Accum, Mat, MatMut, MatRef};
+use ddpkit_linalg::{Mat, MatMut, MatRef};
 use ddpkit_ocp::{Curvature, Phase, Problem, ProblemError, Settings, SolveResult, Solver};
 
 /// When to use the exact second-order expansion.
@@ -165,9 +165,9 @@ where
                 );
             }
         }
-        add(qxx.as_mut(), &self.hxx);
-        add(qux.as_mut(), &self.hux);
-        add(quu.as_mut(), &self.huu);
+        qxx += self.hxx.as_ref();
+        qux += self.hux.as_ref();
+        quu += self.huu.as_ref();
     }
 
     fn review(&mut self, expected_reduction: f64, cost: f64) -> bool {
@@ -178,15 +178,6 @@ where
             }
         }
         false
-    }
-}
-
-fn add(mut dst: MatMut<'_, f64>, src: &Mat<f64>) {
-    let _ = Accum::Add;
-    for j in 0..src.ncols() {
-        for i in 0..src.nrows() {
-            dst[(i, j)] += src[(i, j)];
-        }
     }
 }
 
