@@ -2,28 +2,32 @@
 //! `(λᵀf)_uu` is zero), and the solver's reordering (Q_uu checked before the knot's
 //! second-order terms) changes no iterate.
 
-use ddpkit::ad::{Dynamics, DynamicsDerivatives, DynamicsWorkspace, Integrator, Scalar};
+use ddpkit::ad::{Cost, Dynamics, DynamicsDerivatives, DynamicsWorkspace, Integrator, Scalar};
 use ddpkit::ddp::{self, DdpOptions, Strategy};
 use ddpkit::linalg::{Mat, MatMut, MatRef};
-use ddpkit::ocp::{Problem, Settings};
+use ddpkit::ocp::{ControlBounds, Problem, Settings};
 use ddpkit::problems::{PendulumSpec, ReachSpec};
 
-/// Delegates everything to `D` but claims nothing about the control.
-struct NotAffine<D>(D);
+/// Delegates everything to `D` but claims nothing about the control; with `records: false` it
+/// keeps no step record either (so the derivatives run ABA at every knot).
+struct NotAffine<D> {
+    inner: D,
+    records: bool,
+}
 
 impl<D: Dynamics> Dynamics for NotAffine<D> {
     type Data<T: Scalar> = D::Data<T>;
     fn nx(&self) -> usize {
-        self.0.nx()
+        self.inner.nx()
     }
     fn nu(&self) -> usize {
-        self.0.nu()
+        self.inner.nu()
     }
     fn create_data<T: Scalar>(&self) -> Self::Data<T> {
-        self.0.create_data()
+        self.inner.create_data()
     }
     fn step<T: Scalar>(&self, d: &mut Self::Data<T>, x: &[T], u: &[T], xnext: &mut [T]) {
-        self.0.step(d, x, u, xnext)
+        self.inner.step(d, x, u, xnext)
     }
     fn jacobians_structured(
         &self,
@@ -33,10 +37,14 @@ impl<D: Dynamics> Dynamics for NotAffine<D> {
         fx: MatMut<'_, f64>,
         fu: MatMut<'_, f64>,
     ) -> bool {
-        self.0.jacobians_structured(ws, x, u, fx, fu)
+        self.inner.jacobians_structured(ws, x, u, fx, fu)
     }
     fn record_len(&self) -> usize {
-        self.0.record_len()
+        if self.records {
+            self.inner.record_len()
+        } else {
+            0
+        }
     }
     fn step_recorded(
         &self,
@@ -46,7 +54,7 @@ impl<D: Dynamics> Dynamics for NotAffine<D> {
         xnext: &mut [f64],
         record: &mut [f64],
     ) {
-        self.0.step_recorded(d, x, u, xnext, record)
+        self.inner.step_recorded(d, x, u, xnext, record)
     }
     fn jacobians_recorded(
         &self,
@@ -57,7 +65,7 @@ impl<D: Dynamics> Dynamics for NotAffine<D> {
         fx: MatMut<'_, f64>,
         fu: MatMut<'_, f64>,
     ) -> bool {
-        self.0.jacobians_recorded(ws, x, u, record, fx, fu)
+        self.inner.jacobians_recorded(ws, x, u, record, fx, fu)
     }
     fn contracted_hessian_structured(
         &self,
@@ -71,7 +79,7 @@ impl<D: Dynamics> Dynamics for NotAffine<D> {
         hux: MatMut<'_, f64>,
         huu: MatMut<'_, f64>,
     ) -> bool {
-        self.0
+        self.inner
             .contracted_hessian_structured(ws, x, u, lambda, first, record, hxx, hux, huu)
     }
 }
@@ -126,32 +134,79 @@ fn affine_claims_hold() {
     assert!(!rk4.control_affine());
 }
 
+fn with_bounds<D: Dynamics, C: Cost, CT: Cost>(
+    bounds: Option<&ControlBounds>,
+    p: Problem<D, C, CT>,
+) -> Problem<D, C, CT> {
+    match bounds {
+        Some(b) => p.with_control_bounds(b.clone()).unwrap(),
+        None => p,
+    }
+}
+
+/// Exact DDP on panda-reach (and with torque limits, the box-QP backward pass) for a few
+/// iterations: iterates, λ and pass counts bitwise equal whether the solver checks `Q_uu`
+/// before the knot's terms or not, and whether the terms use the rollout's records or
+/// recompute the acceleration (a record from the wrong knot would change them).
 #[test]
 fn checking_quu_first_changes_no_iterate() {
     let built = ReachSpec::panda().build().unwrap();
-    let p = &built.problem;
-    let wrapped = Problem::new(
-        NotAffine(p.dynamics().clone()),
-        p.running().clone(),
-        p.terminal().clone(),
-        p.x0().to_vec(),
-        p.horizon(),
-    )
-    .unwrap();
     let exact = DdpOptions {
         strategy: Strategy::Exact,
         ..Default::default()
     };
     let s = Settings::default().with_max_iterations(6);
-    let a = ddp::solve(p, s.clone(), exact, &built.us_init).unwrap();
-    let b = ddp::solve(&wrapped, s, exact, &built.us_init).unwrap();
-    assert!(a.log[0].backward_passes > 1, "the first iteration raises λ");
-    assert_eq!(a.log.len(), b.log.len());
-    for (x, y) in a.log.iter().zip(&b.log) {
-        assert_eq!(x.backward_passes, y.backward_passes);
-        assert_eq!(x.cost, y.cost, "iteration {}", x.iteration);
-        assert_eq!(x.lambda, y.lambda);
+    let limits = [25.0, 25.0, 25.0, 25.0, 6.0, 6.0, 6.0];
+    for bounded in [false, true] {
+        let p = &built.problem;
+        let bounds = ControlBounds::uniform(
+            limits.iter().map(|l| -l).collect(),
+            limits.to_vec(),
+            p.horizon(),
+        );
+        let bound_if = bounded.then_some(&bounds);
+        let plain = with_bounds(
+            bound_if,
+            Problem::new(
+                p.dynamics().clone(),
+                p.running().clone(),
+                p.terminal().clone(),
+                p.x0().to_vec(),
+                p.horizon(),
+            )
+            .unwrap(),
+        );
+        let wrap = |records| {
+            with_bounds(
+                bound_if,
+                Problem::new(
+                    NotAffine {
+                        inner: p.dynamics().clone(),
+                        records,
+                    },
+                    p.running().clone(),
+                    p.terminal().clone(),
+                    p.x0().to_vec(),
+                    p.horizon(),
+                )
+                .unwrap(),
+            )
+        };
+        let a = ddp::solve(&plain, s.clone(), exact, &built.us_init).unwrap();
+        assert!(a.log[0].backward_passes > 1, "the first iteration raises λ");
+        assert_eq!(bounded, plain.control_bounds().is_some());
+        for records in [true, false] {
+            let other = wrap(records);
+            let b = ddp::solve(&other, s.clone(), exact, &built.us_init).unwrap();
+            let what = format!("bounded {bounded}, records {records}");
+            assert_eq!(a.log.len(), b.log.len(), "{what}");
+            for (x, y) in a.log.iter().zip(&b.log) {
+                assert_eq!(x.backward_passes, y.backward_passes, "{what}");
+                assert_eq!(x.cost, y.cost, "{what}: iteration {}", x.iteration);
+                assert_eq!(x.lambda, y.lambda, "{what}");
+            }
+            assert_eq!(a.xs, b.xs, "{what}");
+            assert_eq!(a.us, b.us, "{what}");
+        }
     }
-    assert_eq!(a.xs, b.xs);
-    assert_eq!(a.us, b.us);
 }

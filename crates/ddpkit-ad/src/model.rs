@@ -92,7 +92,9 @@ pub trait Dynamics: Sync {
     /// `true` when `f(x, u)` is affine in `u` for every `x`, so that `(λᵀf)_uu = 0` and DDP's
     /// `Q_uu` does not depend on the second-order terms of its knot: the solver then checks
     /// `Q_uu + λI` before computing them, and a backward pass that fails at a knot does not
-    /// pay for that knot's terms. Default `false` (always correct; only slower).
+    /// pay for that knot's terms. Default `false` (always correct; only slower). Claiming
+    /// `true` for a model that is not affine drops its `(λᵀf)_uu` from `Q_uu` (debug builds
+    /// assert that the term is zero).
     fn control_affine(&self) -> bool {
         false
     }
@@ -342,6 +344,12 @@ pub struct DiscretizedData<D, T> {
 }
 
 impl<S: SecondOrderSystem> Discretized<S> {
+    /// The step's recorded acceleration, when `record` is one (the Euler schemes' length, not
+    /// empty); records of any other length are ignored.
+    fn recorded_acceleration<'r>(&self, record: &'r [f64]) -> Option<&'r [f64]> {
+        (record.len() == self.record_len() && !record.is_empty()).then_some(record)
+    }
+
     /// The chain rule of [`Dynamics::jacobians_structured`] for the Euler schemes, with the
     /// step's acceleration when known; `false` for RK4.
     fn euler_jacobians(
@@ -533,13 +541,13 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         self.euler_jacobians(ws, x, u, None, fx, fu)
     }
 
-    /// Euler schemes: `a(q, v, u)`, the first (and only) acceleration of the step.
     /// Euler schemes: affine in `u` when the acceleration is (`v⁺ = v + dt·a`, and `q⁺` is
     /// affine in `v⁺`); RK4 evaluates `a` at states that depend on `u`, so `false`.
     fn control_affine(&self) -> bool {
         !matches!(self.integrator, Integrator::Rk4) && self.system.control_affine()
     }
 
+    /// Euler schemes: `a(q, v, u)`, the first (and only) acceleration of the step.
     fn record_len(&self) -> usize {
         match self.integrator {
             Integrator::Rk4 => 0,
@@ -556,7 +564,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         record: &mut [f64],
     ) {
         self.step(data, x, u, xnext);
-        if record.len() == self.record_len() && !record.is_empty() {
+        if self.recorded_acceleration(record).is_some() {
             record.copy_from_slice(&data.acc);
         }
     }
@@ -572,7 +580,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         fx: MatMut<'_, f64>,
         fu: MatMut<'_, f64>,
     ) -> bool {
-        let acc = (record.len() == self.record_len() && !record.is_empty()).then_some(record);
+        let acc = self.recorded_acceleration(record);
         self.euler_jacobians(ws, x, u, acc, fx, fu)
     }
 
@@ -633,7 +641,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
             }
             _ => None,
         };
-        let acc = (record.len() == self.record_len() && !record.is_empty()).then_some(record);
+        let acc = self.recorded_acceleration(record);
         let sws = AdWorkspace {
             real: &mut real.system,
             dual: &mut dual.system,

@@ -617,47 +617,47 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 1.0,
             );
             // tmp_xx still holds V_xx' f_x from the first sandwich: Q_ux += f_uᵀ (V_xx' f_x).
-            if exact && !deferred {
-                self.curvature.add_dynamics_terms(
+            // The dynamics' second-order terms, added into Q_xx, Q_ux and the given Q_uu target.
+            let (fx, fu) = (kn.fx.as_ref(), kn.fu.as_ref());
+            let (curvature, problem) = (&mut self.curvature, self.problem);
+            let (x, u, rec, vx_next) = (&self.xs[k], &self.us[k], &self.recs[k], &self.vx_next);
+            let (qxx, qux) = (&mut self.qxx, &mut self.qux);
+            let mut add_terms = |quu: MatMut<'_, f64>| {
+                curvature.add_dynamics_terms(
                     k,
-                    self.problem.dynamics(),
-                    &self.xs[k],
-                    &self.us[k],
-                    kn.fx.as_ref(),
-                    kn.fu.as_ref(),
-                    &self.recs[k],
-                    &self.vx_next,
-                    self.qxx.as_mut(),
-                    self.qux.as_mut(),
-                    self.quu.as_mut(),
+                    problem.dynamics(),
+                    x,
+                    u,
+                    fx,
+                    fu,
+                    rec,
+                    vx_next,
+                    qxx.as_mut(),
+                    qux.as_mut(),
+                    quu,
                 );
-                symmetrize(self.qxx.as_mut());
-                symmetrize(self.quu.as_mut());
-            } else if deferred {
-                // As in the other order: the exact phase factors a symmetrized Q_uu.
+                symmetrize(qxx.as_mut());
+            };
+            if exact && !deferred {
+                add_terms(self.quu.as_mut());
+            }
+            if exact {
+                // Both orders factor a symmetrized Q_uu in the exact phase.
                 symmetrize(self.quu.as_mut());
             }
-            // The deferred terms (Q_xx, Q_ux only), once Q_uu + λI has passed its check.
-            macro_rules! add_deferred_terms {
-                () => {
-                    if deferred {
-                        self.curvature.add_dynamics_terms(
-                            k,
-                            self.problem.dynamics(),
-                            &self.xs[k],
-                            &self.us[k],
-                            kn.fx.as_ref(),
-                            kn.fu.as_ref(),
-                            &self.recs[k],
-                            &self.vx_next,
-                            self.qxx.as_mut(),
-                            self.qux.as_mut(),
-                            self.quu_dyn.as_mut(),
-                        );
-                        symmetrize(self.qxx.as_mut());
-                    }
-                };
-            }
+            // Control-affine dynamics: the terms go in once Q_uu + λI has passed its check, and
+            // their Q_uu block, zero by the model's claim, into a scratch matrix.
+            let mut add_deferred_terms = || {
+                if deferred {
+                    self.quu_dyn.fill(0.0);
+                    add_terms(self.quu_dyn.as_mut());
+                    debug_assert!(
+                        (0..self.quu_dyn.ncols())
+                            .all(|j| (0..self.quu_dyn.nrows()).all(|i| self.quu_dyn[(i, j)] == 0.0)),
+                        "a control-affine model's (λᵀf)_uu is not zero"
+                    );
+                }
+            };
             if let Some(b) = self.problem.control_bounds() {
                 // Control-limited DDP (Tassa, Mansard & Todorov 2014): k from the box-QP
                 // min ½ δuᵀ(Q_uu + λI)δu + Q_uᵀδu s.t. lower ≤ ū + δu ≤ upper, warm-started at the
@@ -672,7 +672,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 if status == BoxQpStatus::NotPositiveDefinite {
                     return Err(k);
                 }
-                add_deferred_terms!();
+                add_deferred_terms();
                 kn.k.copy_from_slice(self.boxqp.solution());
                 let qux = &self.qux;
                 let gain = &mut kn.gain;
@@ -683,7 +683,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 if self.chol.factor(self.quu.as_ref(), lambda).is_err() {
                     return Err(k);
                 }
-                add_deferred_terms!();
+                add_deferred_terms();
                 for (i, q) in self.qu.iter().enumerate() {
                     self.rhs[(i, 0)] = *q;
                 }

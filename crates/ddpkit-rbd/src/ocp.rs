@@ -148,9 +148,9 @@ impl SecondOrderSystem for ArmDynamics {
             // even that when the step recorded it.
             Some(a) if a.nrows() == n && a.ncols() == 3 * n => {
                 if load_acceleration(&self.model, d0, q, v, u, acc) {
-                    for j in 0..3 * n {
-                        for i in 0..n {
-                            d0.dd_jac[(i, j)] = a[(i, j)];
+                    for (j, col) in d0.dd_jac.column_iter_mut().enumerate() {
+                        for (i, e) in col.into_iter().enumerate() {
+                            *e = a[(i, j)];
                         }
                     }
                 } else {
@@ -220,8 +220,6 @@ enum RneaPasses<'a> {
     Reverse,
 }
 
-/// Fills `d0.dd_acc = ABA(q, v, τ)` (or `acc` when given and of length nv),
-/// `d0.dd_chol = chol(M(q))`, `d0.dd_jac = ∂a/∂(q, v, τ)`.
 /// `d0.dd_acc = a(q, v, τ)`: the recorded `acc` when it has the right length, else one ABA
 /// pass. `false` if ABA fails (sizes, or a mass matrix that is not positive definite).
 fn load_acceleration(
@@ -248,6 +246,8 @@ fn load_acceleration(
     }
 }
 
+/// Fills `d0.dd_acc = ABA(q, v, τ)` (or `acc` when given and of length nv),
+/// `d0.dd_chol = chol(M(q))`, `d0.dd_jac = ∂a/∂(q, v, τ)`.
 fn arm_acceleration_jacobian(
     model: &Model,
     d0: &mut Data<f64>,
@@ -346,7 +346,6 @@ fn arm_acceleration_jacobian(
 
 /// See [`ArmDynamics::acceleration_contracted_hessian`]; needs [`arm_acceleration_jacobian`]
 /// at the same point first.
-#[allow(clippy::too_many_arguments)]
 fn arm_contracted_hessian(
     model: &Model,
     d0: &mut Data<f64>,

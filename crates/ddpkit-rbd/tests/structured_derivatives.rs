@@ -170,13 +170,16 @@ fn recorded_acceleration_gives_identical_contracted_hessian() {
             let lambda: Vec<f64> = (0..14).map(|i| ((i + 3 * s) as f64 * 0.37).cos()).collect();
             let mut next = vec![0.0; 14];
             let mut record = vec![f64::NAN; len];
-            e.eval_recorded(&dynamics, &x, &u, &mut next, &mut record);
+            // `f_x, f_u` and the reference blocks from fresh engines; the recorded blocks from
+            // `e`, whose workspaces were last used at the previous point.
+            let mut ej = DynamicsDerivatives::new(&dynamics);
+            ej.eval_recorded(&dynamics, &x, &u, &mut next, &mut record);
             let (mut fx, mut fu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
-            e.jacobians_recorded(&dynamics, &x, &u, &record, fx.as_mut(), fu.as_mut());
+            ej.jacobians_recorded(&dynamics, &x, &u, &record, fx.as_mut(), fu.as_mut());
             let (fx, fu) = (fx.as_ref(), fu.as_ref());
             let (mut given, mut recorded) = (blocks(), blocks());
             let [a, b, c] = &mut given;
-            e.contracted_hessian_given(
+            DynamicsDerivatives::new(&dynamics).contracted_hessian_given(
                 &dynamics,
                 &x,
                 &u,
