@@ -38,10 +38,12 @@ pub struct BenchResult {
     pub forward_ms_median: f64,
     /// Backward passes the timed iteration ran (more than 1 when λ had to be raised).
     pub backward_passes: usize,
-    /// Median wall time (ms) of the full solves' iterations that needed a single backward
-    /// pass (derivatives, one backward pass, forward pass; the nominal's rollout is the previous
-    /// iteration's forward pass): the cost of an iteration without the λ search. `null` when
-    /// there were none.
+    /// Median wall time (ms) of the full solves' iterations that ran the derivatives and a
+    /// single backward pass (then the forward pass; the nominal's rollout is the previous
+    /// iteration's forward pass): the cost of an iteration without the λ search. Left out:
+    /// iterations that raised λ, the globalized DDP's switch iteration (its pass is redone),
+    /// and iterations after a rejected line search (no new derivatives). `null` when there
+    /// were none.
     pub one_pass_iter_ms_median: f64,
     /// How many iterations of the full solves that median is over.
     pub one_pass_iterations: usize,
@@ -70,8 +72,8 @@ pub fn median(v: &mut [f64]) -> f64 {
 }
 
 /// Per-trial `[iteration, derivatives, backward, forward]` times and the backward passes of
-/// the first trial, full-solve times, the times of the full solves' one-pass iterations, last
-/// solve.
+/// the timed iteration (the same in every trial: the solve is deterministic), full-solve
+/// times, the times of the full solves' one-pass iterations, last solve.
 type Timings = (Vec<[f64; 4]>, usize, Vec<f64>, Vec<f64>, SolveResult);
 
 fn time_solver<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
@@ -107,7 +109,7 @@ fn time_solver<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
         one_pass.extend(
             last.log
                 .iter()
-                .filter(|l| l.backward_passes == 1)
+                .filter(|l| l.backward_passes == 1 && l.derivatives_ms > 0.0)
                 .map(|l| l.time_ms),
         );
     }

@@ -1,49 +1,75 @@
-//! The iteration log's backward-pass count against the λ schedule it implies.
+//! The iteration log's backward-pass count and λ against the solver's λ rule, replayed.
 
 use ddpkit::ddp::{self, DdpOptions, Strategy};
 use ddpkit::ilqr;
-use ddpkit::ocp::{Phase, Settings};
+use ddpkit::ocp::{IterationRecord, Phase, Settings};
 use ddpkit::problems::ReachSpec;
 
-/// λ after `failures` failed passes, by the solver's rule (Tassa's schedule):
-/// `δ ← max(δ·f, f)`, `λ ← max(λ·δ, λ_min)`, from `δ = 1`, `λ = λ_init`.
-fn lambda_after(s: &Settings, failures: usize) -> f64 {
+/// Replays the λ rule (Tassa's schedule) over a log: each iteration starts from the λ the
+/// previous one left, raises it once per failed backward pass (`δ ← max(δ·f, f)`,
+/// `λ ← max(λ·δ, λ_min)`) and logs the λ that passed; an accepted step lowers it
+/// (`δ ← min(δ/f, 1/f)`, `λ ← λ·δ`, 0 below `λ_min`), a rejected one raises it. `redo` is the
+/// iteration whose pass was redone after a phase switch (one pass that is not a failure).
+fn replay(s: &Settings, log: &[IterationRecord], redo: Option<usize>) {
+    let f = s.lambda_factor;
     let (mut lambda, mut delta) = (s.lambda_init, 1.0_f64);
-    for _ in 0..failures {
-        delta = (delta * s.lambda_factor).max(s.lambda_factor);
-        lambda = (lambda * delta).max(s.lambda_min);
+    let raise = |lambda: &mut f64, delta: &mut f64| {
+        *delta = (*delta * f).max(f);
+        *lambda = (*lambda * *delta).max(s.lambda_min);
+    };
+    for (i, l) in log.iter().enumerate() {
+        let failures = l.backward_passes - 1 - usize::from(redo == Some(i));
+        for _ in 0..failures {
+            raise(&mut lambda, &mut delta);
+        }
+        assert_eq!(
+            l.lambda, lambda,
+            "iteration {}: {} passes",
+            l.iteration, l.backward_passes
+        );
+        if l.accepted {
+            delta = (delta / f).min(1.0 / f);
+            lambda *= delta;
+            if lambda < s.lambda_min {
+                lambda = 0.0;
+            }
+        } else {
+            raise(&mut lambda, &mut delta);
+        }
     }
-    lambda
 }
 
 #[test]
-fn backward_passes_count_the_lambda_increases() {
+fn backward_passes_and_lambda_follow_the_schedule() {
     let built = ReachSpec::panda().build().unwrap();
     let s = Settings::default();
     // Exact DDP from the initial guess: the exact expansion is indefinite there, so λ is
-    // raised before a pass succeeds, and the logged λ is the one after that many failures.
+    // raised before a pass succeeds.
     let exact = DdpOptions {
         strategy: Strategy::Exact,
         ..Default::default()
     };
-    let one = s.clone().with_max_iterations(1);
-    let r = ddp::solve(&built.problem, one, exact, &built.us_init).unwrap();
-    let first = r.log[0];
-    assert!(first.backward_passes >= 2, "{}", first.backward_passes);
-    let expected = lambda_after(&s, first.backward_passes - 1);
+    let r = ddp::solve(&built.problem, s.clone(), exact, &built.us_init).unwrap();
+    assert!(r.status.converged(), "{:?}", r.status);
     assert!(
-        (first.lambda - expected).abs() <= 1e-12 * expected,
-        "λ {} after {} passes, schedule gives {expected}",
-        first.lambda,
-        first.backward_passes
+        r.log[0].backward_passes >= 2,
+        "{}",
+        r.log[0].backward_passes
     );
-    // iLQR needs no increase at the guess; later iterations start from a decreased λ.
+    replay(&s, &r.log, None);
+    // iLQR needs no increase at the guess.
     let r = ilqr::solve(&built.problem, s.clone(), &built.us_init).unwrap();
     assert_eq!(r.log[0].backward_passes, 1);
-    assert!(r.log.iter().all(|l| l.backward_passes >= 1));
+    replay(&s, &r.log, None);
     // The globalized DDP redoes the pass of the iteration where it switches to the exact
     // expansion.
-    let r = ddp::solve(&built.problem, s, DdpOptions::default(), &built.us_init).unwrap();
+    let r = ddp::solve(
+        &built.problem,
+        s.clone(),
+        DdpOptions::default(),
+        &built.us_init,
+    )
+    .unwrap();
     let switch = r
         .log
         .iter()
@@ -53,4 +79,5 @@ fn backward_passes_count_the_lambda_increases() {
     assert!(r.log[..switch]
         .iter()
         .all(|l| l.phase == Phase::GaussNewton));
+    replay(&s, &r.log, Some(switch));
 }

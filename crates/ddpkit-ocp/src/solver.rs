@@ -38,7 +38,9 @@ pub trait Curvature<D: Dynamics>: Send {
     /// Add the dynamics' second-order terms at knot `k`, with `vx_next = V_{x,k+1}`, the
     /// knot's first derivatives `fx`, `fu` (already computed at `(x, u)`, so that a model can
     /// reuse them) and the record of the rollout's step at `(x, u)`
-    /// ([`Dynamics::step_recorded`]). Only called in [`Phase::Exact`].
+    /// ([`Dynamics::step_recorded`]). Only called in [`Phase::Exact`]. For
+    /// [`Dynamics::control_affine`] dynamics the solver calls it after `Q_uu + λI` passed its
+    /// check (not at all at the knot where a pass fails), with a scratch matrix as `quu`.
     #[allow(clippy::too_many_arguments)]
     fn add_dynamics_terms(
         &mut self,

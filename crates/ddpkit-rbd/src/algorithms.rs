@@ -516,11 +516,13 @@ fn crba_core<T: Scalar>(data: &mut Data<T>, q: &[T]) {
 /// `δ(ᵖXᵢ* Y ⁱXₚ) = ᵖXᵢ* (δY + δqᵢ (Sᵢ ×* Y − Y Sᵢ ×ₘ)) ⁱXₚ` and
 /// `δ(ᵖXⱼ* f) = ᵖXⱼ* (δf + δqⱼ Sⱼ ×* f)`; with `C = Sᵢ ×* Y` and `Y` symmetric,
 /// `Sᵢ ×* Y − Y Sᵢ ×ₘ = C + Cᵀ`. Hence `δIᶜᵢ = Σ_children ⁱXⱼ* (δIᶜⱼ + δqⱼ(Cⱼ + Cⱼᵀ)) ʲXᵢ`,
-/// `δFᵢ = δIᶜᵢ Sᵢ` carried to the ancestors like `Fᵢ`, and `δMᵢⱼ = Sⱼᵀ δFᵢ` (`Sⱼ` is constant
-/// in its own coordinates). Results in [`Data::mass_matrix`] and
+/// `δFᵢ = δIᶜᵢ Sᵢ`, carried to each ancestor by the tangent transform
+/// `δF ← ᵖXⱼ* (δF + δqⱼ Sⱼ ×* F)` as `F ← ᵖXⱼ* F`, and `δMᵢⱼ = Sⱼᵀ δF` (`Sⱼ` is constant in
+/// its own coordinates). Results in [`Data::mass_matrix`] and
 /// [`Data::mass_matrix_derivative`]. With `δq = ν`, `δM = Σₖ νₖ ∂M/∂qₖ` is the term of
 /// DDP's velocity block that [`crate::ocp::ArmDynamics`] needs; it equals the dual part of
-/// [`crba`] run on `Dual64` inputs `q + ε δq` (tested to 1e-12), at about half the cost.
+/// [`crba`] run on `Dual64` inputs `q + ε δq` (tested to 1e-12), in 1.56 against 2.00 µs on
+/// the Panda (`cargo bench --bench dynamics`, session 4).
 pub fn crba_derivative<'d, T: Scalar>(
     model: &Model,
     data: &'d mut Data<T>,
