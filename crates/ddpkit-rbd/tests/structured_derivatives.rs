@@ -148,10 +148,10 @@ fn reach_cost_matches_reference() {
     check_cost(&terminal, 0);
 }
 
-/// The rollout's record (the step's acceleration) lets the Jacobians skip ABA: the step is the
-/// same with and without the record, the record is `a(q, v, τ)`, and `jacobians_recorded`
-/// equals `jacobians` exactly (the same ABA produced both accelerations); a record of the wrong
-/// length is ignored. RK4 keeps no record (its step has four accelerations).
+/// The record also lets DDP's contracted Hessian skip ABA: `contracted_hessian_recorded`
+/// equals `contracted_hessian_given` bitwise (the reference from a fresh engine, the recorded
+/// blocks from one last used at another point, so neither leans on the other's workspace
+/// state), uses the record, and ignores one of the wrong length.
 #[test]
 fn recorded_acceleration_gives_identical_contracted_hessian() {
     use ddpkit_ad::Dynamics;
@@ -160,9 +160,7 @@ fn recorded_acceleration_gives_identical_contracted_hessian() {
         Integrator::Euler,
         Integrator::Rk4,
     ] {
-        let mut model = Model::panda();
-        model.set_apply_damping(true);
-        let dynamics = Discretized::new(ArmDynamics::new(model), integrator, 0.01).unwrap();
+        let dynamics = damped_panda(integrator);
         let len = dynamics.record_len();
         let mut e = DynamicsDerivatives::new(&dynamics);
         let blocks = || [Mat::zeros(14, 14), Mat::zeros(7, 14), Mat::zeros(7, 7)];
@@ -251,6 +249,17 @@ fn recorded_acceleration_gives_identical_contracted_hessian() {
     }
 }
 
+/// The Panda with joint damping, discretized with `integrator` at dt = 0.01.
+fn damped_panda(integrator: Integrator) -> Discretized<ArmDynamics> {
+    let mut model = Model::panda();
+    model.set_apply_damping(true);
+    Discretized::new(ArmDynamics::new(model), integrator, 0.01).unwrap()
+}
+
+/// The rollout's record (the step's acceleration) lets the Jacobians skip ABA: the step is the
+/// same with and without the record, the record is `a(q, v, τ)`, and `jacobians_recorded`
+/// equals `jacobians` exactly (the same ABA produced both accelerations); a record of the wrong
+/// length is ignored. RK4 keeps no record (its step has four accelerations).
 #[test]
 fn recorded_acceleration_gives_identical_jacobians() {
     use ddpkit_ad::Dynamics;
@@ -259,9 +268,7 @@ fn recorded_acceleration_gives_identical_jacobians() {
         Integrator::Euler,
         Integrator::Rk4,
     ] {
-        let mut model = Model::panda();
-        model.set_apply_damping(true);
-        let dynamics = Discretized::new(ArmDynamics::new(model), integrator, 0.01).unwrap();
+        let dynamics = damped_panda(integrator);
         let len = dynamics.record_len();
         assert_eq!(len, if integrator == Integrator::Rk4 { 0 } else { 7 });
         let mut e = DynamicsDerivatives::new(&dynamics);
