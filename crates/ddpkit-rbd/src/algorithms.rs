@@ -502,7 +502,7 @@ fn crba_core<T: Scalar>(data: &mut Data<T>, q: &[T]) {
             data.mass_matrix[(j, i)] = mij;
         }
         if let Some(p) = data.parents[i] {
-            let y = data.li_m_i[i].act_inertia(&data.ycrb[i]);
+            let y = data.li_m_i[i].act_rigid_inertia(&data.ycrb[i]);
             data.ycrb[p] += y;
         }
     }
@@ -577,8 +577,8 @@ pub(crate) fn crba_derivative_core<T: Scalar>(data: &mut Data<T>, q: &[T], dq: &
                 c.set_column(col, &v);
             }
             dy += (c + c.transpose()) * dq[i];
-            let up = data.li_m_i[i].act_inertia(&y);
-            let dup = data.li_m_i[i].act_inertia(&dy);
+            let up = data.li_m_i[i].act_rigid_inertia(&y);
+            let dup = data.li_m_i[i].act_rigid_inertia(&dy);
             data.ycrb[p] += up;
             data.dycrb[p] += dup;
         }

@@ -301,6 +301,63 @@ impl<T: RealField + Copy> SE3<T> {
         }
         out
     }
+
+    /// [`act_inertia`](Self::act_inertia) for a matrix with the structure of a rigid body's
+    /// spatial inertia, `I = [[m·1, −[h]×], [[h]×, C]]` with `h = m·c` and `C = Cᵀ` (any
+    /// composite of rigid bodies, and any tangent of such a family: `m = 0` there), in about a
+    /// third of the multiplications.
+    ///
+    /// Only `m = I₀₀`, `h` (from the lower-left block) and the lower triangle of `C` are read.
+    /// With `r = R h`: `m' = m`, `h' = r + m p`, and
+    /// `C' = R C Rᵀ + (2 p·r + m p·p) 1 − (r pᵀ + p rᵀ) − m p pᵀ`
+    /// (the blocks of `act_inertia` with `[a]×[b]× = b aᵀ − (a·b) 1`).
+    pub fn act_rigid_inertia(&self, i: &Matrix6<T>) -> Matrix6<T> {
+        let r = &self.rotation;
+        let p = &self.translation;
+        let m = i[(0, 0)];
+        let h = Vector3::new(i[(5, 1)], i[(3, 2)], i[(4, 0)]);
+        // C, symmetric, from its lower triangle.
+        let c = |a: usize, b: usize| {
+            if a >= b {
+                i[(3 + a, 3 + b)]
+            } else {
+                i[(3 + b, 3 + a)]
+            }
+        };
+        let rh = mv3(r, &h);
+        let hn = rh + p * m;
+        // T = R C, then the lower triangle of T Rᵀ.
+        let mut t = Matrix3::zeros();
+        for a in 0..3 {
+            for b in 0..3 {
+                t[(a, b)] = r[(a, 0)] * c(0, b) + r[(a, 1)] * c(1, b) + r[(a, 2)] * c(2, b);
+            }
+        }
+        let diag = (p.dot(&rh) + p.dot(&rh)) + p.dot(p) * m;
+        let mut out = Matrix6::zeros();
+        for a in 0..3 {
+            for b in 0..=a {
+                let mut e = t[(a, 0)] * r[(b, 0)] + t[(a, 1)] * r[(b, 1)] + t[(a, 2)] * r[(b, 2)]
+                    - (rh[a] * p[b] + p[a] * rh[b])
+                    - p[a] * p[b] * m;
+                if a == b {
+                    e += diag;
+                }
+                out[(3 + a, 3 + b)] = e;
+                out[(3 + b, 3 + a)] = e;
+            }
+            out[(a, a)] = m;
+        }
+        // Off-diagonal blocks: [h']× below, −[h']× above.
+        let hx = skew(&hn);
+        for a in 0..3 {
+            for b in 0..3 {
+                out[(3 + a, b)] = hx[(a, b)];
+                out[(a, 3 + b)] = -hx[(a, b)];
+            }
+        }
+        out
+    }
 }
 
 /// Rotation matrix of angle `theta` about the unit axis `axis` (Rodrigues' formula):
@@ -375,8 +432,48 @@ mod tests {
         assert!((mv6(&inertia, &v) - inertia * v).norm() < 1e-15);
         let full = xf * inertia * xf.transpose();
         assert!((m.act_inertia(&inertia) - full).norm() < 1e-13);
+        assert!((m.act_rigid_inertia(&inertia) - full).norm() < 1e-13);
         // Power is frame invariant: (X* f)·(X m) = f·m.
         assert!((m.act_force(&v).dot(&m.act_motion(&v)) - v.dot(&v)).abs() < 1e-13);
+    }
+
+    /// `act_rigid_inertia` equals the general `act_inertia` on rigid-body inertias, on sums of
+    /// them (composites) and on tangents of such families (mass 0, `h` and `C` arbitrary), to
+    /// 1e-13, for several transforms.
+    #[test]
+    fn rigid_inertia_transform_matches_general() {
+        let bodies = [
+            spatial_inertia(
+                2.5,
+                &Vector3::new(0.1, 0.2, -0.3),
+                &Matrix3::new(0.3, 0.01, 0.02, 0.01, 0.4, 0.03, 0.02, 0.03, 0.5),
+            ),
+            spatial_inertia(
+                0.7,
+                &Vector3::new(-0.4, 0.05, 0.6),
+                &Matrix3::new(0.02, -0.003, 0.001, -0.003, 0.05, 0.004, 0.001, 0.004, 0.03),
+            ),
+        ];
+        let mut tangent = Matrix6::zeros();
+        let hx = skew(&Vector3::new(0.3, -1.2, 0.8));
+        tangent.fixed_view_mut::<3, 3>(3, 0).copy_from(&hx);
+        tangent.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-hx));
+        tangent
+            .fixed_view_mut::<3, 3>(3, 3)
+            .copy_from(&Matrix3::new(
+                0.5, -0.2, 0.1, -0.2, -0.7, 0.3, 0.1, 0.3, 0.9,
+            ));
+        let transforms = [
+            sample(),
+            SE3::new(rpy(-1.1, 0.4, 2.7), Vector3::new(-0.3, 0.05, 0.4)),
+            SE3::new(Matrix3::identity(), Vector3::zeros()),
+        ];
+        for x in &transforms {
+            for i in [bodies[0], bodies[1], bodies[0] + bodies[1], tangent] {
+                let d = (x.act_rigid_inertia(&i) - x.act_inertia(&i)).norm();
+                assert!(d < 1e-13, "difference {d:e}");
+            }
+        }
     }
 
     #[test]
