@@ -264,8 +264,10 @@ pub fn gemv(y: &mut [f64], accum: Accum, a: MatRef<'_, f64>, x: &[f64], alpha: f
 
 /// The congruence product `dst (+)= Aᵀ P B`, computed as `tmp = P B`, `dst (+)= Aᵀ tmp`.
 ///
-/// Shapes: `A` is r × m, `P` is r × r, `B` is r × n, `tmp` is r × n and `dst` is m × n. Used for
-/// `f_xᵀ V_xx f_x`, `f_uᵀ V_xx f_u` and `f_uᵀ V_xx f_x` in the backward pass.
+/// Shapes: `A` is r × m, `P` is r × r, `B` is r × n, `tmp` is r × n and `dst` is m × n. The
+/// solvers' backward pass forms the same products (`f_xᵀ V_xx f_x`, `f_uᵀ V_xx f_u`,
+/// `f_uᵀ V_xx f_x`) from `Aᵀ` stored column-major ([`copy_transpose`]) instead, because the
+/// transposed left operand here is copied by faer's small-matrix kernels at every call.
 #[inline]
 pub fn sandwich(
     dst: MatMut<'_, f64>,
@@ -291,9 +293,102 @@ pub fn symmetrize(mut a: MatMut<'_, f64>) {
     }
 }
 
+/// `dst = src` (equal shapes). When both are column-major (unit row stride, as every matrix the
+/// solvers own), column by column as slice copies; otherwise faer's `copy_from`, which at the
+/// backward pass's sizes goes element by element through its generic zip (measured: about five
+/// instructions per element against under one).
+///
+/// # Panics
+/// If the shapes differ.
+#[inline]
+pub fn copy(mut dst: MatMut<'_, f64>, src: MatRef<'_, f64>) {
+    let (m, n) = (dst.nrows(), dst.ncols());
+    assert!(
+        src.nrows() == m && src.ncols() == n,
+        "copy: shapes differ ({m}x{n} and {}x{})",
+        src.nrows(),
+        src.ncols()
+    );
+    if dst.row_stride() == 1 && src.row_stride() == 1 {
+        for j in 0..n {
+            let d = dst.as_mut().col_mut(j).try_as_col_major_mut();
+            let s = src.col(j).try_as_col_major();
+            if let (Some(d), Some(s)) = (d, s) {
+                d.as_slice_mut().copy_from_slice(s.as_slice());
+            }
+        }
+    } else {
+        dst.copy_from(src);
+    }
+}
+
+/// `dst = srcᵀ` (`dst` m × n, `src` n × m), by plain loops over the views' strides. The solvers
+/// keep `f_xᵀ`, `f_uᵀ` and `Kᵀ` column-major this way, because a transposed (row-major) left
+/// operand makes faer's small-matrix kernels copy it at every product.
+///
+/// # Panics
+/// If the shapes do not conform.
+#[inline]
+pub fn copy_transpose(mut dst: MatMut<'_, f64>, src: MatRef<'_, f64>) {
+    let (m, n) = (dst.nrows(), dst.ncols());
+    assert!(
+        src.nrows() == n && src.ncols() == m,
+        "copy_transpose: shapes do not conform ({m}x{n} and {}x{})",
+        src.nrows(),
+        src.ncols()
+    );
+    let (sp, srs, scs) = (src.as_ptr(), src.row_stride(), src.col_stride());
+    let (dp, drs, dcs) = (
+        dst.as_mut().as_ptr_mut(),
+        dst.row_stride(),
+        dst.col_stride(),
+    );
+    for i in 0..m {
+        for j in 0..n {
+            // SAFETY: i < m = src.ncols() = dst.nrows() and j < n = src.nrows() = dst.ncols(),
+            // checked above; the strides are the views' own.
+            unsafe {
+                *dp.offset(i as isize * drs + j as isize * dcs) =
+                    *sp.offset(j as isize * srs + i as isize * scs);
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `copy` and `copy_transpose` equal faer's element-wise copies bitwise, on owned
+    /// (column-major) matrices and on strided and transposed views.
+    #[test]
+    fn copies_match_faer() {
+        let a = Mat::from_fn(9, 5, |i, j| (i * 31 + j * 17) as f64 / 7.0 - 3.0);
+        let mut d = Mat::zeros(9, 5);
+        copy(d.as_mut(), a.as_ref());
+        assert_eq!(d, a);
+        // Sub-view with a non-trivial column stride, and a transposed (row-major) source.
+        let mut d2 = Mat::zeros(4, 3);
+        copy(d2.as_mut(), a.as_ref().submatrix(2, 1, 4, 3));
+        assert_eq!(d2, a.as_ref().submatrix(2, 1, 4, 3).to_owned());
+        let mut d3 = Mat::zeros(5, 9);
+        copy(d3.as_mut(), a.transpose());
+        assert_eq!(d3, a.transpose().to_owned());
+        let mut t = Mat::zeros(5, 9);
+        copy_transpose(t.as_mut(), a.as_ref());
+        assert_eq!(t, a.transpose().to_owned());
+        let mut t2 = Mat::zeros(3, 4);
+        copy_transpose(t2.as_mut(), a.as_ref().submatrix(2, 1, 4, 3));
+        assert_eq!(t2, a.as_ref().submatrix(2, 1, 4, 3).transpose().to_owned());
+    }
+
+    #[test]
+    #[should_panic(expected = "copy_transpose: shapes do not conform")]
+    fn copy_transpose_checks_shapes() {
+        let a = Mat::<f64>::zeros(3, 2);
+        let mut d = Mat::zeros(3, 2);
+        copy_transpose(d.as_mut(), a.as_ref());
+    }
 
     fn spd(n: usize) -> Mat<f64> {
         // A = B Bᵀ + n I with a fixed pseudo-random B.

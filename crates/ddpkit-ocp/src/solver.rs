@@ -11,8 +11,8 @@ use crate::result::{ConvergenceTest, IterationRecord, Observer, Phase, SolveResu
 use crate::settings::Settings;
 use ddpkit_ad::{Cost, CostDerivatives, CostExpansion, CostHessian, Dynamics, DynamicsDerivatives};
 use ddpkit_linalg::{
-    gemm, gemv_t, sandwich, symmetrize, Accum, BoxQp, BoxQpStatus, Mat, MatMut, MatRef,
-    RegularizedCholesky,
+    copy, copy_transpose, gemm, gemv_t, symmetrize, Accum, BoxQp, BoxQpStatus, Mat, MatMut, MatRef,
+    RegularizedCholesky, Scale,
 };
 use rayon::prelude::*;
 use std::time::Instant;
@@ -74,9 +74,16 @@ struct Engine<D: Dynamics, C: Cost> {
 struct Knot {
     fx: Mat<f64>,
     fu: Mat<f64>,
+    /// `f_xᵀ` and `f_uᵀ`, stored column-major once per iteration: the backward pass multiplies
+    /// by the transposes (`f_xᵀ V_xx' f_x`, …), and a transposed (row-major) left operand makes
+    /// faer's small-matrix kernels copy it at every product and pass.
+    fxt: Mat<f64>,
+    fut: Mat<f64>,
     cost: CostExpansion,
     k: Vec<f64>,
     gain: Mat<f64>,
+    /// `Kᵀ`, for the same reason (the `V_xx` update).
+    gain_t: Mat<f64>,
     finite: bool,
 }
 
@@ -157,9 +164,12 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             .map(|_| Knot {
                 fx: Mat::zeros(nx, nx),
                 fu: Mat::zeros(nx, nu),
+                fxt: Mat::zeros(nx, nx),
+                fut: Mat::zeros(nu, nx),
                 cost: CostExpansion::zeros(nx, nu),
                 k: vec![0.0; nu],
                 gain: Mat::zeros(nu, nx),
+                gain_t: Mat::zeros(nx, nu),
                 finite: true,
             })
             .collect();
@@ -484,6 +494,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                     kn.fx.as_mut(),
                     kn.fu.as_mut(),
                 );
+                copy_transpose(kn.fxt.as_mut(), kn.fx.as_ref());
+                copy_transpose(kn.fut.as_mut(), kn.fu.as_ref());
             }
             eng.cost_ad
                 .expand(problem.running(), k + offset, x, u, hess, &mut kn.cost);
@@ -547,10 +559,10 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         let bounds = self.problem.control_bounds();
         for (k, kn) in self.knots.iter().enumerate().rev() {
             self.tmp_u.copy_from_slice(&kn.cost.lu);
-            gemv_t(
+            ddpkit_linalg::gemv(
                 &mut self.tmp_u,
                 Accum::Add,
-                kn.fu.as_ref(),
+                kn.fut.as_ref(),
                 &self.p_next,
                 1.0,
             );
@@ -566,7 +578,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 }
             }
             self.p.copy_from_slice(&kn.cost.lx);
-            gemv_t(&mut self.p, Accum::Add, kn.fx.as_ref(), &self.p_next, 1.0);
+            ddpkit_linalg::gemv(&mut self.p, Accum::Add, kn.fxt.as_ref(), &self.p_next, 1.0);
             std::mem::swap(&mut self.p, &mut self.p_next);
         }
         gmax
@@ -580,7 +592,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         // second-order terms, which are then added after the check (a failing knot skips them).
         let deferred = exact && self.problem.dynamics().control_affine();
         self.vx_next.copy_from_slice(&self.term.lx);
-        self.vxx_next.copy_from(&self.term.lxx);
+        copy(self.vxx_next.as_mut(), self.term.lxx.as_ref());
         let (mut d1, mut d2) = (0.0, 0.0);
         let nx = self.problem.nx();
         for k in (0..self.knots.len()).rev() {
@@ -588,33 +600,58 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             let c = &kn.cost;
             // Q_x = ℓ_x + f_xᵀ V_x',  Q_u = ℓ_u + f_uᵀ V_x'
             self.qx.copy_from_slice(&c.lx);
-            gemv_t(&mut self.qx, Accum::Add, kn.fx.as_ref(), &self.vx_next, 1.0);
+            ddpkit_linalg::gemv(
+                &mut self.qx,
+                Accum::Add,
+                kn.fxt.as_ref(),
+                &self.vx_next,
+                1.0,
+            );
             self.qu.copy_from_slice(&c.lu);
-            gemv_t(&mut self.qu, Accum::Add, kn.fu.as_ref(), &self.vx_next, 1.0);
+            ddpkit_linalg::gemv(
+                &mut self.qu,
+                Accum::Add,
+                kn.fut.as_ref(),
+                &self.vx_next,
+                1.0,
+            );
             // Q_xx = ℓ_xx + f_xᵀ V_xx' f_x, Q_uu = ℓ_uu + f_uᵀ V_xx' f_u, Q_ux = ℓ_ux + f_uᵀ V_xx' f_x
-            self.qxx.copy_from(&c.lxx);
-            sandwich(
+            copy(self.qxx.as_mut(), c.lxx.as_ref());
+            // (left operands f_xᵀ, f_uᵀ stored column-major: see `Knot::fxt`)
+            gemm(
+                self.tmp_xx.as_mut(),
+                Accum::Replace,
+                self.vxx_next.as_ref(),
+                kn.fx.as_ref(),
+                1.0,
+            );
+            gemm(
                 self.qxx.as_mut(),
                 Accum::Add,
-                kn.fx.as_ref(),
-                self.vxx_next.as_ref(),
-                kn.fx.as_ref(),
-                self.tmp_xx.as_mut(),
+                kn.fxt.as_ref(),
+                self.tmp_xx.as_ref(),
+                1.0,
             );
-            self.quu.copy_from(&c.luu);
-            sandwich(
+            copy(self.quu.as_mut(), c.luu.as_ref());
+            gemm(
+                self.tmp_xu.as_mut(),
+                Accum::Replace,
+                self.vxx_next.as_ref(),
+                kn.fu.as_ref(),
+                1.0,
+            );
+            gemm(
                 self.quu.as_mut(),
                 Accum::Add,
-                kn.fu.as_ref(),
-                self.vxx_next.as_ref(),
-                kn.fu.as_ref(),
-                self.tmp_xu.as_mut(),
+                kn.fut.as_ref(),
+                self.tmp_xu.as_ref(),
+                1.0,
             );
-            self.qux.copy_from(&c.lux);
+            copy(self.qux.as_mut(), c.lux.as_ref());
             gemm(
                 self.qux.as_mut(),
                 Accum::Add,
-                kn.fu.as_ref().transpose(),
+                kn.fut.as_ref(),
                 self.tmp_xx.as_ref(),
                 1.0,
             );
@@ -710,17 +747,26 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             let kqk: f64 = kn.k.iter().zip(&self.tmp_u).map(|(a, b)| a * b).sum();
             d1 += kq;
             d2 += 0.5 * kqk;
+            copy_transpose(kn.gain_t.as_mut(), kn.gain.as_ref());
             // V_x = Q_x + Kᵀ(Q_uu k + Q_u) + Q_uxᵀ k
             self.vx.copy_from_slice(&self.qx);
             for (t, q) in self.tmp_u.iter_mut().zip(&self.qu) {
                 *t += *q;
             }
-            gemv_t(&mut self.vx, Accum::Add, kn.gain.as_ref(), &self.tmp_u, 1.0);
+            ddpkit_linalg::gemv(
+                &mut self.vx,
+                Accum::Add,
+                kn.gain_t.as_ref(),
+                &self.tmp_u,
+                1.0,
+            );
             gemv_t(&mut self.vx, Accum::Add, self.qux.as_ref(), &kn.k, 1.0);
-            // V_xx = Q_xx + Kᵀ Q_uu K + Kᵀ Q_ux + Q_uxᵀ K = Q_xx + Kᵀ(Q_uu K + Q_ux) + Q_uxᵀ K,
-            // symmetrized
-            self.vxx.copy_from(&self.qxx);
-            self.tmp_ux.copy_from(&self.qux);
+            // V_xx = Q_xx + Kᵀ Q_uu K + Kᵀ Q_ux + Q_uxᵀ K, symmetrized. The last two terms are
+            // transposes of each other, so with sym(A) = (A + Aᵀ)/2,
+            // V_xx = sym(Q_xx + Kᵀ(Q_uu K + 2 Q_ux)): one product, its left operand Kᵀ stored.
+            copy(self.vxx.as_mut(), self.qxx.as_ref());
+            copy(self.tmp_ux.as_mut(), self.qux.as_ref());
+            self.tmp_ux *= Scale(2.0);
             gemm(
                 self.tmp_ux.as_mut(),
                 Accum::Add,
@@ -731,15 +777,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             gemm(
                 self.vxx.as_mut(),
                 Accum::Add,
-                kn.gain.as_ref().transpose(),
+                kn.gain_t.as_ref(),
                 self.tmp_ux.as_ref(),
-                1.0,
-            );
-            gemm(
-                self.vxx.as_mut(),
-                Accum::Add,
-                self.qux.as_ref().transpose(),
-                kn.gain.as_ref(),
                 1.0,
             );
             symmetrize(self.vxx.as_mut());
