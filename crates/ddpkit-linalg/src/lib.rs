@@ -9,9 +9,11 @@
 //! * [`RegularizedCholesky::solve_in_place`]: one factorization, many right-hand sides, so the
 //!   feed-forward gain `k = −Q_uu⁻¹ Q_u` and the feedback gain `K = −Q_uu⁻¹ Q_ux` come from a single
 //!   factorization (`[k K] = −Q_uu⁻¹ [Q_u Q_ux]`);
-//! * [`sandwich`]: the symmetric congruence products `Aᵀ P B` (e.g. `f_xᵀ V_xx f_x`,
-//!   `f_uᵀ V_xx f_x`) with a caller-provided scratch;
-//! * [`gemm`], [`gemv_t`], [`symmetrize`]: thin wrappers with explicit accumulation;
+//! * [`sandwich`]: the congruence products `Aᵀ P B` with a caller-provided scratch;
+//! * [`gemm`], [`gemv`], [`gemv_t`], [`symmetrize`]: thin wrappers with explicit accumulation;
+//! * [`copy`], [`copy_transpose`]: block copies by column slices, and the column-major
+//!   transposes the backward pass keeps of `f_x`, `f_u` and `K` (a transposed left operand
+//!   makes faer's small-matrix kernels copy it at every product);
 //! * [`BoxQp`]: box-constrained QPs by projected Newton for control-limited DDP.
 //!
 //! The crate re-exports the faer types it speaks in ([`Mat`], [`MatRef`], [`MatMut`]).
@@ -313,8 +315,10 @@ pub fn copy(mut dst: MatMut<'_, f64>, src: MatRef<'_, f64>) {
         for j in 0..n {
             let d = dst.as_mut().col_mut(j).try_as_col_major_mut();
             let s = src.col(j).try_as_col_major();
-            if let (Some(d), Some(s)) = (d, s) {
-                d.as_slice_mut().copy_from_slice(s.as_slice());
+            match (d, s) {
+                (Some(d), Some(s)) => d.as_slice_mut().copy_from_slice(s.as_slice()),
+                // Unreachable after the stride check; kept total rather than silent.
+                _ => dst.as_mut().col_mut(j).copy_from(src.col(j)),
             }
         }
     } else {
@@ -380,6 +384,43 @@ mod tests {
         let mut t2 = Mat::zeros(3, 4);
         copy_transpose(t2.as_mut(), a.as_ref().submatrix(2, 1, 4, 3));
         assert_eq!(t2, a.as_ref().submatrix(2, 1, 4, 3).transpose().to_owned());
+        // Transposed (row-major) source of copy_transpose: the result is the matrix itself.
+        let mut t3 = Mat::zeros(9, 5);
+        copy_transpose(t3.as_mut(), a.transpose());
+        assert_eq!(t3, a);
+        // Strided and transposed destinations.
+        let mut big = Mat::zeros(12, 8);
+        copy(big.as_mut().submatrix_mut(1, 2, 9, 5), a.as_ref());
+        assert_eq!(big.as_ref().submatrix(1, 2, 9, 5).to_owned(), a);
+        let mut big_t = Mat::zeros(8, 12);
+        copy(
+            big_t.as_mut().transpose_mut().submatrix_mut(1, 2, 9, 5),
+            a.as_ref(),
+        );
+        assert_eq!(
+            big_t.as_ref().transpose().submatrix(1, 2, 9, 5).to_owned(),
+            a
+        );
+        let mut dt = Mat::zeros(9, 5);
+        copy_transpose(dt.as_mut().transpose_mut(), a.as_ref());
+        assert_eq!(dt, a);
+        let mut dt2 = Mat::zeros(12, 8);
+        copy_transpose(
+            dt2.as_mut().submatrix_mut(2, 1, 5, 4),
+            a.as_ref().submatrix(3, 0, 4, 5),
+        );
+        assert_eq!(
+            dt2.as_ref().submatrix(2, 1, 5, 4).to_owned(),
+            a.as_ref().submatrix(3, 0, 4, 5).transpose().to_owned()
+        );
+    }
+
+    #[test]
+    #[should_panic(expected = "copy: shapes differ")]
+    fn copy_checks_shapes() {
+        let a = Mat::<f64>::zeros(3, 2);
+        let mut d = Mat::zeros(2, 3);
+        copy(d.as_mut(), a.as_ref());
     }
 
     #[test]

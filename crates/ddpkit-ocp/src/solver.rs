@@ -74,7 +74,8 @@ struct Engine<D: Dynamics, C: Cost> {
 struct Knot {
     fx: Mat<f64>,
     fu: Mat<f64>,
-    /// `f_xᵀ` and `f_uᵀ`, stored column-major once per iteration: the backward pass multiplies
+    /// `f_xᵀ` and `f_uᵀ`, stored column-major with every new `f_x`, `f_u` (once per nominal,
+    /// however many backward passes use them): the backward pass multiplies
     /// by the transposes (`f_xᵀ V_xx' f_x`, …), and a transposed (row-major) left operand makes
     /// faer's small-matrix kernels copy it at every product and pass.
     fxt: Mat<f64>,
@@ -655,7 +656,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 self.tmp_xx.as_ref(),
                 1.0,
             );
-            // tmp_xx still holds V_xx' f_x from the first sandwich: Q_ux += f_uᵀ (V_xx' f_x).
+            // tmp_xx still holds V_xx' f_x from the Q_xx product: Q_ux += f_uᵀ (V_xx' f_x).
             // The dynamics' second-order terms, added into Q_xx, Q_ux and the given Q_uu target.
             let (fx, fu) = (kn.fx.as_ref(), kn.fu.as_ref());
             let (curvature, problem) = (&mut self.curvature, self.problem);

@@ -312,6 +312,10 @@ impl<T: RealField + Copy> SE3<T> {
     /// `C' = R C Rᵀ + (2 p·r + m p·p) 1 − (r pᵀ + p rᵀ) − m p pᵀ`
     /// (the blocks of `act_inertia` with `[a]×[b]× = b aᵀ − (a·b) 1`).
     pub fn act_rigid_inertia(&self, i: &Matrix6<T>) -> Matrix6<T> {
+        debug_assert!(
+            has_rigid_inertia_structure(i),
+            "act_rigid_inertia: not of the form [[m·1, −[h]×], [[h]×, C]]: {i}"
+        );
         let r = &self.rotation;
         let p = &self.translation;
         let m = i[(0, 0)];
@@ -358,6 +362,23 @@ impl<T: RealField + Copy> SE3<T> {
         }
         out
     }
+}
+
+/// Whether `i` has, to 1e-9 relative to its largest entry, the structure
+/// [`SE3::act_rigid_inertia`] assumes: symmetric, upper-left block `m·1`, off-diagonal blocks
+/// skew-symmetric.
+fn has_rigid_inertia_structure<T: RealField + Copy>(i: &Matrix6<T>) -> bool {
+    let scale = i.iter().fold(T::one(), |a, &b| a.max(b.abs()));
+    let tol = scale * nalgebra::convert::<f64, T>(1e-9);
+    let near = |a: T, b: T| (a - b).abs() <= tol;
+    let m = i[(0, 0)];
+    (0..6).all(|a| (0..6).all(|b| near(i[(a, b)], i[(b, a)])))
+        && (0..3).all(|a| {
+            (0..3).all(|b| {
+                near(i[(a, b)], if a == b { m } else { T::zero() })
+                    && near(i[(a, 3 + b)], -i[(b, 3 + a)])
+            })
+        })
 }
 
 /// Rotation matrix of angle `theta` about the unit axis `axis` (Rodrigues' formula):
@@ -463,13 +484,39 @@ mod tests {
             .copy_from(&Matrix3::new(
                 0.5, -0.2, 0.1, -0.2, -0.7, 0.3, 0.1, 0.3, 0.9,
             ));
+        // Tangents as CRBA forms them, δq (C + Cᵀ) with C = (S ×*) Y, for a revolute axis
+        // through the origin, one off the origin and a prismatic axis; S ×* is the matrix
+        // [[ω×, 0], [v×, ω×]] of the motion S = (v, ω), written out here independently of
+        // `subspace_cross_force`.
+        let force_cross = |v: Vector3<f64>, w: Vector3<f64>| {
+            let mut x = Matrix6::zeros();
+            x.fixed_view_mut::<3, 3>(0, 0).copy_from(&skew(&w));
+            x.fixed_view_mut::<3, 3>(3, 0).copy_from(&skew(&v));
+            x.fixed_view_mut::<3, 3>(3, 3).copy_from(&skew(&w));
+            x
+        };
+        let composite = bodies[0] + bodies[1];
+        let axis = Vector3::new(0.3, -0.5, 0.8).normalize();
+        let crba_tangents = [
+            force_cross(Vector3::zeros(), axis),
+            force_cross(Vector3::new(0.2, 0.1, -0.4).cross(&axis), axis),
+            force_cross(axis, Vector3::zeros()),
+        ]
+        .map(|s| {
+            let c = s * composite;
+            (c + c.transpose()) * 0.7
+        });
         let transforms = [
             sample(),
             SE3::new(rpy(-1.1, 0.4, 2.7), Vector3::new(-0.3, 0.05, 0.4)),
             SE3::new(Matrix3::identity(), Vector3::zeros()),
         ];
         for x in &transforms {
-            for i in [bodies[0], bodies[1], bodies[0] + bodies[1], tangent] {
+            let cases = [bodies[0], bodies[1], composite, tangent]
+                .into_iter()
+                .chain(crba_tangents);
+            for i in cases {
+                assert!(has_rigid_inertia_structure(&i));
                 let d = (x.act_rigid_inertia(&i) - x.act_inertia(&i)).norm();
                 assert!(d < 1e-13, "difference {d:e}");
             }
