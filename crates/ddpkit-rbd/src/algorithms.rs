@@ -521,8 +521,9 @@ fn crba_core<T: Scalar>(data: &mut Data<T>, q: &[T]) {
 /// its own coordinates). Results in [`Data::mass_matrix`] and
 /// [`Data::mass_matrix_derivative`]. With `δq = ν`, `δM = Σₖ νₖ ∂M/∂qₖ` is the term of
 /// DDP's velocity block that [`crate::ocp::ArmDynamics`] needs; it equals the dual part of
-/// [`crba`] run on `Dual64` inputs `q + ε δq` (tested to 1e-12), in 1.56 against 2.00 µs on
-/// the Panda (`cargo bench --bench dynamics`, session 4).
+/// [`crba`] run on `Dual64` inputs `q + ε δq` (tested to 1e-12), in 1.17 against 1.39 µs on
+/// the Panda (`cargo bench --bench dynamics`, session 5). Both transform the composite
+/// inertias and their tangents with [`crate::spatial::SE3::act_rigid_inertia`].
 pub fn crba_derivative<'d, T: Scalar>(
     model: &Model,
     data: &'d mut Data<T>,
