@@ -366,8 +366,13 @@ impl<T: RealField + Copy> SE3<T> {
 
 /// Whether `i` has, to 1e-9 relative to its largest entry, the structure
 /// [`SE3::act_rigid_inertia`] assumes: symmetric, upper-left block `m·1`, off-diagonal blocks
-/// skew-symmetric.
+/// skew-symmetric. A matrix with a non-finite entry passes (there is no structure to check;
+/// the transform propagates the non-finite values, which the callers report as errors, as for
+/// the hostile-URDF tests).
 fn has_rigid_inertia_structure<T: RealField + Copy>(i: &Matrix6<T>) -> bool {
+    if !i.iter().all(|x| x.is_finite()) {
+        return true;
+    }
     let scale = i.iter().fold(T::one(), |a, &b| a.max(b.abs()));
     let tol = scale * nalgebra::convert::<f64, T>(1e-9);
     let near = |a: T, b: T| (a - b).abs() <= tol;
