@@ -283,6 +283,23 @@ pub fn sandwich(
     gemm(dst, accum, a.transpose(), tmp.as_ref(), 1.0);
 }
 
+/// [`sandwich`] with the left factor given as its transpose, `at = Aᵀ` (m × r), stored
+/// column-major: `tmp = P B`, `dst (+)= at · tmp`. The backward pass's form of `f_xᵀ V_xx' f_x`
+/// and `f_uᵀ V_xx' f_u`, with `f_xᵀ`, `f_uᵀ` kept by [`copy_transpose`]: a column-major left
+/// operand goes straight to faer's kernels, a transposed one is copied at every product.
+#[inline]
+pub fn sandwich_pretransposed(
+    dst: MatMut<'_, f64>,
+    accum: Accum,
+    at: MatRef<'_, f64>,
+    p: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    mut tmp: MatMut<'_, f64>,
+) {
+    gemm(tmp.as_mut(), Accum::Replace, p, b, 1.0);
+    gemm(dst, accum, at, tmp.as_ref(), 1.0);
+}
+
 /// Replace a square matrix by its symmetric part, `A ← (A + Aᵀ)/2`.
 pub fn symmetrize(mut a: MatMut<'_, f64>) {
     let n = a.nrows();
@@ -519,6 +536,19 @@ mod tests {
                 assert!((out[(i, j)] - s).abs() < 1e-12);
             }
         }
+        // The pre-transposed form gives the same numbers, bitwise (the same two products).
+        let mut at = Mat::zeros(3, 4);
+        copy_transpose(at.as_mut(), a.as_ref());
+        let mut out2 = Mat::from_fn(3, 2, |_, _| 1.0);
+        sandwich_pretransposed(
+            out2.as_mut(),
+            Accum::Add,
+            at.as_ref(),
+            p.as_ref(),
+            b.as_ref(),
+            tmp.as_mut(),
+        );
+        assert_eq!(out2, out);
     }
 
     #[test]

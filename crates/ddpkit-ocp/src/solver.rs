@@ -11,8 +11,8 @@ use crate::result::{ConvergenceTest, IterationRecord, Observer, Phase, SolveResu
 use crate::settings::Settings;
 use ddpkit_ad::{Cost, CostDerivatives, CostExpansion, CostHessian, Dynamics, DynamicsDerivatives};
 use ddpkit_linalg::{
-    copy, copy_transpose, gemm, gemv_t, symmetrize, Accum, BoxQp, BoxQpStatus, Mat, MatMut, MatRef,
-    RegularizedCholesky, Scale,
+    copy, copy_transpose, gemm, gemv_t, sandwich_pretransposed, symmetrize, Accum, BoxQp,
+    BoxQpStatus, Mat, MatMut, MatRef, RegularizedCholesky, Scale,
 };
 use rayon::prelude::*;
 use std::time::Instant;
@@ -619,34 +619,22 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             // Q_xx = ℓ_xx + f_xᵀ V_xx' f_x, Q_uu = ℓ_uu + f_uᵀ V_xx' f_u, Q_ux = ℓ_ux + f_uᵀ V_xx' f_x
             copy(self.qxx.as_mut(), c.lxx.as_ref());
             // (left operands f_xᵀ, f_uᵀ stored column-major: see `Knot::fxt`)
-            gemm(
-                self.tmp_xx.as_mut(),
-                Accum::Replace,
-                self.vxx_next.as_ref(),
-                kn.fx.as_ref(),
-                1.0,
-            );
-            gemm(
+            sandwich_pretransposed(
                 self.qxx.as_mut(),
                 Accum::Add,
                 kn.fxt.as_ref(),
-                self.tmp_xx.as_ref(),
-                1.0,
+                self.vxx_next.as_ref(),
+                kn.fx.as_ref(),
+                self.tmp_xx.as_mut(),
             );
             copy(self.quu.as_mut(), c.luu.as_ref());
-            gemm(
-                self.tmp_xu.as_mut(),
-                Accum::Replace,
-                self.vxx_next.as_ref(),
-                kn.fu.as_ref(),
-                1.0,
-            );
-            gemm(
+            sandwich_pretransposed(
                 self.quu.as_mut(),
                 Accum::Add,
                 kn.fut.as_ref(),
-                self.tmp_xu.as_ref(),
-                1.0,
+                self.vxx_next.as_ref(),
+                kn.fu.as_ref(),
+                self.tmp_xu.as_mut(),
             );
             copy(self.qux.as_mut(), c.lux.as_ref());
             gemm(
