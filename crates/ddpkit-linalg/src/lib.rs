@@ -277,10 +277,9 @@ pub fn sandwich(
     a: MatRef<'_, f64>,
     p: MatRef<'_, f64>,
     b: MatRef<'_, f64>,
-    mut tmp: MatMut<'_, f64>,
+    tmp: MatMut<'_, f64>,
 ) {
-    gemm(tmp.as_mut(), Accum::Replace, p, b, 1.0);
-    gemm(dst, accum, a.transpose(), tmp.as_ref(), 1.0);
+    sandwich_pretransposed(dst, accum, a.transpose(), p, b, tmp);
 }
 
 /// [`sandwich`] with the left factor given as its transpose, `at = Aᵀ` (m × r), stored
