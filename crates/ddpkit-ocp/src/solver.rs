@@ -11,7 +11,7 @@ use crate::result::{ConvergenceTest, IterationRecord, Observer, Phase, SolveResu
 use crate::settings::Settings;
 use ddpkit_ad::{Cost, CostDerivatives, CostExpansion, CostHessian, Dynamics, DynamicsDerivatives};
 use ddpkit_linalg::{
-    copy, copy_transpose, gemm, gemv_t, sandwich_pretransposed, symmetrize, Accum, BoxQp,
+    copy, copy_transpose, gemm, gemv, gemv_t, sandwich_pretransposed, symmetrize, Accum, BoxQp,
     BoxQpStatus, Mat, MatMut, MatRef, RegularizedCholesky, Scale,
 };
 use rayon::prelude::*;
@@ -560,7 +560,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         let bounds = self.problem.control_bounds();
         for (k, kn) in self.knots.iter().enumerate().rev() {
             self.tmp_u.copy_from_slice(&kn.cost.lu);
-            ddpkit_linalg::gemv(
+            gemv(
                 &mut self.tmp_u,
                 Accum::Add,
                 kn.fut.as_ref(),
@@ -579,7 +579,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 }
             }
             self.p.copy_from_slice(&kn.cost.lx);
-            ddpkit_linalg::gemv(&mut self.p, Accum::Add, kn.fxt.as_ref(), &self.p_next, 1.0);
+            gemv(&mut self.p, Accum::Add, kn.fxt.as_ref(), &self.p_next, 1.0);
             std::mem::swap(&mut self.p, &mut self.p_next);
         }
         gmax
@@ -601,7 +601,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             let c = &kn.cost;
             // Q_x = ℓ_x + f_xᵀ V_x',  Q_u = ℓ_u + f_uᵀ V_x'
             self.qx.copy_from_slice(&c.lx);
-            ddpkit_linalg::gemv(
+            gemv(
                 &mut self.qx,
                 Accum::Add,
                 kn.fxt.as_ref(),
@@ -609,7 +609,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 1.0,
             );
             self.qu.copy_from_slice(&c.lu);
-            ddpkit_linalg::gemv(
+            gemv(
                 &mut self.qu,
                 Accum::Add,
                 kn.fut.as_ref(),
@@ -732,7 +732,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             // Expected-reduction terms.
             let kq: f64 = kn.k.iter().zip(&self.qu).map(|(a, b)| a * b).sum();
             self.tmp_u.iter_mut().for_each(|v| *v = 0.0);
-            crate::solver::gemv(&mut self.tmp_u, self.quu.as_ref(), &kn.k);
+            gemv(&mut self.tmp_u, Accum::Add, self.quu.as_ref(), &kn.k, 1.0);
             let kqk: f64 = kn.k.iter().zip(&self.tmp_u).map(|(a, b)| a * b).sum();
             d1 += kq;
             d2 += 0.5 * kqk;
@@ -742,7 +742,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             for (t, q) in self.tmp_u.iter_mut().zip(&self.qu) {
                 *t += *q;
             }
-            ddpkit_linalg::gemv(
+            gemv(
                 &mut self.vx,
                 Accum::Add,
                 kn.gain_t.as_ref(),
@@ -801,7 +801,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 *ui = self.us[k][i] + alpha * kn.k[i];
             }
             // u += K dx, then clamp into the bounds (control-limited forward pass).
-            crate::solver::gemv(u, kn.gain.as_ref(), &self.dx);
+            gemv(u, Accum::Add, kn.gain.as_ref(), &self.dx, 1.0);
             if let Some(b) = problem.control_bounds() {
                 b.clamp(k, u);
             }
@@ -832,11 +832,6 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             f64::INFINITY
         }
     }
-}
-
-/// `y += A x` (slices).
-fn gemv(y: &mut [f64], a: ddpkit_linalg::MatRef<'_, f64>, x: &[f64]) {
-    ddpkit_linalg::gemv(y, Accum::Add, a, x, 1.0);
 }
 
 /// Whether every entry is finite. A sum of the entries is finite when they all are (a NaN or
