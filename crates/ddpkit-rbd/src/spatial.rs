@@ -337,7 +337,8 @@ impl<T: RealField + Copy> SE3<T> {
                 t[(a, b)] = r[(a, 0)] * c(0, b) + r[(a, 1)] * c(1, b) + r[(a, 2)] * c(2, b);
             }
         }
-        let diag = (p.dot(&rh) + p.dot(&rh)) + p.dot(p) * m;
+        let pr = p.dot(&rh);
+        let diag = (pr + pr) + p.dot(p) * m;
         let mut out = Matrix6::zeros();
         for a in 0..3 {
             for b in 0..=a {
