@@ -328,7 +328,7 @@ pub(crate) fn rnea_vjp_core<T: Scalar>(
 /// `P = f64` and `A` a [`ddpkit_ad::DenseDual`] whose lanes are several weight vectors, one
 /// sweep gives several rows of `∂τ/∂(q, v, a)` at the cost of mixed `f64 × lane` products.
 #[inline(always)]
-pub(crate) fn rnea_adjoint_sweep<P: Scalar, A: Scalar + std::ops::Mul<P, Output = A>>(
+pub(crate) fn rnea_adjoint_sweep<P: Scalar, A: crate::lanes::Lane<P>>(
     model: &Model,
     primal: &Data<P>,
     adj: &mut Adjoint<A>,

@@ -5,6 +5,7 @@ use nalgebra::{DMatrix, DVector, Matrix6, RealField, Vector6};
 use crate::joint::JointConst;
 use crate::model::Model;
 use crate::spatial::{spatial_inertia, stack, SE3};
+use num_traits::Zero;
 
 /// Workspace of the algorithms for scalar `T` (Pinocchio's model/data split).
 ///
@@ -116,14 +117,14 @@ pub struct Data<T: RealField + Copy> {
 /// Lanes of the multi-weight adjoint sweep: `ADJOINT_WIDTH` weight vectors `ν` per sweep.
 pub(crate) const ADJOINT_WIDTH: usize = 8;
 
-/// The adjoint type of the multi-weight sweep (real part unused, one lane per weight vector).
-pub(crate) type AdjointLanes = ddpkit_ad::DenseDual<ADJOINT_WIDTH>;
+/// The adjoint type of the multi-weight sweep: one lane per weight vector, no real part.
+pub(crate) type AdjointLanes = crate::lanes::Lanes<ADJOINT_WIDTH>;
 
 /// Buffers of one RNEA adjoint sweep with adjoint scalar `A`: the weights `ν`, the adjoints of
 /// the total body forces `F̄ᵢ`, accelerations `āᵢ` and velocities `v̄ᵢ` (accumulated from the
 /// children), and the gradient `∂(νᵀτ)/∂(q, v, a)`.
 #[derive(Clone, Debug)]
-pub(crate) struct Adjoint<A: RealField + Copy> {
+pub(crate) struct Adjoint<A: nalgebra::Scalar + Copy + Zero> {
     pub nu: Vec<A>,
     pub fbar: Vec<Vector6<A>>,
     pub abar: Vec<Vector6<A>>,
@@ -133,7 +134,7 @@ pub(crate) struct Adjoint<A: RealField + Copy> {
     pub ga: Vec<A>,
 }
 
-impl<A: RealField + Copy> Default for Adjoint<A> {
+impl<A: nalgebra::Scalar + Copy + Zero> Default for Adjoint<A> {
     /// Empty buffers (no allocation), for `std::mem::take`.
     fn default() -> Self {
         Self {
@@ -148,7 +149,7 @@ impl<A: RealField + Copy> Default for Adjoint<A> {
     }
 }
 
-impl<A: RealField + Copy> Adjoint<A> {
+impl<A: nalgebra::Scalar + Copy + Zero> Adjoint<A> {
     fn new(nv: usize) -> Self {
         let z = A::zero();
         Self {

@@ -9,8 +9,8 @@
 //! translation along it) from `(sin qᵢ, cos qᵢ)` alone. Joints about the local `z` axis (all of
 //! the Panda's) use the two-by-two rotation directly.
 
+use crate::lanes::Lane;
 use ddpkit_ad::Scalar;
-use std::ops::Mul;
 
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 
@@ -58,7 +58,7 @@ pub(crate) fn joint_pair<T: Scalar>(jc: &JointConst, q: T) -> (T, T) {
 
 /// `a × x` with a constant `a`.
 #[inline(always)]
-fn cross_cf<T: Scalar>(a: &Vector3<f64>, x: &Vector3<T>) -> Vector3<T> {
+fn cross_cf<T: Lane>(a: &Vector3<f64>, x: &Vector3<T>) -> Vector3<T> {
     Vector3::new(
         x[2] * a[1] - x[1] * a[2],
         x[0] * a[2] - x[2] * a[0],
@@ -67,7 +67,7 @@ fn cross_cf<T: Scalar>(a: &Vector3<f64>, x: &Vector3<T>) -> Vector3<T> {
 }
 
 #[inline(always)]
-fn dot_cf<T: Scalar>(a: &Vector3<f64>, x: &Vector3<T>) -> T {
+fn dot_cf<T: Lane>(a: &Vector3<f64>, x: &Vector3<T>) -> T {
     x[0] * a[0] + x[1] * a[1] + x[2] * a[2]
 }
 
@@ -75,7 +75,7 @@ fn dot_cf<T: Scalar>(a: &Vector3<f64>, x: &Vector3<T>) -> T {
 /// scalar type `P` and a vector of type `A` (`A = P`, or an adjoint type carrying several
 /// lanes per entry): Rodrigues, `R x = c x + s (a × x) + (1 − c)(a·x) a`.
 #[inline(always)]
-fn rotate<P: Scalar, A: Scalar + Mul<P, Output = A>>(
+fn rotate<P: Scalar, A: Lane<P>>(
     jc: &JointConst,
     s: P,
     c: P,
@@ -100,7 +100,7 @@ fn rotate<P: Scalar, A: Scalar + Mul<P, Output = A>>(
 
 /// `3×3 · x` with a constant matrix (`m x`, or `mᵀ x` if `transpose`).
 #[inline(always)]
-fn mv3_cf<T: Scalar>(m: &nalgebra::Matrix3<f64>, x: &Vector3<T>, transpose: bool) -> Vector3<T> {
+fn mv3_cf<T: Lane>(m: &nalgebra::Matrix3<f64>, x: &Vector3<T>, transpose: bool) -> Vector3<T> {
     let e = |i: usize, j: usize| if transpose { m[(j, i)] } else { m[(i, j)] };
     Vector3::new(
         x[0] * e(0, 0) + x[1] * e(0, 1) + x[2] * e(0, 2),
@@ -112,7 +112,7 @@ fn mv3_cf<T: Scalar>(m: &nalgebra::Matrix3<f64>, x: &Vector3<T>, transpose: bool
 /// Motion from parent to body coordinates, `ⁱXₚ m = X_J(q)⁻¹ X_P⁻¹ m`, with `(s, c)` from
 /// [`joint_pair`].
 #[inline(always)]
-pub(crate) fn motion_to_child<P: Scalar, A: Scalar + Mul<P, Output = A>>(
+pub(crate) fn motion_to_child<P: Scalar, A: Lane<P>>(
     jc: &JointConst,
     s: P,
     c: P,
@@ -132,7 +132,7 @@ pub(crate) fn motion_to_child<P: Scalar, A: Scalar + Mul<P, Output = A>>(
 
 /// Force from body to parent coordinates, `ᵖXᵢ* f = X_P* X_J(q)* f`.
 #[inline(always)]
-pub(crate) fn force_to_parent<P: Scalar, A: Scalar + Mul<P, Output = A>>(
+pub(crate) fn force_to_parent<P: Scalar, A: Lane<P>>(
     jc: &JointConst,
     s: P,
     c: P,
@@ -153,7 +153,7 @@ pub(crate) fn force_to_parent<P: Scalar, A: Scalar + Mul<P, Output = A>>(
 
 /// `S·x` for the motion subspace.
 #[inline(always)]
-pub(crate) fn subspace_dot<T: Scalar>(jc: &JointConst, x: &Vector6<T>) -> T {
+pub(crate) fn subspace_dot<T: Lane>(jc: &JointConst, x: &Vector6<T>) -> T {
     match jc.motion {
         JointMotion::RevoluteZ => x[5],
         JointMotion::Revolute => dot_cf(&jc.axis, &ang(x)),
@@ -163,7 +163,7 @@ pub(crate) fn subspace_dot<T: Scalar>(jc: &JointConst, x: &Vector6<T>) -> T {
 
 /// `S·t` for the motion subspace (a joint velocity or acceleration `t` along it).
 #[inline(always)]
-pub(crate) fn subspace_times<T: Scalar>(jc: &JointConst, t: T) -> Vector6<T> {
+pub(crate) fn subspace_times<T: Lane>(jc: &JointConst, t: T) -> Vector6<T> {
     let z = T::zero();
     match jc.motion {
         JointMotion::RevoluteZ => Vector6::new(z, z, z, z, z, t),
@@ -180,7 +180,7 @@ pub(crate) fn subspace_times<T: Scalar>(jc: &JointConst, t: T) -> Vector6<T> {
 
 /// `a × x` for the joint axis `a` (`(−x₁, x₀, 0)` about `z`).
 #[inline(always)]
-fn axis_cross<T: Scalar>(jc: &JointConst, x: &Vector3<T>) -> Vector3<T> {
+fn axis_cross<T: Lane>(jc: &JointConst, x: &Vector3<T>) -> Vector3<T> {
     match jc.motion {
         JointMotion::RevoluteZ => Vector3::new(-x[1], x[0], T::zero()),
         _ => cross_cf(&jc.axis, x),
@@ -189,7 +189,7 @@ fn axis_cross<T: Scalar>(jc: &JointConst, x: &Vector3<T>) -> Vector3<T> {
 
 /// `S ×ₘ m` (motion cross product with the constant subspace vector).
 #[inline(always)]
-pub(crate) fn subspace_cross_motion<T: Scalar>(jc: &JointConst, m: &Vector6<T>) -> Vector6<T> {
+pub(crate) fn subspace_cross_motion<T: Lane>(jc: &JointConst, m: &Vector6<T>) -> Vector6<T> {
     match jc.motion {
         // [0; a] ×ₘ [v; ω] = [a × v; a × ω].
         JointMotion::RevoluteZ | JointMotion::Revolute => {
@@ -202,7 +202,7 @@ pub(crate) fn subspace_cross_motion<T: Scalar>(jc: &JointConst, m: &Vector6<T>) 
 
 /// `S ×* f` (force cross product with the constant subspace vector).
 #[inline(always)]
-pub(crate) fn subspace_cross_force<T: Scalar>(jc: &JointConst, f: &Vector6<T>) -> Vector6<T> {
+pub(crate) fn subspace_cross_force<T: Lane>(jc: &JointConst, f: &Vector6<T>) -> Vector6<T> {
     match jc.motion {
         // [0; a] ×* [f; n] = [a × f; a × n].
         JointMotion::RevoluteZ | JointMotion::Revolute => {
@@ -216,7 +216,7 @@ pub(crate) fn subspace_cross_force<T: Scalar>(jc: &JointConst, f: &Vector6<T>) -
 /// `I·x` for a constant spatial inertia, skipping its structural zeros (see
 /// [`crate::spatial::inertia_mul`]).
 #[inline(always)]
-pub(crate) fn inertia_mul_cf<T: Scalar>(i: &Matrix6<f64>, x: &Vector6<T>) -> Vector6<T> {
+pub(crate) fn inertia_mul_cf<T: Lane>(i: &Matrix6<f64>, x: &Vector6<T>) -> Vector6<T> {
     Vector6::new(
         x[0] * i[(0, 0)] + x[4] * i[(0, 4)] + x[5] * i[(0, 5)],
         x[1] * i[(1, 1)] + x[3] * i[(1, 3)] + x[5] * i[(1, 5)],
@@ -363,16 +363,13 @@ pub(crate) fn world_axis<T: Scalar>(jc: &JointConst, o_r_i: &Matrix3<T>) -> Vect
 /// `t·m` component by component (inlined into the dual-number kernels, unlike nalgebra's
 /// generic scalar product).
 #[inline(always)]
-pub(crate) fn scale6<P: Scalar, A: Scalar + Mul<P, Output = A>>(
-    m: &Vector6<A>,
-    t: P,
-) -> Vector6<A> {
+pub(crate) fn scale6<P: Scalar, A: Lane<P>>(m: &Vector6<A>, t: P) -> Vector6<A> {
     Vector6::new(m[0] * t, m[1] * t, m[2] * t, m[3] * t, m[4] * t, m[5] * t)
 }
 
 /// `x += y` component by component.
 #[inline(always)]
-pub(crate) fn add6<T: Scalar>(x: &mut Vector6<T>, y: &Vector6<T>) {
+pub(crate) fn add6<T: Lane>(x: &mut Vector6<T>, y: &Vector6<T>) {
     for i in 0..6 {
         x[i] += y[i];
     }
@@ -380,16 +377,13 @@ pub(crate) fn add6<T: Scalar>(x: &mut Vector6<T>, y: &Vector6<T>) {
 
 /// `x·y` for spatial vectors.
 #[inline(always)]
-pub(crate) fn dot6<P: Scalar, A: Scalar + Mul<P, Output = A>>(x: &Vector6<A>, y: &Vector6<P>) -> A {
+pub(crate) fn dot6<P: Scalar, A: Lane<P>>(x: &Vector6<A>, y: &Vector6<P>) -> A {
     x[0] * y[0] + x[1] * y[1] + x[2] * y[2] + x[3] * y[3] + x[4] * y[4] + x[5] * y[5]
 }
 
 /// `a × b` for `a` of the adjoint type `A` and `b` of the primal type `P`.
 #[inline(always)]
-fn cross_ap<P: Scalar, A: Scalar + Mul<P, Output = A>>(
-    a: &Vector3<A>,
-    b: &Vector3<P>,
-) -> Vector3<A> {
+fn cross_ap<P: Scalar, A: Lane<P>>(a: &Vector3<A>, b: &Vector3<P>) -> Vector3<A> {
     Vector3::new(
         a[1] * b[2] - a[2] * b[1],
         a[2] * b[0] - a[0] * b[2],
@@ -400,10 +394,7 @@ fn cross_ap<P: Scalar, A: Scalar + Mul<P, Output = A>>(
 /// Spatial motion cross product `m ×ₘ v = [ω_m × v_l + m_l × ω_v; ω_m × ω_v]` with `m` of the
 /// adjoint type and `v` of the primal type.
 #[inline(always)]
-pub(crate) fn motion_cross_ap<P: Scalar, A: Scalar + Mul<P, Output = A>>(
-    m: &Vector6<A>,
-    v: &Vector6<P>,
-) -> Vector6<A> {
+pub(crate) fn motion_cross_ap<P: Scalar, A: Lane<P>>(m: &Vector6<A>, v: &Vector6<P>) -> Vector6<A> {
     let (ml, mw) = (lin(m), ang(m));
     let (vl, vw) = (lin(v), ang(v));
     stack(
@@ -415,10 +406,7 @@ pub(crate) fn motion_cross_ap<P: Scalar, A: Scalar + Mul<P, Output = A>>(
 /// Spatial force cross product `m ×* f = [ω × f; ω × n + v × f]` with the motion `m` of the
 /// adjoint type and the force `f` of the primal type.
 #[inline(always)]
-pub(crate) fn force_cross_ap<P: Scalar, A: Scalar + Mul<P, Output = A>>(
-    m: &Vector6<A>,
-    f: &Vector6<P>,
-) -> Vector6<A> {
+pub(crate) fn force_cross_ap<P: Scalar, A: Lane<P>>(m: &Vector6<A>, f: &Vector6<P>) -> Vector6<A> {
     let (ml, mw) = (lin(m), ang(m));
     let (fl, n) = (lin(f), ang(f));
     stack(
@@ -430,10 +418,7 @@ pub(crate) fn force_cross_ap<P: Scalar, A: Scalar + Mul<P, Output = A>>(
 /// Spatial force cross product `v ×* f` with the motion `v` of the primal type and the force
 /// `f` of the adjoint type (`= −f̃ᵀ…`, written out: `[ω × f; ω × n + v × f]`).
 #[inline(always)]
-pub(crate) fn force_cross_pa<P: Scalar, A: Scalar + Mul<P, Output = A>>(
-    v: &Vector6<P>,
-    f: &Vector6<A>,
-) -> Vector6<A> {
+pub(crate) fn force_cross_pa<P: Scalar, A: Lane<P>>(v: &Vector6<P>, f: &Vector6<A>) -> Vector6<A> {
     let (vl, w) = (lin(v), ang(v));
     let (fl, n) = (lin(f), ang(f));
     // a × b = −(b × a).
@@ -442,6 +427,6 @@ pub(crate) fn force_cross_pa<P: Scalar, A: Scalar + Mul<P, Output = A>>(
 }
 
 #[inline(always)]
-fn scale3<P: Scalar, A: Scalar + Mul<P, Output = A>>(m: &Vector3<A>, t: P) -> Vector3<A> {
+fn scale3<P: Scalar, A: Lane<P>>(m: &Vector3<A>, t: P) -> Vector3<A> {
     Vector3::new(m[0] * t, m[1] * t, m[2] * t)
 }

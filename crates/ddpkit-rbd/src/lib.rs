@@ -38,6 +38,7 @@ mod algorithms;
 mod data;
 mod error;
 mod joint;
+mod lanes;
 mod model;
 pub mod ocp;
 pub mod spatial;

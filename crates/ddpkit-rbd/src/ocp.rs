@@ -305,15 +305,15 @@ fn arm_acceleration_jacobian(
             for start in (0..n).step_by(ADJOINT_WIDTH) {
                 // Lane l carries the weight vector e_{start + l}.
                 for (i, w) in adj.nu.iter_mut().enumerate() {
-                    *w = AdjointLanes::variable(0.0, i.wrapping_sub(start));
+                    *w = AdjointLanes::unit(i.wrapping_sub(start));
                 }
                 simd::adjoint_sweep(model, d0, &mut adj, v);
                 for k in start..n.min(start + ADJOINT_WIDTH) {
                     let l = k - start;
                     for j in 0..n {
-                        d0.dd_jac[(k, j)] = -adj.gq[j].eps[l];
-                        d0.dd_jac[(k, n + j)] = -adj.gv[j].eps[l];
-                        d0.dd_chol[(k, j)] = adj.ga[j].eps[l];
+                        d0.dd_jac[(k, j)] = -adj.gq[j].0[l];
+                        d0.dd_jac[(k, n + j)] = -adj.gv[j].0[l];
+                        d0.dd_chol[(k, j)] = adj.ga[j].0[l];
                     }
                 }
             }

@@ -127,19 +127,19 @@ pub fn inertia_mul<T: RealField + Copy>(i: &Matrix6<T>, x: &Vector6<T>) -> Vecto
 
 /// Linear (first three) components of a spatial vector.
 #[inline(always)]
-pub fn lin<T: RealField + Copy>(m: &Vector6<T>) -> Vector3<T> {
+pub fn lin<T: nalgebra::Scalar + Copy>(m: &Vector6<T>) -> Vector3<T> {
     Vector3::new(m[0], m[1], m[2])
 }
 
 /// Angular (last three) components of a spatial vector.
 #[inline(always)]
-pub fn ang<T: RealField + Copy>(m: &Vector6<T>) -> Vector3<T> {
+pub fn ang<T: nalgebra::Scalar + Copy>(m: &Vector6<T>) -> Vector3<T> {
     Vector3::new(m[3], m[4], m[5])
 }
 
 /// Stacks `[l; a]` into a spatial vector.
 #[inline(always)]
-pub fn stack<T: RealField + Copy>(l: &Vector3<T>, a: &Vector3<T>) -> Vector6<T> {
+pub fn stack<T: nalgebra::Scalar + Copy>(l: &Vector3<T>, a: &Vector3<T>) -> Vector6<T> {
     Vector6::new(l.x, l.y, l.z, a.x, a.y, a.z)
 }
 

@@ -1,0 +1,149 @@
+//! The adjoint side of the spatial helpers: what the reverse (adjoint) sweeps need of a
+//! scalar, and a pure lane vector for sweeps that carry several weight vectors at once.
+
+use std::ops::{Add, AddAssign, Mul, Neg, Sub, SubAssign};
+
+use num_traits::Zero;
+
+/// A vector space over `f64` whose elements can also be scaled by the forward pass's scalar
+/// `P`: all the adjoint sweep of RNEA does with its adjoints (sums, differences, negation,
+/// products with model constants and with forward values). Every
+/// [`Scalar`](ddpkit_ad::Scalar) is a `Lane<f64>` and a `Lane` of itself (so the helpers keep
+/// running on `f64` and dual numbers); [`Lanes`] is one without a real part.
+pub(crate) trait Lane<P = f64>:
+    nalgebra::Scalar
+    + Copy
+    + Zero
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+    + Mul<f64, Output = Self>
+    + Mul<P, Output = Self>
+{
+}
+
+impl<P, T> Lane<P> for T where
+    T: nalgebra::Scalar
+        + Copy
+        + Zero
+        + Add<Output = T>
+        + Sub<Output = T>
+        + Neg<Output = T>
+        + AddAssign
+        + SubAssign
+        + Mul<f64, Output = T>
+        + Mul<P, Output = T>
+{
+}
+
+/// `N` independent `f64` lanes, operated on lane by lane: the adjoint of a sweep seeded with
+/// `N` weight vectors `ν = e_k` at once (lane `l` is the adjoint for weight vector `l`).
+///
+/// Unlike a dual number it has no real part: in a reverse sweep with `f64` forward values the
+/// real part of a dual adjoint is always 0 and only costs arithmetic and memory (a
+/// `DenseDual<8>` is 96 bytes, `Lanes<8>` 64, one cache line when aligned).
+#[derive(Clone, Copy, PartialEq, Debug)]
+#[repr(C, align(64))]
+pub(crate) struct Lanes<const N: usize>(pub [f64; N]);
+
+impl<const N: usize> Lanes<N> {
+    /// The unit vector `e_j` (all lanes 0 when `j ≥ N`).
+    #[inline]
+    pub(crate) fn unit(j: usize) -> Self {
+        let mut l = [0.0; N];
+        if j < N {
+            l[j] = 1.0;
+        }
+        Self(l)
+    }
+}
+
+impl<const N: usize> Zero for Lanes<N> {
+    #[inline(always)]
+    fn zero() -> Self {
+        Self([0.0; N])
+    }
+    #[inline]
+    fn is_zero(&self) -> bool {
+        self.0.iter().all(|x| *x == 0.0)
+    }
+}
+
+impl<const N: usize> Add for Lanes<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn add(mut self, rhs: Self) -> Self {
+        self += rhs;
+        self
+    }
+}
+
+impl<const N: usize> Sub for Lanes<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn sub(mut self, rhs: Self) -> Self {
+        self -= rhs;
+        self
+    }
+}
+
+impl<const N: usize> AddAssign for Lanes<N> {
+    #[inline(always)]
+    fn add_assign(&mut self, rhs: Self) {
+        for (a, b) in self.0.iter_mut().zip(&rhs.0) {
+            *a += *b;
+        }
+    }
+}
+
+impl<const N: usize> SubAssign for Lanes<N> {
+    #[inline(always)]
+    fn sub_assign(&mut self, rhs: Self) {
+        for (a, b) in self.0.iter_mut().zip(&rhs.0) {
+            *a -= *b;
+        }
+    }
+}
+
+impl<const N: usize> Neg for Lanes<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(mut self) -> Self {
+        for a in &mut self.0 {
+            *a = -*a;
+        }
+        self
+    }
+}
+
+impl<const N: usize> Mul<f64> for Lanes<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn mul(mut self, rhs: f64) -> Self {
+        for a in &mut self.0 {
+            *a *= rhs;
+        }
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lane_arithmetic_is_lane_by_lane() {
+        let a = Lanes([1.0, -2.0, 3.5, 0.25]);
+        let b = Lanes([0.5, 4.0, -1.0, 8.0]);
+        assert_eq!((a + b).0, [1.5, 2.0, 2.5, 8.25]);
+        assert_eq!((a - b).0, [0.5, -6.0, 4.5, -7.75]);
+        assert_eq!((-a).0, [-1.0, 2.0, -3.5, -0.25]);
+        assert_eq!((a * 2.0).0, [2.0, -4.0, 7.0, 0.5]);
+        assert_eq!(Lanes::<4>::unit(2).0, [0.0, 0.0, 1.0, 0.0]);
+        assert_eq!(Lanes::<4>::unit(9).0, [0.0; 4]);
+        assert!(Lanes::<4>::zero().is_zero() && !a.is_zero());
+        assert_eq!(std::mem::size_of::<Lanes<8>>(), 64);
+    }
+}
