@@ -69,6 +69,33 @@ pub struct SecondOrder<D: Dynamics> {
     hxx: Mat<f64>,
     hux: Mat<f64>,
     huu: Mat<f64>,
+    last: LastKnot,
+    horizon: usize,
+}
+
+/// The contracted term of the last knot `N − 1`, kept between the backward passes at one
+/// nominal trajectory. There `V_x' = φ_x(x_N)` is the terminal cost's gradient, the same in
+/// every pass of the λ search, so the term is too: the passes after the first reuse it
+/// (bitwise the same blocks). Invalidated by every [`Curvature::prepare`] (a new nominal) and
+/// [`Curvature::reset`], and only used when `V_x'` is bitwise the one it was computed with.
+struct LastKnot {
+    valid: bool,
+    vx: Vec<f64>,
+    hxx: Mat<f64>,
+    hux: Mat<f64>,
+    huu: Mat<f64>,
+}
+
+impl LastKnot {
+    fn matches(&self, vx_next: &[f64]) -> bool {
+        self.valid
+            && self.vx.len() == vx_next.len()
+            && self
+                .vx
+                .iter()
+                .zip(vx_next)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+    }
 }
 
 impl<D: Dynamics> SecondOrder<D> {
@@ -89,6 +116,14 @@ impl<D: Dynamics> SecondOrder<D> {
             hxx: Mat::zeros(nx, nx),
             hux: Mat::zeros(nu, nx),
             huu: Mat::zeros(nu, nu),
+            last: LastKnot {
+                valid: false,
+                vx: vec![0.0; nx],
+                hxx: Mat::zeros(nx, nx),
+                hux: Mat::zeros(nu, nx),
+                huu: Mat::zeros(nu, nu),
+            },
+            horizon,
         }
     }
 
@@ -116,9 +151,11 @@ where
 
     fn reset(&mut self) {
         self.phase = initial_phase(self.options.strategy);
+        self.last.valid = false;
     }
 
     fn prepare(&mut self, dynamics: &D, xs: &[Vec<f64>], us: &[Vec<f64>]) {
+        self.last.valid = false;
         if self.options.path == SecondOrderPath::Tensor {
             for (k, t) in self.tensors.iter_mut().enumerate() {
                 self.engine.tensors(dynamics, &xs[k], &us[k], t);
@@ -141,6 +178,12 @@ where
         quu: MatMut<'_, f64>,
     ) {
         match self.options.path {
+            SecondOrderPath::Contracted if k + 1 == self.horizon && self.last.matches(vx_next) => {
+                ddpkit_linalg::add_to(qxx, self.last.hxx.as_ref());
+                ddpkit_linalg::add_to(qux, self.last.hux.as_ref());
+                ddpkit_linalg::add_to(quu, self.last.huu.as_ref());
+                return;
+            }
             SecondOrderPath::Contracted => {
                 self.engine.contracted_hessian_recorded(
                     dynamics,
@@ -154,6 +197,14 @@ where
                     self.hux.as_mut(),
                     self.huu.as_mut(),
                 );
+                if k + 1 == self.horizon && self.last.vx.len() == vx_next.len() {
+                    let l = &mut self.last;
+                    l.vx.copy_from_slice(vx_next);
+                    ddpkit_linalg::copy(l.hxx.as_mut(), self.hxx.as_ref());
+                    ddpkit_linalg::copy(l.hux.as_mut(), self.hux.as_ref());
+                    ddpkit_linalg::copy(l.huu.as_mut(), self.huu.as_ref());
+                    l.valid = true;
+                }
             }
             SecondOrderPath::Tensor => {
                 self.tensors[k].contract(

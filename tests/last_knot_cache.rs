@@ -1,0 +1,155 @@
+//! DDP keeps the last knot's second-order term between the backward passes of one λ search
+//! (there `V_x' = φ_x(x_N)` does not depend on λ). The kept blocks must be exactly the freshly
+//! computed ones, and must not survive a new nominal (`prepare`), a new solve (`reset`) or a
+//! different `V_x'`.
+
+use ddpkit::ad::{Dynamics, DynamicsDerivatives};
+use ddpkit::ddp::{DdpOptions, SecondOrder, SecondOrderPath, Strategy};
+use ddpkit::linalg::Mat;
+use ddpkit::ocp::Curvature;
+use ddpkit::problems::ReachSpec;
+
+struct Knot {
+    x: Vec<f64>,
+    u: Vec<f64>,
+    fx: Mat<f64>,
+    fu: Mat<f64>,
+    record: Vec<f64>,
+}
+
+fn knot<D: Dynamics>(f: &D, ad: &mut DynamicsDerivatives<D>, x: Vec<f64>, u: Vec<f64>) -> Knot {
+    let (nx, nu) = (f.nx(), f.nu());
+    let mut record = vec![0.0; f.record_len()];
+    let mut xnext = vec![0.0; nx];
+    ad.eval_recorded(f, &x, &u, &mut xnext, &mut record);
+    let (mut fx, mut fu) = (Mat::zeros(nx, nx), Mat::zeros(nx, nu));
+    ad.jacobians_recorded(f, &x, &u, &record, fx.as_mut(), fu.as_mut());
+    Knot {
+        x,
+        u,
+        fx,
+        fu,
+        record,
+    }
+}
+
+/// The blocks `(Q_xx, Q_ux, Q_uu)` that `add_dynamics_terms` adds to zero matrices at knot `k`.
+fn through_curvature<D: Dynamics>(
+    c: &mut SecondOrder<D>,
+    f: &D,
+    k: usize,
+    kn: &Knot,
+    vx: &[f64],
+) -> [Vec<f64>; 3] {
+    let (nx, nu) = (f.nx(), f.nu());
+    let (mut qxx, mut qux, mut quu) = (Mat::zeros(nx, nx), Mat::zeros(nu, nx), Mat::zeros(nu, nu));
+    c.add_dynamics_terms(
+        k,
+        f,
+        &kn.x,
+        &kn.u,
+        kn.fx.as_ref(),
+        kn.fu.as_ref(),
+        &kn.record,
+        vx,
+        qxx.as_mut(),
+        qux.as_mut(),
+        quu.as_mut(),
+    );
+    [flat(&qxx), flat(&qux), flat(&quu)]
+}
+
+/// The same blocks computed directly by the AD engine.
+fn fresh<D: Dynamics>(
+    ad: &mut DynamicsDerivatives<D>,
+    f: &D,
+    kn: &Knot,
+    vx: &[f64],
+) -> [Vec<f64>; 3] {
+    let (nx, nu) = (f.nx(), f.nu());
+    let (mut hxx, mut hux, mut huu) = (Mat::zeros(nx, nx), Mat::zeros(nu, nx), Mat::zeros(nu, nu));
+    ad.contracted_hessian_recorded(
+        f,
+        &kn.x,
+        &kn.u,
+        kn.fx.as_ref(),
+        kn.fu.as_ref(),
+        &kn.record,
+        vx,
+        hxx.as_mut(),
+        hux.as_mut(),
+        huu.as_mut(),
+    );
+    // As added to zero matrices (`0 + (−0) = +0`).
+    [flat(&hxx), flat(&hux), flat(&huu)].map(|b| b.into_iter().map(|x| 0.0 + x).collect())
+}
+
+fn flat(m: &Mat<f64>) -> Vec<f64> {
+    let mut v = Vec::with_capacity(m.nrows() * m.ncols());
+    for j in 0..m.ncols() {
+        for i in 0..m.nrows() {
+            v.push(m[(i, j)]);
+        }
+    }
+    v
+}
+
+fn bits(b: &[Vec<f64>; 3]) -> Vec<u64> {
+    b.iter().flatten().map(|x| x.to_bits()).collect()
+}
+
+#[test]
+fn last_knot_term_is_reused_only_while_valid() {
+    let built = ReachSpec::panda().build().unwrap();
+    let p = &built.problem;
+    let f = p.dynamics();
+    let n = p.horizon();
+    let last = n - 1;
+    let mut ad = DynamicsDerivatives::new(f);
+    let options = DdpOptions {
+        strategy: Strategy::Exact,
+        path: SecondOrderPath::Contracted,
+    };
+    let mut c = SecondOrder::new(f, n, options);
+    let q = [0.1, -0.7, 0.2, -2.2, 0.1, 1.6, 0.8];
+    let v = [0.3, -0.2, 0.1, 0.4, -0.3, 0.2, 0.1];
+    let x1: Vec<f64> = q.iter().chain(&v).copied().collect();
+    let mut x2 = x1.clone();
+    x2[1] += 0.05;
+    x2[10] -= 0.2;
+    let u = built.us_init[last].clone();
+    let k1 = knot(f, &mut ad, x1, u.clone());
+    let k2 = knot(f, &mut ad, x2, u);
+    let vx: Vec<f64> = (0..14).map(|i| 0.3 * i as f64 - 1.7).collect();
+    let mut vx2 = vx.clone();
+    vx2[12] *= 1.5;
+    let xs = vec![vec![0.0; 14]; n + 1];
+    let us = vec![vec![0.0; 7]; n];
+
+    c.prepare(f, &xs, &us);
+    let want1 = bits(&fresh(&mut ad, f, &k1, &vx));
+    // First pass computes, the second reuses: both bitwise the fresh blocks.
+    assert_eq!(bits(&through_curvature(&mut c, f, last, &k1, &vx)), want1);
+    assert_eq!(bits(&through_curvature(&mut c, f, last, &k1, &vx)), want1);
+    // Another V_x' at the same nominal is computed again.
+    let want_vx2 = bits(&fresh(&mut ad, f, &k1, &vx2));
+    assert_ne!(want_vx2, want1);
+    assert_eq!(
+        bits(&through_curvature(&mut c, f, last, &k1, &vx2)),
+        want_vx2
+    );
+    // A new nominal (prepare), with the same V_x': computed at the new state, not reused.
+    assert_eq!(bits(&through_curvature(&mut c, f, last, &k1, &vx)), want1);
+    c.prepare(f, &xs, &us);
+    let want2 = bits(&fresh(&mut ad, f, &k2, &vx));
+    assert_ne!(want2, want1);
+    assert_eq!(bits(&through_curvature(&mut c, f, last, &k2, &vx)), want2);
+    // A new solve (reset) invalidates too.
+    c.reset();
+    assert_eq!(bits(&through_curvature(&mut c, f, last, &k1, &vx)), want1);
+    // Earlier knots never read the kept blocks.
+    assert_eq!(
+        bits(&through_curvature(&mut c, f, last - 1, &k2, &vx)),
+        want2
+    );
+}
