@@ -394,21 +394,20 @@ impl<S: SecondOrderSystem> Discretized<S> {
         }
         let semi = matches!(self.integrator, Integrator::SemiImplicitEuler);
         let c = if semi { dt * dt } else { 0.0 };
+        let jac = jac.as_ref();
         for j in 0..2 * n {
-            for i in 0..n {
-                let a = jac[(i, j)];
-                let id = |r: usize| f64::from(r == j);
-                // q⁺ row i, v⁺ row i.
-                fx[(i, j)] = id(i) + dt * id(i + n) + c * a;
-                fx[(n + i, j)] = id(i + n) + dt * a;
-            }
+            let id = |r: usize| f64::from(r == j);
+            let a = jac.col(j);
+            // q⁺ rows, then v⁺ rows.
+            let (aq, av) = (
+                |i: usize| id(i) + dt * id(i + n) + c * a[i],
+                |i: usize| id(i + n) + dt * a[i],
+            );
+            euler_column(fx.as_mut().col_mut(j), n, aq, av);
         }
         for j in 0..m {
-            for i in 0..n {
-                let a = jac[(i, 2 * n + j)];
-                fu[(i, j)] = c * a;
-                fu[(n + i, j)] = dt * a;
-            }
+            let a = jac.col(2 * n + j);
+            euler_column(fu.as_mut().col_mut(j), n, |i| c * a[i], |i| dt * a[i]);
         }
         true
     }
@@ -424,6 +423,32 @@ impl<S: SecondOrderSystem> Discretized<S> {
                 Integrator::SemiImplicitEuler => dt * lambda[n + i] + dt * dt * lambda[i],
                 _ => dt * lambda[n + i],
             };
+        }
+    }
+}
+
+/// Column `dst` (length `2n`) of `f_x` or `f_u` of an Euler scheme: rows `i < n` from `top(i)`,
+/// rows `n + i` from `bottom(i)`; over a contiguous slice when the column is one.
+#[inline(always)]
+fn euler_column(
+    mut dst: ddpkit_linalg::ColMut<'_, f64>,
+    n: usize,
+    top: impl Fn(usize) -> f64,
+    bottom: impl Fn(usize) -> f64,
+) {
+    match dst.as_mut().try_as_col_major_mut() {
+        Some(col) => {
+            let (t, b) = col.as_slice_mut().split_at_mut(n);
+            for (i, (t, b)) in t.iter_mut().zip(b.iter_mut()).enumerate() {
+                *t = top(i);
+                *b = bottom(i);
+            }
+        }
+        None => {
+            for i in 0..n {
+                dst[i] = top(i);
+                dst[n + i] = bottom(i);
+            }
         }
     }
 }

@@ -19,7 +19,7 @@
 //! The crate re-exports the faer types it speaks in ([`Mat`], [`MatRef`], [`MatMut`]).
 #![warn(missing_docs)]
 
-pub use faer::{Accum, Mat, MatMut, MatRef, Par, Scale};
+pub use faer::{Accum, ColMut, Mat, MatMut, MatRef, Par, Scale};
 
 mod boxqp;
 pub use boxqp::{BoxQp, BoxQpStatus};

@@ -202,12 +202,10 @@ impl ArmDynamics {
     }
 }
 
-fn copy_jacobian(d0: &Data<f64>, n: usize, mut jac: MatMut<'_, f64>) {
-    for j in 0..3 * n {
-        for i in 0..n {
-            jac[(i, j)] = d0.dd_jac[(i, j)];
-        }
-    }
+/// `jac[:, :3n] = d0.dd_jac` (column slices).
+fn copy_jacobian(d0: &Data<f64>, n: usize, jac: MatMut<'_, f64>) {
+    let src = MatRef::from_column_major_slice(d0.dd_jac.as_slice(), n, 3 * n);
+    ddpkit_linalg::copy(jac.submatrix_mut(0, 0, n, 3 * n), src);
 }
 
 /// How [`arm_acceleration_jacobian`] differentiates RNEA along the `2·nq` directions of `(q, v)`.
@@ -262,7 +260,10 @@ fn arm_acceleration_jacobian(
         d0.dd_jac.fill(f64::NAN);
         return;
     }
-    // Columns j < 2n of dd_jac first hold −∂RNEA/∂(q, v)_j, then M⁻¹ times that.
+    // Row-major right-hand sides `[−∂RNEA/∂(q, v) | I]` (row i at `rows[i·w..]`), solved
+    // with M below; the result goes to dd_jac.
+    let w = 3 * n;
+    let mut rows = std::mem::take(&mut d0.dd_rows);
     match passes {
         RneaPasses::Dual(d1) => {
             let ok = crba(model, d0, q).map(|_| ()).and_then(|_| {
@@ -271,6 +272,7 @@ fn arm_acceleration_jacobian(
             });
             if ok.is_err() {
                 d0.dd_jac.fill(f64::NAN);
+                d0.dd_rows = rows;
                 return;
             }
             let (mut qd, mut vd, mut ad) = (
@@ -290,7 +292,7 @@ fn arm_acceleration_jacobian(
                 let slot = if j < n { &mut qd[j] } else { &mut vd[j - n] };
                 slot.eps = 0.0;
                 for i in 0..n {
-                    d0.dd_jac[(i, j)] = -d1.scratch[i].eps;
+                    rows[i * w + j] = -d1.scratch[i].eps;
                 }
             }
             d1.ad_q = qd;
@@ -310,35 +312,38 @@ fn arm_acceleration_jacobian(
                 simd::adjoint_sweep(model, d0, &mut adj, v);
                 for k in start..n.min(start + ADJOINT_WIDTH) {
                     let l = k - start;
-                    for j in 0..n {
-                        d0.dd_jac[(k, j)] = -adj.gq[j].0[l];
-                        d0.dd_jac[(k, n + j)] = -adj.gv[j].0[l];
-                        d0.dd_chol[(k, j)] = adj.ga[j].0[l];
+                    let (gq, gv) = rows[k * w..k * w + 2 * n].split_at_mut(n);
+                    for (j, (a, b)) in gq.iter_mut().zip(gv.iter_mut()).enumerate() {
+                        *a = -adj.gq[j].0[l];
+                        *b = -adj.gv[j].0[l];
+                    }
+                    for (j, g) in adj.ga.iter().enumerate() {
+                        d0.dd_chol[(k, j)] = g.0[l];
                     }
                 }
             }
             d0.adj_lanes = adj;
             if cholesky_in_place(&mut d0.dd_chol).is_err() {
                 d0.dd_jac.fill(f64::NAN);
+                d0.dd_rows = rows;
                 return;
             }
         }
     }
     // Solve M·X = [−∂RNEA/∂(q, v) | I] for all 3n columns at once.
-    let w = 3 * n;
-    let mut rows = std::mem::take(&mut d0.dd_rows);
-    for i in 0..n {
-        for j in 0..2 * n {
-            rows[i * w + j] = d0.dd_jac[(i, j)];
-        }
-        for j in 0..n {
-            rows[i * w + 2 * n + j] = f64::from(i == j);
+    if n == 0 {
+        d0.dd_rows = rows;
+        return;
+    }
+    for (i, row) in rows.chunks_exact_mut(w).enumerate() {
+        for (j, e) in row[2 * n..].iter_mut().enumerate() {
+            *e = f64::from(i == j);
         }
     }
     cholesky_solve_rows(&d0.dd_chol, &mut rows, w);
-    for j in 0..w {
-        for i in 0..n {
-            d0.dd_jac[(i, j)] = rows[i * w + j];
+    for (j, col) in d0.dd_jac.as_mut_slice().chunks_exact_mut(n).enumerate() {
+        for (e, row) in col.iter_mut().zip(rows.chunks_exact(w)) {
+            *e = row[j];
         }
     }
     d0.dd_rows = rows;
