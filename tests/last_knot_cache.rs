@@ -153,3 +153,46 @@ fn last_knot_term_is_reused_only_while_valid() {
         want2
     );
 }
+
+/// The whole solve: exact DDP on panda-reach (eight backward passes in its first iteration, so
+/// the kept term is used seven times there) against the same solver with the cache unusable
+/// (a horizon no knot matches): the same iterates, bitwise, and the same iteration log.
+#[test]
+fn exact_solve_is_bitwise_the_uncached_one() {
+    use ddpkit::ocp::{Settings, Solver};
+    let built = ReachSpec::panda().build().unwrap();
+    let p = &built.problem;
+    let f = p.dynamics();
+    let n = p.horizon();
+    let options = DdpOptions {
+        strategy: Strategy::Exact,
+        path: SecondOrderPath::Contracted,
+    };
+    let settings = Settings::default().with_max_iterations(6);
+    let mut cached = Solver::new(p, settings.clone(), SecondOrder::new(f, n, options)).unwrap();
+    let mut plain = Solver::new(p, settings, SecondOrder::new(f, n + 1, options)).unwrap();
+    let a = cached.solve(&built.us_init).unwrap();
+    let b = plain.solve(&built.us_init).unwrap();
+    assert!(
+        a.log[0].backward_passes > 1,
+        "no λ search to exercise the cache"
+    );
+    assert_eq!(a.iterations, b.iterations);
+    assert_eq!(a.cost.to_bits(), b.cost.to_bits());
+    let flat = |r: &ddpkit::ocp::SolveResult| -> Vec<u64> {
+        r.xs.iter()
+            .chain(&r.us)
+            .flatten()
+            .map(|x| x.to_bits())
+            .collect()
+    };
+    assert_eq!(flat(&a), flat(&b));
+    for (ra, rb) in a.log.iter().zip(&b.log) {
+        assert_eq!(ra.backward_passes, rb.backward_passes);
+        assert_eq!(ra.lambda.to_bits(), rb.lambda.to_bits());
+        assert_eq!(ra.cost.to_bits(), rb.cost.to_bits());
+    }
+    // A second solve with the same solver (reset) again matches.
+    let a2 = cached.solve(&built.us_init).unwrap();
+    assert_eq!(flat(&a2), flat(&b));
+}

@@ -77,29 +77,52 @@ pub struct SecondOrder<D: Dynamics> {
 /// nominal trajectory. There `V_x' = φ_x(x_N)` is the terminal cost's gradient, the same in
 /// every pass of the λ search, so the term is too: the passes after the first reuse it
 /// (bitwise the same blocks). Invalidated by every [`Curvature::prepare`] (a new nominal) and
-/// [`Curvature::reset`], and only used when `V_x'` is bitwise the one it was computed with.
+/// [`Curvature::reset`], and only used when `x`, `u` and `V_x'` are bitwise the ones it was
+/// computed at (so a caller that skipped `prepare` still gets fresh blocks for a new point).
 struct LastKnot {
     valid: bool,
-    vx: Vec<f64>,
+    /// `(x, u, V_x')`, concatenated.
+    key: Vec<f64>,
     hxx: Mat<f64>,
     hux: Mat<f64>,
     huu: Mat<f64>,
 }
 
 impl LastKnot {
-    fn matches(&self, vx_next: &[f64]) -> bool {
+    fn parts<'a>(x: &'a [f64], u: &'a [f64], vx: &'a [f64]) -> impl Iterator<Item = f64> + 'a {
+        x.iter().chain(u).chain(vx).copied()
+    }
+
+    fn matches(&self, x: &[f64], u: &[f64], vx_next: &[f64]) -> bool {
         self.valid
-            && self.vx.len() == vx_next.len()
+            && self.key.len() == x.len() + u.len() + vx_next.len()
             && self
-                .vx
+                .key
                 .iter()
-                .zip(vx_next)
+                .zip(Self::parts(x, u, vx_next))
                 .all(|(a, b)| a.to_bits() == b.to_bits())
+    }
+
+    /// Keep the blocks computed at `(x, u, V_x')` (sizes as allocated, else nothing is kept).
+    fn store(&mut self, x: &[f64], u: &[f64], vx: &[f64], h: [MatRef<'_, f64>; 3]) {
+        self.valid = false;
+        if self.key.len() != x.len() + u.len() + vx.len() {
+            return;
+        }
+        for (k, v) in self.key.iter_mut().zip(Self::parts(x, u, vx)) {
+            *k = v;
+        }
+        ddpkit_linalg::copy(self.hxx.as_mut(), h[0]);
+        ddpkit_linalg::copy(self.hux.as_mut(), h[1]);
+        ddpkit_linalg::copy(self.huu.as_mut(), h[2]);
+        self.valid = true;
     }
 }
 
 impl<D: Dynamics> SecondOrder<D> {
-    /// Workspace for a problem with this dynamics and horizon.
+    /// Workspace for a problem with this dynamics and horizon (the problem's `N`: the last
+    /// knot's second-order term is kept between the backward passes at one nominal, see
+    /// `LastKnot`; any other `horizon` only disables that).
     pub fn new(dynamics: &D, horizon: usize, options: DdpOptions) -> Self {
         let (nx, nu) = (dynamics.nx(), dynamics.nu());
         let tensors = match options.path {
@@ -118,7 +141,7 @@ impl<D: Dynamics> SecondOrder<D> {
             huu: Mat::zeros(nu, nu),
             last: LastKnot {
                 valid: false,
-                vx: vec![0.0; nx],
+                key: vec![0.0; 2 * nx + nu],
                 hxx: Mat::zeros(nx, nx),
                 hux: Mat::zeros(nu, nx),
                 huu: Mat::zeros(nu, nu),
@@ -178,7 +201,9 @@ where
         quu: MatMut<'_, f64>,
     ) {
         match self.options.path {
-            SecondOrderPath::Contracted if k + 1 == self.horizon && self.last.matches(vx_next) => {
+            SecondOrderPath::Contracted
+                if k + 1 == self.horizon && self.last.matches(x, u, vx_next) =>
+            {
                 ddpkit_linalg::add_to(qxx, self.last.hxx.as_ref());
                 ddpkit_linalg::add_to(qux, self.last.hux.as_ref());
                 ddpkit_linalg::add_to(quu, self.last.huu.as_ref());
@@ -197,13 +222,9 @@ where
                     self.hux.as_mut(),
                     self.huu.as_mut(),
                 );
-                if k + 1 == self.horizon && self.last.vx.len() == vx_next.len() {
-                    let l = &mut self.last;
-                    l.vx.copy_from_slice(vx_next);
-                    ddpkit_linalg::copy(l.hxx.as_mut(), self.hxx.as_ref());
-                    ddpkit_linalg::copy(l.hux.as_mut(), self.hux.as_ref());
-                    ddpkit_linalg::copy(l.huu.as_mut(), self.huu.as_ref());
-                    l.valid = true;
+                if k + 1 == self.horizon {
+                    let h = [self.hxx.as_ref(), self.hux.as_ref(), self.huu.as_ref()];
+                    self.last.store(x, u, vx_next, h);
                 }
             }
             SecondOrderPath::Tensor => {

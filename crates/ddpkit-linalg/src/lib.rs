@@ -16,7 +16,8 @@
 //!   left operand makes faer's small-matrix kernels copy it at every product);
 //! * [`BoxQp`]: box-constrained QPs by projected Newton for control-limited DDP.
 //!
-//! The crate re-exports the faer types it speaks in ([`Mat`], [`MatRef`], [`MatMut`]).
+//! The crate re-exports the faer types it speaks in ([`Mat`], [`MatRef`], [`MatMut`],
+//! [`ColMut`]).
 #![warn(missing_docs)]
 
 pub use faer::{Accum, ColMut, Mat, MatMut, MatRef, Par, Scale};

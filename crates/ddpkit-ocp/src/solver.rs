@@ -33,7 +33,9 @@ pub trait Curvature<D: Dynamics>: Send {
     /// e.g. warm-started in a receding-horizon loop).
     fn reset(&mut self) {}
     /// Called after the derivatives at a new nominal trajectory were computed, when
-    /// [`phase`](Curvature::phase) is [`Phase::Exact`] (e.g. to form explicit tensors).
+    /// [`phase`](Curvature::phase) is [`Phase::Exact`] (e.g. to form explicit tensors): at
+    /// every new nominal, so an implementation may keep state for the current nominal until
+    /// the next call (DDP keeps the last knot's second-order term between the passes).
     fn prepare(&mut self, _dynamics: &D, _xs: &[Vec<f64>], _us: &[Vec<f64>]) {}
     /// Add the dynamics' second-order terms at knot `k`, with `vx_next = V_{x,k+1}`, the
     /// knot's first derivatives `fx`, `fu` (already computed at `(x, u)`, so that a model can

@@ -325,8 +325,9 @@ pub(crate) fn rnea_vjp_core<T: Scalar>(
 /// The two reverse loops of [`rnea_vjp`] over the forward pass left in `primal` by
 /// [`rnea_core_g`] at `(q, v, a)`, with the weights `adj.nu`; results in `adj.gq`, `adj.gv`,
 /// `adj.ga`. The adjoints may be of another scalar type `A` than the forward pass `P`: with
-/// `P = f64` and `A` a [`ddpkit_ad::DenseDual`] whose lanes are several weight vectors, one
-/// sweep gives several rows of `∂τ/∂(q, v, a)` at the cost of mixed `f64 × lane` products.
+/// `P = f64` and `A` a `crate::lanes::Lanes` whose lanes are several weight vectors, one
+/// sweep gives several rows of `∂τ/∂(q, v, a)` at the cost of mixed `f64 × lane` products; on
+/// dual numbers (`P = A`) it is the forward-over-reverse pass of [`rnea_vjp`].
 #[inline(always)]
 pub(crate) fn rnea_adjoint_sweep<P: Scalar, A: crate::lanes::Lane<P>>(
     model: &Model,

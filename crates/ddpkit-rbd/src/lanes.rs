@@ -43,7 +43,8 @@ impl<P, T> Lane<P> for T where
 ///
 /// Unlike a dual number it has no real part: in a reverse sweep with `f64` forward values the
 /// real part of a dual adjoint is always 0 and only costs arithmetic and memory (a
-/// `DenseDual<8>` is 96 bytes, `Lanes<8>` 64, one cache line when aligned).
+/// `DenseDual<8>` is 96 bytes, `Lanes<8>` 64: one cache line, the type being 64-byte aligned;
+/// smaller `N` are padded to 64 bytes).
 #[derive(Clone, Copy, PartialEq, Debug)]
 #[repr(C, align(64))]
 pub(crate) struct Lanes<const N: usize>(pub [f64; N]);
@@ -144,6 +145,11 @@ mod tests {
         assert_eq!(Lanes::<4>::unit(2).0, [0.0, 0.0, 1.0, 0.0]);
         assert_eq!(Lanes::<4>::unit(9).0, [0.0; 4]);
         assert!(Lanes::<4>::zero().is_zero() && !a.is_zero());
+        let mut c = a;
+        c += b;
+        assert_eq!(c.0, (a + b).0);
+        c -= b;
+        assert_eq!(c.0, a.0);
         assert_eq!(std::mem::size_of::<Lanes<8>>(), 64);
     }
 }
