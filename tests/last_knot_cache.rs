@@ -5,7 +5,7 @@
 
 use ddpkit::ad::{Dynamics, DynamicsDerivatives};
 use ddpkit::ddp::{DdpOptions, SecondOrder, SecondOrderPath, Strategy};
-use ddpkit::linalg::Mat;
+use ddpkit::linalg::{Mat, MatMut};
 use ddpkit::ocp::Curvature;
 use ddpkit::problems::ReachSpec;
 
@@ -33,6 +33,17 @@ fn knot<D: Dynamics>(f: &D, ad: &mut DynamicsDerivatives<D>, x: Vec<f64>, u: Vec
     }
 }
 
+/// Three zero blocks `(nx × nx, nu × nx, nu × nu)` filled by `fill`, flattened column-major.
+fn blocks(
+    nx: usize,
+    nu: usize,
+    fill: impl FnOnce(MatMut<'_, f64>, MatMut<'_, f64>, MatMut<'_, f64>),
+) -> [Vec<f64>; 3] {
+    let (mut a, mut b, mut c) = (Mat::zeros(nx, nx), Mat::zeros(nu, nx), Mat::zeros(nu, nu));
+    fill(a.as_mut(), b.as_mut(), c.as_mut());
+    [flat(&a), flat(&b), flat(&c)]
+}
+
 /// The blocks `(Q_xx, Q_ux, Q_uu)` that `add_dynamics_terms` adds to zero matrices at knot `k`.
 fn through_curvature<D: Dynamics>(
     c: &mut SecondOrder<D>,
@@ -41,22 +52,10 @@ fn through_curvature<D: Dynamics>(
     kn: &Knot,
     vx: &[f64],
 ) -> [Vec<f64>; 3] {
-    let (nx, nu) = (f.nx(), f.nu());
-    let (mut qxx, mut qux, mut quu) = (Mat::zeros(nx, nx), Mat::zeros(nu, nx), Mat::zeros(nu, nu));
-    c.add_dynamics_terms(
-        k,
-        f,
-        &kn.x,
-        &kn.u,
-        kn.fx.as_ref(),
-        kn.fu.as_ref(),
-        &kn.record,
-        vx,
-        qxx.as_mut(),
-        qux.as_mut(),
-        quu.as_mut(),
-    );
-    [flat(&qxx), flat(&qux), flat(&quu)]
+    blocks(f.nx(), f.nu(), |qxx, qux, quu| {
+        let (fx, fu) = (kn.fx.as_ref(), kn.fu.as_ref());
+        c.add_dynamics_terms(k, f, &kn.x, &kn.u, fx, fu, &kn.record, vx, qxx, qux, quu)
+    })
 }
 
 /// The same blocks computed directly by the AD engine.
@@ -66,22 +65,12 @@ fn fresh<D: Dynamics>(
     kn: &Knot,
     vx: &[f64],
 ) -> [Vec<f64>; 3] {
-    let (nx, nu) = (f.nx(), f.nu());
-    let (mut hxx, mut hux, mut huu) = (Mat::zeros(nx, nx), Mat::zeros(nu, nx), Mat::zeros(nu, nu));
-    ad.contracted_hessian_recorded(
-        f,
-        &kn.x,
-        &kn.u,
-        kn.fx.as_ref(),
-        kn.fu.as_ref(),
-        &kn.record,
-        vx,
-        hxx.as_mut(),
-        hux.as_mut(),
-        huu.as_mut(),
-    );
+    let h = blocks(f.nx(), f.nu(), |hxx, hux, huu| {
+        let (fx, fu) = (kn.fx.as_ref(), kn.fu.as_ref());
+        ad.contracted_hessian_recorded(f, &kn.x, &kn.u, fx, fu, &kn.record, vx, hxx, hux, huu)
+    });
     // As added to zero matrices (`0 + (−0) = +0`).
-    [flat(&hxx), flat(&hux), flat(&huu)].map(|b| b.into_iter().map(|x| 0.0 + x).collect())
+    h.map(|b| b.into_iter().map(|x| 0.0 + x).collect())
 }
 
 fn flat(m: &Mat<f64>) -> Vec<f64> {
