@@ -148,11 +148,9 @@ impl SecondOrderSystem for ArmDynamics {
             // even that when the step recorded it.
             Some(a) if a.nrows() == n && a.ncols() == 3 * n => {
                 if load_acceleration(&self.model, d0, q, v, u, acc) {
-                    for (j, col) in d0.dd_jac.column_iter_mut().enumerate() {
-                        for (i, e) in col.into_iter().enumerate() {
-                            *e = a[(i, j)];
-                        }
-                    }
+                    let dst =
+                        MatMut::from_column_major_slice_mut(d0.dd_jac.as_mut_slice(), n, 3 * n);
+                    ddpkit_linalg::copy(dst, a);
                 } else {
                     d0.dd_jac.fill(f64::NAN);
                 }
