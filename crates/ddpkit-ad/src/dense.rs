@@ -8,6 +8,12 @@
 //!
 //! Comparisons (`==`, `<`, …, `approx`) look at the real part only, so that a model takes the
 //! same branches as in `f64`.
+//!
+//! The product's derivative parts `(ab)' = a'·b + a·b'` are one fused multiply-add per lane
+//! (`a'.mul_add(b, a·b')`) when the build has FMA (`cfg(target_feature = "fma")`; this
+//! workspace's `.cargo/config.toml` turns it on for x86-64), and a multiply and an add
+//! otherwise: the same values up to one rounding per lane. On the Panda's second-order term
+//! (AMD Zen 3) the fused form takes 8.6 against 11.1 µs (docs/benchmarks.md).
 
 use std::fmt;
 use std::iter::{Product, Sum};
@@ -196,7 +202,16 @@ impl<const N: usize> Mul for DenseDual<N> {
     fn mul(self, rhs: Self) -> Self {
         let mut eps = [0.0; N];
         for ((e, a), b) in eps.iter_mut().zip(&self.eps).zip(&rhs.eps) {
-            *e = *a * rhs.re + self.re * *b;
+            // Fused where the build has FMA (one rounding fewer per lane, and fewer registers
+            // live in the wide kernels); `f64::mul_add` is a library call without it.
+            #[cfg(target_feature = "fma")]
+            {
+                *e = a.mul_add(rhs.re, self.re * *b);
+            }
+            #[cfg(not(target_feature = "fma"))]
+            {
+                *e = *a * rhs.re + self.re * *b;
+            }
         }
         Self {
             re: self.re * rhs.re,

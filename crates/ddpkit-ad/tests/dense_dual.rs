@@ -154,3 +154,32 @@ fn traits_and_comparisons() {
     fn send_sync<T: Send + Sync + Copy>() {}
     send_sync::<DenseDual<14>>();
 }
+
+/// The product's derivative parts are `a'·b + a·b'` lane by lane: one fused multiply-add per
+/// lane (`a'.mul_add(b, a·b')`) in a build with FMA, a multiply and an add otherwise, bitwise.
+#[test]
+fn product_lanes_fused_exactly_when_the_build_has_fma() {
+    let a = DenseDual::<4>::new(0.3, [1.0 / 3.0, -2.7, 1e-9, 5.5]);
+    let b = DenseDual::<4>::new(-1.0 / 7.0, [0.1, 4.0 / 3.0, -8.25, 1e7]);
+    let p = a * b;
+    assert_eq!(p.re, a.re * b.re);
+    for j in 0..4 {
+        let fused = a.eps[j].mul_add(b.re, a.re * b.eps[j]);
+        let separate = a.eps[j] * b.re + a.re * b.eps[j];
+        let expected = if cfg!(target_feature = "fma") {
+            fused
+        } else {
+            separate
+        };
+        assert_eq!(p.eps[j].to_bits(), expected.to_bits(), "lane {j}");
+        assert!((fused - separate).abs() <= 4.0 * f64::EPSILON * separate.abs().max(1.0));
+    }
+    // The lanes where the two roundings differ are what makes the test tell the forms apart.
+    let differ = (0..4)
+        .filter(|&j| a.eps[j].mul_add(b.re, a.re * b.eps[j]) != a.eps[j] * b.re + a.re * b.eps[j])
+        .count();
+    assert!(
+        differ > 0,
+        "the inputs do not separate the fused and separate forms"
+    );
+}
