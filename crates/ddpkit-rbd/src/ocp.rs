@@ -776,8 +776,10 @@ impl Cost for ReachCost {
 
 /// The dense-dual passes, compiled a second time with AVX2 enabled and chosen at run time when
 /// the CPU has it (the generic kernels are inlined into these wrappers, so the 256-bit vector
-/// instructions apply to the `[f64; N]` derivative loops of every dual operation; separate
-/// multiplies and adds are not fused, so FMA would not change the code).
+/// instructions apply to the `[f64; N]` derivative loops of every dual operation). This
+/// workspace's own x86-64 builds enable AVX2 and FMA for all code (`.cargo/config.toml`), which
+/// also fuses the dual product's multiply-add (`ddpkit_ad::DenseDual`); the wrappers keep the
+/// vector loops for builds without those flags, such as a dependent crate's.
 mod simd {
     use crate::algorithms::{rnea_adjoint_sweep, rnea_vjp_core};
     use crate::data::{Adjoint, AdjointLanes};
