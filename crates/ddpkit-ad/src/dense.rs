@@ -933,4 +933,41 @@ impl<const N: usize> crate::Scalar for DenseDual<N> {
     fn re(&self) -> f64 {
         self.re
     }
+    #[inline(always)]
+    fn add_mul(self, x: Self, c: f64) -> Self {
+        #[cfg(target_feature = "fma")]
+        {
+            let mut eps = self.eps;
+            for (e, xe) in eps.iter_mut().zip(&x.eps) {
+                *e = xe.mul_add(c, *e);
+            }
+            Self {
+                re: x.re.mul_add(c, self.re),
+                eps,
+            }
+        }
+        #[cfg(not(target_feature = "fma"))]
+        {
+            self + x * c
+        }
+    }
+    #[inline(always)]
+    fn add_mul_t(self, x: Self, y: Self) -> Self {
+        #[cfg(target_feature = "fma")]
+        {
+            // (s + x·y)' = s' + x'·y + x·y'.
+            let mut eps = self.eps;
+            for ((e, xe), ye) in eps.iter_mut().zip(&x.eps).zip(&y.eps) {
+                *e = xe.mul_add(y.re, x.re.mul_add(*ye, *e));
+            }
+            Self {
+                re: x.re.mul_add(y.re, self.re),
+                eps,
+            }
+        }
+        #[cfg(not(target_feature = "fma"))]
+        {
+            self + x * y
+        }
+    }
 }

@@ -26,12 +26,42 @@ pub trait Scalar:
 {
     /// The real (value) part, discarding derivative parts.
     fn re(&self) -> f64;
+
+    /// `self + x·c` for a constant `c`. The default is the multiply and the add; `f64` and
+    /// [`DenseDual`](crate::DenseDual) fuse them (one rounding per component) in builds with
+    /// FMA.
+    #[inline(always)]
+    fn add_mul(self, x: Self, c: f64) -> Self {
+        self + x * c
+    }
+
+    /// `self + x·y`. The default is the product and the add; `f64` and
+    /// [`DenseDual`](crate::DenseDual) fuse them in builds with FMA.
+    #[inline(always)]
+    fn add_mul_t(self, x: Self, y: Self) -> Self {
+        self + x * y
+    }
 }
 
 impl Scalar for f64 {
     #[inline]
     fn re(&self) -> f64 {
         *self
+    }
+    #[inline(always)]
+    fn add_mul(self, x: f64, c: f64) -> f64 {
+        #[cfg(target_feature = "fma")]
+        {
+            x.mul_add(c, self)
+        }
+        #[cfg(not(target_feature = "fma"))]
+        {
+            self + x * c
+        }
+    }
+    #[inline(always)]
+    fn add_mul_t(self, x: f64, y: f64) -> f64 {
+        self.add_mul(x, y)
     }
 }
 

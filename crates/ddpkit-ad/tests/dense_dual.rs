@@ -183,3 +183,61 @@ fn product_lanes_fused_exactly_when_the_build_has_fma() {
         "the inputs do not separate the fused and separate forms"
     );
 }
+
+/// `Scalar::add_mul` (`s + x·c`) and `add_mul_t` (`s + x·y`): fused per component in a build
+/// with FMA, the separate operations otherwise, bitwise, on `f64` and on `DenseDual`; and the
+/// same as the operators to rounding.
+#[test]
+fn scalar_multiply_adds_fused_exactly_when_the_build_has_fma() {
+    let fma = cfg!(target_feature = "fma");
+    let pick = |fused: f64, separate: f64| if fma { fused } else { separate };
+    let (s, x, y, c) = (0.1_f64, 1.0 / 3.0, -2.0 / 7.0, 0.7_f64);
+    assert_eq!(
+        Scalar::add_mul(s, x, c).to_bits(),
+        pick(x.mul_add(c, s), s + x * c).to_bits()
+    );
+    assert_eq!(
+        Scalar::add_mul_t(s, x, y).to_bits(),
+        pick(x.mul_add(y, s), s + x * y).to_bits()
+    );
+    // Lane 0 separates the forms for certain: (1 + 2⁻³⁰)(1 − 2⁻³⁰) − 1 is −2⁻⁶⁰ fused and 0
+    // with the product rounded first.
+    let h = 2f64.powi(-30);
+    let sd = DenseDual::<4>::new(0.1, [-1.0, -1.0 / 9.0, 2.5e-3, 7.0]);
+    let xd = DenseDual::<4>::new(1.0 / 3.0, [1.0 + h, 0.9, -4.0 / 3.0, 1e-6]);
+    let yd = DenseDual::<4>::new(1.0 - h, [0.0, -3.3, 1.0 / 11.0, 5.0]);
+    let a = Scalar::add_mul(sd, xd, c);
+    let b = Scalar::add_mul_t(sd, xd, yd);
+    assert_eq!(
+        a.re.to_bits(),
+        pick(xd.re.mul_add(c, sd.re), sd.re + xd.re * c).to_bits()
+    );
+    assert_eq!(
+        b.re.to_bits(),
+        pick(xd.re.mul_add(yd.re, sd.re), sd.re + xd.re * yd.re).to_bits()
+    );
+    let (ops_a, ops_b) = (sd + xd * c, sd + xd * yd);
+    let mut separated = 0;
+    for j in 0..4 {
+        let fa = xd.eps[j].mul_add(c, sd.eps[j]);
+        assert_eq!(
+            a.eps[j].to_bits(),
+            pick(fa, sd.eps[j] + xd.eps[j] * c).to_bits()
+        );
+        // (s + x·y)' = s' + x'·y + x·y', fused as x'.mul_add(y, x.mul_add(y', s')).
+        let fb = xd.eps[j].mul_add(yd.re, xd.re.mul_add(yd.eps[j], sd.eps[j]));
+        let sep = sd.eps[j] + (xd.eps[j] * yd.re + xd.re * yd.eps[j]);
+        assert_eq!(b.eps[j].to_bits(), pick(fb, sep).to_bits(), "lane {j}");
+        assert!(
+            (a.eps[j] - ops_a.eps[j]).abs() <= 4.0 * f64::EPSILON * ops_a.eps[j].abs().max(1.0)
+        );
+        assert!(
+            (b.eps[j] - ops_b.eps[j]).abs() <= 4.0 * f64::EPSILON * ops_b.eps[j].abs().max(1.0)
+        );
+        separated += usize::from(fb != sep);
+    }
+    assert!(
+        separated > 0,
+        "the inputs do not separate the fused and separate forms"
+    );
+}

@@ -9,7 +9,7 @@
 //! translation along it) from `(sin qᵢ, cos qᵢ)` alone. Joints about the local `z` axis (all of
 //! the Panda's) use the two-by-two rotation directly.
 
-use crate::lanes::Lane;
+use crate::lanes::{Lane, LaneOps};
 use ddpkit_ad::Scalar;
 
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
@@ -58,17 +58,17 @@ pub(crate) fn joint_pair<T: Scalar>(jc: &JointConst, q: T) -> (T, T) {
 
 /// `a × x` with a constant `a`.
 #[inline(always)]
-fn cross_cf<T: Lane>(a: &Vector3<f64>, x: &Vector3<T>) -> Vector3<T> {
+fn cross_cf<T: LaneOps>(a: &Vector3<f64>, x: &Vector3<T>) -> Vector3<T> {
     Vector3::new(
-        x[2] * a[1] - x[1] * a[2],
-        x[0] * a[2] - x[2] * a[0],
-        x[1] * a[0] - x[0] * a[1],
+        (x[2] * a[1]).add_mul(x[1], -a[2]),
+        (x[0] * a[2]).add_mul(x[2], -a[0]),
+        (x[1] * a[0]).add_mul(x[0], -a[1]),
     )
 }
 
 #[inline(always)]
-fn dot_cf<T: Lane>(a: &Vector3<f64>, x: &Vector3<T>) -> T {
-    x[0] * a[0] + x[1] * a[1] + x[2] * a[2]
+fn dot_cf<T: LaneOps>(a: &Vector3<f64>, x: &Vector3<T>) -> T {
+    (x[0] * a[0]).add_mul(x[1], a[1]).add_mul(x[2], a[2])
 }
 
 /// `R x` (or `Rᵀ x` if `transpose`) for `R = Rot(axis, q)` given `(s, c) = (sin q, cos q)` of
@@ -84,29 +84,31 @@ fn rotate<P: Scalar, A: Lane<P>>(
 ) -> Vector3<A> {
     let s = if transpose { -s } else { s };
     match jc.motion {
-        JointMotion::RevoluteZ => Vector3::new(x[0] * c - x[1] * s, x[0] * s + x[1] * c, x[2]),
+        JointMotion::RevoluteZ => Vector3::new(
+            (x[0] * c).add_mul_p(x[1], -s),
+            (x[0] * s).add_mul_p(x[1], c),
+            x[2],
+        ),
         _ => {
             let a = &jc.axis;
             let axx = cross_cf(a, x);
             let w = dot_cf(a, x) * (P::one() - c);
-            Vector3::new(
-                x[0] * c + axx[0] * s + w * a[0],
-                x[1] * c + axx[1] * s + w * a[1],
-                x[2] * c + axx[2] * s + w * a[2],
-            )
+            let row = |i: usize| (x[i] * c).add_mul_p(axx[i], s).add_mul(w, a[i]);
+            Vector3::new(row(0), row(1), row(2))
         }
     }
 }
 
 /// `3×3 · x` with a constant matrix (`m x`, or `mᵀ x` if `transpose`).
 #[inline(always)]
-fn mv3_cf<T: Lane>(m: &nalgebra::Matrix3<f64>, x: &Vector3<T>, transpose: bool) -> Vector3<T> {
+fn mv3_cf<T: LaneOps>(m: &nalgebra::Matrix3<f64>, x: &Vector3<T>, transpose: bool) -> Vector3<T> {
     let e = |i: usize, j: usize| if transpose { m[(j, i)] } else { m[(i, j)] };
-    Vector3::new(
-        x[0] * e(0, 0) + x[1] * e(0, 1) + x[2] * e(0, 2),
-        x[0] * e(1, 0) + x[1] * e(1, 1) + x[2] * e(1, 2),
-        x[0] * e(2, 0) + x[1] * e(2, 1) + x[2] * e(2, 2),
-    )
+    let row = |i: usize| {
+        (x[0] * e(i, 0))
+            .add_mul(x[1], e(i, 1))
+            .add_mul(x[2], e(i, 2))
+    };
+    Vector3::new(row(0), row(1), row(2))
 }
 
 /// Motion from parent to body coordinates, `ⁱXₚ m = X_J(q)⁻¹ X_P⁻¹ m`, with `(s, c)` from
@@ -153,7 +155,7 @@ pub(crate) fn force_to_parent<P: Scalar, A: Lane<P>>(
 
 /// `S·x` for the motion subspace.
 #[inline(always)]
-pub(crate) fn subspace_dot<T: Lane>(jc: &JointConst, x: &Vector6<T>) -> T {
+pub(crate) fn subspace_dot<T: LaneOps>(jc: &JointConst, x: &Vector6<T>) -> T {
     match jc.motion {
         JointMotion::RevoluteZ => x[5],
         JointMotion::Revolute => dot_cf(&jc.axis, &ang(x)),
@@ -163,7 +165,7 @@ pub(crate) fn subspace_dot<T: Lane>(jc: &JointConst, x: &Vector6<T>) -> T {
 
 /// `S·t` for the motion subspace (a joint velocity or acceleration `t` along it).
 #[inline(always)]
-pub(crate) fn subspace_times<T: Lane>(jc: &JointConst, t: T) -> Vector6<T> {
+pub(crate) fn subspace_times<T: LaneOps>(jc: &JointConst, t: T) -> Vector6<T> {
     let z = T::zero();
     match jc.motion {
         JointMotion::RevoluteZ => Vector6::new(z, z, z, z, z, t),
@@ -180,7 +182,7 @@ pub(crate) fn subspace_times<T: Lane>(jc: &JointConst, t: T) -> Vector6<T> {
 
 /// `a × x` for the joint axis `a` (`(−x₁, x₀, 0)` about `z`).
 #[inline(always)]
-fn axis_cross<T: Lane>(jc: &JointConst, x: &Vector3<T>) -> Vector3<T> {
+fn axis_cross<T: LaneOps>(jc: &JointConst, x: &Vector3<T>) -> Vector3<T> {
     match jc.motion {
         JointMotion::RevoluteZ => Vector3::new(-x[1], x[0], T::zero()),
         _ => cross_cf(&jc.axis, x),
@@ -189,7 +191,7 @@ fn axis_cross<T: Lane>(jc: &JointConst, x: &Vector3<T>) -> Vector3<T> {
 
 /// `S ×ₘ m` (motion cross product with the constant subspace vector).
 #[inline(always)]
-pub(crate) fn subspace_cross_motion<T: Lane>(jc: &JointConst, m: &Vector6<T>) -> Vector6<T> {
+pub(crate) fn subspace_cross_motion<T: LaneOps>(jc: &JointConst, m: &Vector6<T>) -> Vector6<T> {
     match jc.motion {
         // [0; a] ×ₘ [v; ω] = [a × v; a × ω].
         JointMotion::RevoluteZ | JointMotion::Revolute => {
@@ -202,7 +204,7 @@ pub(crate) fn subspace_cross_motion<T: Lane>(jc: &JointConst, m: &Vector6<T>) ->
 
 /// `S ×* f` (force cross product with the constant subspace vector).
 #[inline(always)]
-pub(crate) fn subspace_cross_force<T: Lane>(jc: &JointConst, f: &Vector6<T>) -> Vector6<T> {
+pub(crate) fn subspace_cross_force<T: LaneOps>(jc: &JointConst, f: &Vector6<T>) -> Vector6<T> {
     match jc.motion {
         // [0; a] ×* [f; n] = [a × f; a × n].
         JointMotion::RevoluteZ | JointMotion::Revolute => {
@@ -216,26 +218,22 @@ pub(crate) fn subspace_cross_force<T: Lane>(jc: &JointConst, f: &Vector6<T>) -> 
 /// `I·x` for a constant spatial inertia, skipping its structural zeros (see
 /// [`crate::spatial::inertia_mul`]).
 #[inline(always)]
-pub(crate) fn inertia_mul_cf<T: Lane>(i: &Matrix6<f64>, x: &Vector6<T>) -> Vector6<T> {
+pub(crate) fn inertia_mul_cf<T: LaneOps>(i: &Matrix6<f64>, x: &Vector6<T>) -> Vector6<T> {
+    // Σ_j x_j I_rj over the row's structural non-zeros, accumulated left to right.
+    let row = |r: usize, cols: &[usize]| {
+        cols[1..]
+            .iter()
+            .fold(x[cols[0]] * i[(r, cols[0])], |acc, &c| {
+                acc.add_mul(x[c], i[(r, c)])
+            })
+    };
     Vector6::new(
-        x[0] * i[(0, 0)] + x[4] * i[(0, 4)] + x[5] * i[(0, 5)],
-        x[1] * i[(1, 1)] + x[3] * i[(1, 3)] + x[5] * i[(1, 5)],
-        x[2] * i[(2, 2)] + x[3] * i[(2, 3)] + x[4] * i[(2, 4)],
-        x[1] * i[(3, 1)]
-            + x[2] * i[(3, 2)]
-            + x[3] * i[(3, 3)]
-            + x[4] * i[(3, 4)]
-            + x[5] * i[(3, 5)],
-        x[0] * i[(4, 0)]
-            + x[2] * i[(4, 2)]
-            + x[3] * i[(4, 3)]
-            + x[4] * i[(4, 4)]
-            + x[5] * i[(4, 5)],
-        x[0] * i[(5, 0)]
-            + x[1] * i[(5, 1)]
-            + x[3] * i[(5, 3)]
-            + x[4] * i[(5, 4)]
-            + x[5] * i[(5, 5)],
+        row(0, &[0, 4, 5]),
+        row(1, &[1, 3, 5]),
+        row(2, &[2, 3, 4]),
+        row(3, &[1, 2, 3, 4, 5]),
+        row(4, &[0, 2, 3, 4, 5]),
+        row(5, &[0, 1, 3, 4, 5]),
     )
 }
 
@@ -369,7 +367,7 @@ pub(crate) fn scale6<P: Scalar, A: Lane<P>>(m: &Vector6<A>, t: P) -> Vector6<A> 
 
 /// `x += y` component by component.
 #[inline(always)]
-pub(crate) fn add6<T: Lane>(x: &mut Vector6<T>, y: &Vector6<T>) {
+pub(crate) fn add6<T: LaneOps>(x: &mut Vector6<T>, y: &Vector6<T>) {
     for i in 0..6 {
         x[i] += y[i];
     }
@@ -378,16 +376,16 @@ pub(crate) fn add6<T: Lane>(x: &mut Vector6<T>, y: &Vector6<T>) {
 /// `x·y` for spatial vectors.
 #[inline(always)]
 pub(crate) fn dot6<P: Scalar, A: Lane<P>>(x: &Vector6<A>, y: &Vector6<P>) -> A {
-    x[0] * y[0] + x[1] * y[1] + x[2] * y[2] + x[3] * y[3] + x[4] * y[4] + x[5] * y[5]
+    (1..6).fold(x[0] * y[0], |acc, i| acc.add_mul_p(x[i], y[i]))
 }
 
 /// `a × b` for `a` of the adjoint type `A` and `b` of the primal type `P`.
 #[inline(always)]
 fn cross_ap<P: Scalar, A: Lane<P>>(a: &Vector3<A>, b: &Vector3<P>) -> Vector3<A> {
     Vector3::new(
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
+        (a[1] * b[2]).add_mul_p(a[2], -b[1]),
+        (a[2] * b[0]).add_mul_p(a[0], -b[2]),
+        (a[0] * b[1]).add_mul_p(a[1], -b[0]),
     )
 }
 

@@ -5,12 +5,35 @@ use std::ops::{Add, AddAssign, Mul, Neg, Sub, SubAssign};
 
 use num_traits::Zero;
 
-/// A vector space over `f64` whose elements can also be scaled by the forward pass's scalar
-/// `P`: all the adjoint sweep of RNEA does with its adjoints (sums, differences, negation,
-/// products with model constants and with forward values). Every
-/// [`Scalar`](ddpkit_ad::Scalar) is a `Lane<f64>` and a `Lane` of itself (so the helpers keep
-/// running on `f64` and dual numbers); [`Lanes`] is one without a real part.
-pub(crate) trait Lane<P = f64>:
+/// A vector space over `f64` ([`LaneOps`]) whose elements can also be scaled by the forward
+/// pass's scalar `P`: all the adjoint sweep of RNEA does with its adjoints (sums, differences,
+/// negation, products with model constants and with forward values). Every
+/// [`Scalar`](ddpkit_ad::Scalar) is a `Lane` of itself (so the helpers keep running on `f64`
+/// and dual numbers, `f64` being `Lane<f64>`), and [`Lanes`] is a `Lane<f64>` without a real
+/// part. The products that are summed go through `add_mul`/`add_mul_p`, which the build fuses
+/// into one multiply-add per lane where it has FMA.
+pub(crate) trait Lane<P = f64>: LaneOps + Mul<P, Output = Self> {
+    /// `self + x·p` for a forward value `p` (fused per lane in builds with FMA).
+    fn add_mul_p(self, x: Self, p: P) -> Self;
+}
+
+impl<T: ddpkit_ad::Scalar> Lane<T> for T {
+    #[inline(always)]
+    fn add_mul_p(self, x: Self, p: T) -> Self {
+        ddpkit_ad::Scalar::add_mul_t(self, x, p)
+    }
+}
+
+impl<const N: usize> Lane<f64> for Lanes<N> {
+    #[inline(always)]
+    fn add_mul_p(self, x: Self, p: f64) -> Self {
+        self.add_mul(x, p)
+    }
+}
+
+/// What [`Lane`] asks of a type for every forward scalar: the vector-space operations and the
+/// product with `f64` model constants, plus `self + x·c` fused where the build allows.
+pub(crate) trait LaneOps:
     nalgebra::Scalar
     + Copy
     + Zero
@@ -20,22 +43,33 @@ pub(crate) trait Lane<P = f64>:
     + AddAssign
     + SubAssign
     + Mul<f64, Output = Self>
-    + Mul<P, Output = Self>
 {
+    /// `self + x·c` for a model constant `c` (fused per lane in builds with FMA).
+    fn add_mul(self, x: Self, c: f64) -> Self;
 }
 
-impl<P, T> Lane<P> for T where
-    T: nalgebra::Scalar
-        + Copy
-        + Zero
-        + Add<Output = T>
-        + Sub<Output = T>
-        + Neg<Output = T>
-        + AddAssign
-        + SubAssign
-        + Mul<f64, Output = T>
-        + Mul<P, Output = T>
-{
+impl<T: ddpkit_ad::Scalar> LaneOps for T {
+    #[inline(always)]
+    fn add_mul(self, x: Self, c: f64) -> Self {
+        ddpkit_ad::Scalar::add_mul(self, x, c)
+    }
+}
+
+impl<const N: usize> LaneOps for Lanes<N> {
+    #[inline(always)]
+    fn add_mul(mut self, x: Self, c: f64) -> Self {
+        for (a, b) in self.0.iter_mut().zip(&x.0) {
+            #[cfg(target_feature = "fma")]
+            {
+                *a = b.mul_add(c, *a);
+            }
+            #[cfg(not(target_feature = "fma"))]
+            {
+                *a += *b * c;
+            }
+        }
+        self
+    }
 }
 
 /// `N` independent `f64` lanes, operated on lane by lane: the adjoint of a sweep seeded with
