@@ -9,11 +9,12 @@
 //! Comparisons (`==`, `<`, …, `approx`) look at the real part only, so that a model takes the
 //! same branches as in `f64`.
 //!
-//! The product's derivative parts `(ab)' = a'·b + a·b'` are one fused multiply-add per lane
-//! (`a'.mul_add(b, a·b')`) when the build has FMA (`cfg(target_feature = "fma")`; this
-//! workspace's `.cargo/config.toml` turns it on for x86-64), and a multiply and an add
-//! otherwise: the same values up to one rounding per lane. On the Panda's second-order term
-//! (AMD Zen 3) the fused form takes 8.6 against 11.1 µs (docs/benchmarks.md).
+//! Where [`FUSED_MUL_ADD`](crate::FUSED_MUL_ADD) (x86-64 built with FMA, as this workspace's
+//! `.cargo/config.toml` does, or aarch64), the product's derivative parts
+//! `(ab)' = a'·b + a·b'` are one fused multiply-add per lane (`a'.mul_add(b, a·b')`), and
+//! [`Scalar::add_mul`](crate::Scalar::add_mul) / [`add_mul_t`](crate::Scalar::add_mul_t)
+//! (`s + x·c`, `s + x·y`) are fused per component; elsewhere they are the separate multiply
+//! and add, with one rounding more per lane. The measurements are in docs/benchmarks.md.
 
 use std::fmt;
 use std::iter::{Product, Sum};
@@ -202,16 +203,13 @@ impl<const N: usize> Mul for DenseDual<N> {
     fn mul(self, rhs: Self) -> Self {
         let mut eps = [0.0; N];
         for ((e, a), b) in eps.iter_mut().zip(&self.eps).zip(&rhs.eps) {
-            // Fused where the build has FMA (one rounding fewer per lane, and fewer registers
-            // live in the wide kernels); `f64::mul_add` is a library call without it.
-            #[cfg(target_feature = "fma")]
-            {
-                *e = a.mul_add(rhs.re, self.re * *b);
-            }
-            #[cfg(not(target_feature = "fma"))]
-            {
-                *e = *a * rhs.re + self.re * *b;
-            }
+            // Fused where the build allows (one rounding fewer per lane, and fewer registers
+            // live in the wide kernels); `f64::mul_add` is a library call otherwise.
+            *e = if crate::FUSED_MUL_ADD {
+                a.mul_add(rhs.re, self.re * *b)
+            } else {
+                *a * rhs.re + self.re * *b
+            };
         }
         Self {
             re: self.re * rhs.re,
@@ -935,8 +933,7 @@ impl<const N: usize> crate::Scalar for DenseDual<N> {
     }
     #[inline(always)]
     fn add_mul(self, x: Self, c: f64) -> Self {
-        #[cfg(target_feature = "fma")]
-        {
+        if crate::FUSED_MUL_ADD {
             let mut eps = self.eps;
             for (e, xe) in eps.iter_mut().zip(&x.eps) {
                 *e = xe.mul_add(c, *e);
@@ -945,16 +942,13 @@ impl<const N: usize> crate::Scalar for DenseDual<N> {
                 re: x.re.mul_add(c, self.re),
                 eps,
             }
-        }
-        #[cfg(not(target_feature = "fma"))]
-        {
+        } else {
             self + x * c
         }
     }
     #[inline(always)]
     fn add_mul_t(self, x: Self, y: Self) -> Self {
-        #[cfg(target_feature = "fma")]
-        {
+        if crate::FUSED_MUL_ADD {
             // (s + x·y)' = s' + x'·y + x·y'.
             let mut eps = self.eps;
             for ((e, xe), ye) in eps.iter_mut().zip(&x.eps).zip(&y.eps) {
@@ -964,9 +958,7 @@ impl<const N: usize> crate::Scalar for DenseDual<N> {
                 re: x.re.mul_add(y.re, self.re),
                 eps,
             }
-        }
-        #[cfg(not(target_feature = "fma"))]
-        {
+        } else {
             self + x * y
         }
     }

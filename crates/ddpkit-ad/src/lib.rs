@@ -37,7 +37,7 @@ pub use model::{
     DynamicsWorkspace, Integrator, SecondOrderSystem, SystemWorkspace,
 };
 pub use num_dual;
-pub use scalar::Scalar;
+pub use scalar::{Scalar, FUSED_MUL_ADD};
 
 /// Number of directions of the dense dual number kept in every derivative workspace
 /// ([`AdWorkspace::dense`]): the `q` directions of a 7-joint arm in one pass, in two 256-bit

@@ -2,7 +2,7 @@
 //! pass, against `N` `num_dual::Dual64` directional passes of the same expression.
 
 use ddpkit_ad::num_dual::Dual64;
-use ddpkit_ad::{DenseDual, Scalar};
+use ddpkit_ad::{DenseDual, Scalar, FUSED_MUL_ADD};
 use nalgebra::{ComplexField, Matrix3, RealField, Vector3};
 
 const TOL: f64 = 1e-14;
@@ -156,9 +156,9 @@ fn traits_and_comparisons() {
 }
 
 /// The product's derivative parts are `a'·b + a·b'` lane by lane: one fused multiply-add per
-/// lane (`a'.mul_add(b, a·b')`) in a build with FMA, a multiply and an add otherwise, bitwise.
+/// lane (`a'.mul_add(b, a·b')`) where `FUSED_MUL_ADD`, a multiply and an add otherwise, bitwise.
 #[test]
-fn product_lanes_fused_exactly_when_the_build_has_fma() {
+fn product_lanes_fused_exactly_when_the_build_allows() {
     let a = DenseDual::<4>::new(0.3, [1.0 / 3.0, -2.7, 1e-9, 5.5]);
     let b = DenseDual::<4>::new(-1.0 / 7.0, [0.1, 4.0 / 3.0, -8.25, 1e7]);
     let p = a * b;
@@ -166,11 +166,7 @@ fn product_lanes_fused_exactly_when_the_build_has_fma() {
     for j in 0..4 {
         let fused = a.eps[j].mul_add(b.re, a.re * b.eps[j]);
         let separate = a.eps[j] * b.re + a.re * b.eps[j];
-        let expected = if cfg!(target_feature = "fma") {
-            fused
-        } else {
-            separate
-        };
+        let expected = if FUSED_MUL_ADD { fused } else { separate };
         assert_eq!(p.eps[j].to_bits(), expected.to_bits(), "lane {j}");
         assert!((fused - separate).abs() <= 4.0 * f64::EPSILON * separate.abs().max(1.0));
     }
@@ -184,60 +180,53 @@ fn product_lanes_fused_exactly_when_the_build_has_fma() {
     );
 }
 
-/// `Scalar::add_mul` (`s + x·c`) and `add_mul_t` (`s + x·y`): fused per component in a build
-/// with FMA, the separate operations otherwise, bitwise, on `f64` and on `DenseDual`; and the
-/// same as the operators to rounding.
+/// `Scalar::add_mul` (`s + x·c`) and `add_mul_t` (`s + x·y`): fused per component where
+/// `FUSED_MUL_ADD`, the separate operations otherwise, bitwise, on `f64` and on `DenseDual`.
+/// The inputs make the two forms differ for certain: `(1 + 2⁻³⁰)(1 − 2⁻³⁰) − 1` is `−2⁻⁶⁰`
+/// fused and `0` with the product rounded first.
 #[test]
-fn scalar_multiply_adds_fused_exactly_when_the_build_has_fma() {
-    let fma = cfg!(target_feature = "fma");
-    let pick = |fused: f64, separate: f64| if fma { fused } else { separate };
-    let (s, x, y, c) = (0.1_f64, 1.0 / 3.0, -2.0 / 7.0, 0.7_f64);
+fn scalar_multiply_adds_fused_exactly_when_the_build_allows() {
+    let h = 2f64.powi(-30);
+    let (s, x, y) = (-1.0_f64, 1.0 + h, 1.0 - h);
+    let (fused, separate) = (-h * h, 0.0);
+    assert_eq!(x.mul_add(y, s), fused);
+    assert_eq!(s + x * y, separate);
+    let pick = |f: f64, sep: f64| if FUSED_MUL_ADD { f } else { sep };
     assert_eq!(
-        Scalar::add_mul(s, x, c).to_bits(),
-        pick(x.mul_add(c, s), s + x * c).to_bits()
+        Scalar::add_mul(s, x, y).to_bits(),
+        pick(fused, separate).to_bits()
     );
     assert_eq!(
         Scalar::add_mul_t(s, x, y).to_bits(),
-        pick(x.mul_add(y, s), s + x * y).to_bits()
+        pick(fused, separate).to_bits()
     );
-    // Lane 0 separates the forms for certain: (1 + 2⁻³⁰)(1 − 2⁻³⁰) − 1 is −2⁻⁶⁰ fused and 0
-    // with the product rounded first.
-    let h = 2f64.powi(-30);
-    let sd = DenseDual::<4>::new(0.1, [-1.0, -1.0 / 9.0, 2.5e-3, 7.0]);
-    let xd = DenseDual::<4>::new(1.0 / 3.0, [1.0 + h, 0.9, -4.0 / 3.0, 1e-6]);
-    let yd = DenseDual::<4>::new(1.0 - h, [0.0, -3.3, 1.0 / 11.0, 5.0]);
-    let a = Scalar::add_mul(sd, xd, c);
+
+    // Value and lane 0 separate the forms; the other lanes are generic.
+    let sd = DenseDual::<4>::new(s, [-1.0, -1.0 / 9.0, 2.5e-3, 7.0]);
+    let xd = DenseDual::<4>::new(x, [1.0 + h, 0.9, -4.0 / 3.0, 1e-6]);
+    let yd = DenseDual::<4>::new(y, [0.0, -3.3, 1.0 / 11.0, 5.0]);
+    let a = Scalar::add_mul(sd, xd, y);
     let b = Scalar::add_mul_t(sd, xd, yd);
-    assert_eq!(
-        a.re.to_bits(),
-        pick(xd.re.mul_add(c, sd.re), sd.re + xd.re * c).to_bits()
-    );
-    assert_eq!(
-        b.re.to_bits(),
-        pick(xd.re.mul_add(yd.re, sd.re), sd.re + xd.re * yd.re).to_bits()
-    );
-    let (ops_a, ops_b) = (sd + xd * c, sd + xd * yd);
-    let mut separated = 0;
+    assert_eq!(a.re.to_bits(), pick(fused, separate).to_bits());
+    assert_eq!(b.re.to_bits(), pick(fused, separate).to_bits());
+    assert_eq!(a.eps[0].to_bits(), pick(fused, separate).to_bits());
+    assert_eq!(b.eps[0].to_bits(), pick(fused, separate).to_bits());
     for j in 0..4 {
-        let fa = xd.eps[j].mul_add(c, sd.eps[j]);
+        let fa = xd.eps[j].mul_add(y, sd.eps[j]);
+        let sa = sd.eps[j] + xd.eps[j] * y;
         assert_eq!(
             a.eps[j].to_bits(),
-            pick(fa, sd.eps[j] + xd.eps[j] * c).to_bits()
+            pick(fa, sa).to_bits(),
+            "add_mul lane {j}"
         );
         // (s + x·y)' = s' + x'·y + x·y', fused as x'.mul_add(y, x.mul_add(y', s')).
         let fb = xd.eps[j].mul_add(yd.re, xd.re.mul_add(yd.eps[j], sd.eps[j]));
-        let sep = sd.eps[j] + (xd.eps[j] * yd.re + xd.re * yd.eps[j]);
-        assert_eq!(b.eps[j].to_bits(), pick(fb, sep).to_bits(), "lane {j}");
-        assert!(
-            (a.eps[j] - ops_a.eps[j]).abs() <= 4.0 * f64::EPSILON * ops_a.eps[j].abs().max(1.0)
+        let sb = sd.eps[j] + (xd.eps[j] * yd.re + xd.re * yd.eps[j]);
+        assert_eq!(
+            b.eps[j].to_bits(),
+            pick(fb, sb).to_bits(),
+            "add_mul_t lane {j}"
         );
-        assert!(
-            (b.eps[j] - ops_b.eps[j]).abs() <= 4.0 * f64::EPSILON * ops_b.eps[j].abs().max(1.0)
-        );
-        separated += usize::from(fb != sep);
+        assert!((fb - sb).abs() <= 4.0 * f64::EPSILON * sb.abs().max(1.0));
     }
-    assert!(
-        separated > 0,
-        "the inputs do not separate the fused and separate forms"
-    );
 }

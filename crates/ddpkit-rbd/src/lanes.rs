@@ -10,10 +10,10 @@ use num_traits::Zero;
 /// negation, products with model constants and with forward values). Every
 /// [`Scalar`](ddpkit_ad::Scalar) is a `Lane` of itself (so the helpers keep running on `f64`
 /// and dual numbers, `f64` being `Lane<f64>`), and [`Lanes`] is a `Lane<f64>` without a real
-/// part. The products that are summed go through `add_mul`/`add_mul_p`, which the build fuses
-/// into one multiply-add per lane where it has FMA.
+/// part. The products that are summed go through `add_mul`/`add_mul_p`, fused into one
+/// multiply-add per lane where `ddpkit_ad::FUSED_MUL_ADD`.
 pub(crate) trait Lane<P = f64>: LaneOps + Mul<P, Output = Self> {
-    /// `self + x·p` for a forward value `p` (fused per lane in builds with FMA).
+    /// `self + x·p` for a forward value `p` (fused per lane where `ddpkit_ad::FUSED_MUL_ADD`).
     fn add_mul_p(self, x: Self, p: P) -> Self;
 }
 
@@ -44,7 +44,7 @@ pub(crate) trait LaneOps:
     + SubAssign
     + Mul<f64, Output = Self>
 {
-    /// `self + x·c` for a model constant `c` (fused per lane in builds with FMA).
+    /// `self + x·c` for a model constant `c` (fused per lane where `ddpkit_ad::FUSED_MUL_ADD`).
     fn add_mul(self, x: Self, c: f64) -> Self;
 }
 
@@ -59,14 +59,11 @@ impl<const N: usize> LaneOps for Lanes<N> {
     #[inline(always)]
     fn add_mul(mut self, x: Self, c: f64) -> Self {
         for (a, b) in self.0.iter_mut().zip(&x.0) {
-            #[cfg(target_feature = "fma")]
-            {
-                *a = b.mul_add(c, *a);
-            }
-            #[cfg(not(target_feature = "fma"))]
-            {
-                *a += *b * c;
-            }
+            *a = if ddpkit_ad::FUSED_MUL_ADD {
+                b.mul_add(c, *a)
+            } else {
+                *a + *b * c
+            };
         }
         self
     }
@@ -185,5 +182,31 @@ mod tests {
         c -= b;
         assert_eq!(c.0, a.0);
         assert_eq!(std::mem::size_of::<Lanes<8>>(), 64);
+    }
+
+    /// `add_mul` and `add_mul_p` on `Lanes` and, through the blanket impls, on `f64`: fused
+    /// exactly where `FUSED_MUL_ADD` (lane 0's `(1 + 2⁻³⁰)(1 − 2⁻³⁰) − 1` is `−2⁻⁶⁰` fused and 0
+    /// with the product rounded first), lane by lane otherwise.
+    #[test]
+    fn multiply_adds_fused_exactly_when_the_build_allows() {
+        let h = 2f64.powi(-30);
+        let (c, fused) = (1.0 - h, -h * h);
+        let s = Lanes([-1.0, 0.5, 3.0, -2.0]);
+        let x = Lanes([1.0 + h, 1.0 / 3.0, -0.7, 1e-3]);
+        for r in [LaneOps::add_mul(s, x, c), Lane::add_mul_p(s, x, c)] {
+            for j in 0..4 {
+                let want = if ddpkit_ad::FUSED_MUL_ADD {
+                    x.0[j].mul_add(c, s.0[j])
+                } else {
+                    s.0[j] + x.0[j] * c
+                };
+                assert_eq!(r.0[j].to_bits(), want.to_bits(), "lane {j}");
+            }
+            let lane0 = if ddpkit_ad::FUSED_MUL_ADD { fused } else { 0.0 };
+            assert_eq!(r.0[0], lane0);
+        }
+        let f = <f64 as Lane<f64>>::add_mul_p(-1.0, 1.0 + h, c);
+        assert_eq!(f, if ddpkit_ad::FUSED_MUL_ADD { fused } else { 0.0 });
+        assert_eq!(LaneOps::add_mul(-1.0_f64, 1.0 + h, c), f);
     }
 }

@@ -778,8 +778,9 @@ impl Cost for ReachCost {
 /// the CPU has it (the generic kernels are inlined into these wrappers, so the 256-bit vector
 /// instructions apply to the `[f64; N]` derivative loops of every dual operation). This
 /// workspace's own x86-64 builds enable AVX2 and FMA for all code (`.cargo/config.toml`), which
-/// also fuses the dual product's multiply-add (`ddpkit_ad::DenseDual`); the wrappers keep the
-/// vector loops for builds without those flags, such as a dependent crate's.
+/// also fuses the dual product's multiply-add and the spatial helpers' sums of products
+/// (`ddpkit_ad::FUSED_MUL_ADD`); the wrappers keep the vector loops for builds without those
+/// flags, such as a dependent crate's.
 mod simd {
     use crate::algorithms::{rnea_adjoint_sweep, rnea_vjp_core};
     use crate::data::{Adjoint, AdjointLanes};
