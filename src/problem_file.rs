@@ -22,6 +22,7 @@
 //! control = 0.1
 //! terminal = 1000.0
 //! scale_running_by_dt = true                   # optional, default true
+//! position_limits = 0.0                        # optional, default 0 (off)
 //!
 //! [solver]
 //! solvers = ["ilqr", "ddp"]                    # any of ilqr, ddp, ddp-exact
@@ -126,6 +127,8 @@ struct WeightsSpec {
     terminal: f64,
     #[serde(default = "default_true")]
     scale_running_by_dt: bool,
+    #[serde(default)]
+    position_limits: f64,
 }
 
 fn default_true() -> bool {
@@ -265,6 +268,7 @@ impl ProblemFile {
             ("weights.state", w.state),
             ("weights.control", w.control),
             ("weights.terminal", w.terminal),
+            ("weights.position_limits", w.position_limits),
         ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(field(name, format!("{value} is not a finite weight ≥ 0")));
@@ -312,6 +316,7 @@ impl ProblemFile {
             w_state: w.state,
             w_control: w.control,
             w_terminal: w.terminal,
+            w_limits: w.position_limits,
             horizon: spec.task.horizon,
             dt: spec.task.dt,
             scale_running_by_dt: w.scale_running_by_dt,

@@ -304,6 +304,34 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
         &base.replace("goal = 1.0", "goal = -1.0"),
         &["neg_weight.toml", "weights.goal"],
     );
+    assert_bad(
+        "neg_limits.toml",
+        &base.replace(
+            "terminal = 1000.0",
+            "terminal = 1000.0\nposition_limits = -5.0",
+        ),
+        &["neg_limits.toml", "weights.position_limits", "-5"],
+    );
+}
+
+/// `weights.position_limits` turns on the joint-limit penalty: both solvers converge to the
+/// same, costlier optimum (panda-reach's unpenalized one leaves joint 6's limits).
+#[test]
+fn problem_file_position_limits() {
+    let p = write_problem(
+        "limits.toml",
+        &panda_file().replace(
+            "terminal = 1000.0",
+            "terminal = 1000.0\nposition_limits = 1e4",
+        ),
+    );
+    let doc = json(&ddpkit(&["solve", p.to_str().unwrap(), "--json"]));
+    let (a, b) = (solver(&doc, "ilqr"), solver(&doc, "ddp"));
+    assert_eq!(a["converged"], true);
+    assert_eq!(b["converged"], true);
+    let (ja, jb) = (a["cost"].as_f64().unwrap(), b["cost"].as_f64().unwrap());
+    assert!(rel(ja, jb) <= 1e-6, "{ja} vs {jb}");
+    assert!(ja > PANDA_OPT + 0.1, "{ja}");
 }
 
 #[test]

@@ -23,8 +23,11 @@ pub enum InitialGuess {
 
 /// An end-effector reaching problem:
 ///
-/// running cost `s·(½ w_goal ‖p(q) − p*‖² + ½ w_x ‖x − x0‖² + ½ w_u ‖u‖²)` with `s = dt` (or 1
-/// when `scale_running_by_dt` is false), terminal cost `½ w_term ‖p(q_N) − p*‖²`.
+/// running cost `s·(½ w_goal ‖p(q) − p*‖² + ½ w_x ‖x − x0‖² + ½ w_u ‖u‖² + ½ w_lim ‖q − clamp(q)‖²)`
+/// with `s = dt` (or 1 when `scale_running_by_dt` is false), terminal cost
+/// `½ w_term ‖p(q_N) − p*‖² + ½ w_lim ‖q_N − clamp(q_N)‖²`, where `clamp` clips each joint to
+/// the model's position limits (the limit terms are off while `w_lim = 0`;
+/// [`ReachCost::with_position_limits`]).
 #[derive(Debug, Clone)]
 pub struct ReachSpec {
     /// The arm.
@@ -45,6 +48,9 @@ pub struct ReachSpec {
     pub w_control: f64,
     /// w_term.
     pub w_terminal: f64,
+    /// w_lim: weight of the joint-position limit penalty (0 = off), in the running cost
+    /// (scaled like it) and, unscaled, in the terminal cost.
+    pub w_limits: f64,
     /// Horizon N.
     pub horizon: usize,
     /// Time step.
@@ -62,7 +68,8 @@ pub struct ReachSpec {
 impl ReachSpec {
     /// The built-in `panda-reach`: Panda, frame `panda_hand_tcp`,
     /// q0 = (0, −0.785398, 0, −2.356194, 0, 1.570796, 0.785398), v0 = 0, p* = (0.45, 0.3, 0.35),
-    /// N = 100, dt = 0.01, semi-implicit Euler, weights (1, 0.1, 0.1, 1000), gravity guess.
+    /// N = 100, dt = 0.01, semi-implicit Euler, weights (1, 0.1, 0.1, 1000), no joint-limit
+    /// term (as in the Crocoddyl reference problem), gravity guess.
     /// Reference optimum J* = 10.5749640374.
     // The rounded angles are the problem's definition (shared with the reference solver), not
     // approximations of π/4 and π/2.
@@ -78,6 +85,7 @@ impl ReachSpec {
             w_state: 0.1,
             w_control: 0.1,
             w_terminal: 1000.0,
+            w_limits: 0.0,
             horizon: 100,
             dt: 0.01,
             scale_running_by_dt: true,
@@ -131,7 +139,8 @@ impl ReachSpec {
             x0.clone(),
             Some(vec![0.0; nq]),
             scale,
-        )?;
+        )?
+        .with_position_limits(self.w_limits)?;
         let terminal = ReachCost::new(
             &self.model,
             &self.frame,
@@ -144,7 +153,8 @@ impl ReachSpec {
             x0.clone(),
             None,
             1.0,
-        )?;
+        )?
+        .with_position_limits(self.w_limits)?;
         let u0 = match self.initial_guess {
             InitialGuess::Gravity => {
                 let mut data = self.model.create_data::<f64>();

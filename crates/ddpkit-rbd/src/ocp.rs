@@ -468,11 +468,14 @@ pub struct ReachWeights {
 
 /// Manipulator stage (or terminal) cost, scaled by `s` (e.g. `dt` for running costs):
 ///
-/// `ℓ(x, u) = s · ( ½ w_goal ‖p_f(q) − p*‖² + ½ w_x ‖x − x_ref‖² + ½ w_u ‖u − u_ref‖² )`,
+/// `ℓ(x, u) = s · ( ½ w_goal ‖p_f(q) − p*‖² + ½ w_x ‖x − x_ref‖² + ½ w_u ‖u − u_ref‖²
+///                  + ½ w_lim ‖q − clamp(q, q_min, q_max)‖² )`,
 ///
-/// in least-squares form with residuals `(p_f(q) − p*, x − x_ref, u − u_ref)`: iLQR uses the
-/// Gauss–Newton Hessian `J_rᵀWJ_r`, DDP's second-order phase the exact one, which adds
-/// `s·w_goal Σᵢ (p_f − p*)ᵢ ∇²p_{f,i}`. A terminal cost has no control (`u_ref` empty).
+/// in least-squares form with residuals `(p_f(q) − p*, x − x_ref, u − u_ref, q − clamp(q))`:
+/// iLQR uses the Gauss–Newton Hessian `J_rᵀWJ_r`, DDP's second-order phase the exact one, which
+/// adds `s·w_goal Σᵢ (p_f − p*)ᵢ ∇²p_{f,i}`. A terminal cost has no control (`u_ref` empty).
+/// The joint-limit term is off unless [`with_position_limits`](ReachCost::with_position_limits)
+/// turns it on.
 #[derive(Debug, Clone)]
 pub struct ReachCost {
     model: Model,
@@ -482,6 +485,10 @@ pub struct ReachCost {
     x_ref: Vec<f64>,
     u_ref: Vec<f64>,
     weights: Vec<f64>,
+    scale: f64,
+    /// `q_min`, `q_max` of the limit residuals; empty while the term is off.
+    q_lower: Vec<f64>,
+    q_upper: Vec<f64>,
 }
 
 impl ReachCost {
@@ -552,7 +559,62 @@ impl ReachCost {
             x_ref,
             u_ref,
             weights: w,
+            scale,
+            q_lower: Vec::new(),
+            q_upper: Vec::new(),
         })
+    }
+
+    /// Adds the joint-position limit term `s · ½ w_lim Σᵢ (qᵢ − clamp(qᵢ, q_min,i, q_max,i))²`
+    /// with the model's limits ([`Model::lower_limits`], [`Model::upper_limits`]; a continuous
+    /// joint's are ±∞, so its residual is always 0), as `nq` more residuals after the control
+    /// ones. Each is `qᵢ − q_max,i` above the range, `qᵢ − q_min,i` below it and 0 inside
+    /// (Crocoddyl's quadratic barrier on the state): the term is zero inside the limits,
+    /// continuously differentiable, and its Hessian is `s·w_lim` on the joints outside them,
+    /// for Gauss–Newton and exact alike. It is a penalty: a solution may leave the limits by
+    /// roughly (the force pushing it out) / (s·w_lim).
+    ///
+    /// A weight of 0 leaves (or turns) the term off. Calling it again replaces the weight.
+    /// Errors: a negative or non-finite weight.
+    pub fn with_position_limits(mut self, weight: f64) -> Result<Self, RbdError> {
+        if !(weight.is_finite() && weight >= 0.0) {
+            return Err(RbdError::InvalidParameter {
+                name: "weight position_limits".to_string(),
+                value: weight,
+                expected: "a finite number ≥ 0",
+            });
+        }
+        let base = 3 + self.x_ref.len() + self.u_ref.len();
+        self.weights.truncate(base);
+        if weight == 0.0 {
+            self.q_lower.clear();
+            self.q_upper.clear();
+        } else {
+            self.q_lower = self.model.lower_limits().to_vec();
+            self.q_upper = self.model.upper_limits().to_vec();
+            let nq = self.q_lower.len();
+            self.weights
+                .extend(std::iter::repeat_n(self.scale * weight, nq));
+        }
+        Ok(self)
+    }
+
+    /// Whether the joint-position limit term is on.
+    pub fn has_position_limits(&self) -> bool {
+        !self.q_lower.is_empty()
+    }
+
+    /// The limit residual `qᵢ − clamp(qᵢ, q_min,i, q_max,i)` of joint `i` and its derivative in
+    /// `qᵢ` (1 outside the limits, 0 inside and on them).
+    fn limit_residual(&self, i: usize, q: f64) -> (f64, f64) {
+        let (lo, hi) = (self.q_lower[i], self.q_upper[i]);
+        if q < lo {
+            (q - lo, 1.0)
+        } else if q > hi {
+            (q - hi, 1.0)
+        } else {
+            (0.0, 0.0)
+        }
     }
 
     /// The frame whose position is tracked.
@@ -643,11 +705,24 @@ impl Cost for ReachCost {
         for (i, (ui, ur)) in u.iter().zip(&self.u_ref).enumerate() {
             r[off + i] = *ui - *ur;
         }
+        let off = off + self.u_ref.len();
+        for (i, (lo, hi)) in self.q_lower.iter().zip(&self.q_upper).enumerate() {
+            let q = x[i];
+            r[off + i] = if q.re() < *lo {
+                q - *lo
+            } else if q.re() > *hi {
+                q - *hi
+            } else {
+                T::from(0.0)
+            };
+        }
     }
 
     /// `J_r` directly: rows `0..3` are the analytic frame position Jacobian `∂p_f/∂q`
     /// ([`frame_position_jacobian`], one `f64` forward-kinematics pass) in the `q` columns, the
-    /// state and control residuals `x − x_ref`, `u − u_ref` contribute identity rows.
+    /// state and control residuals `x − x_ref`, `u − u_ref` contribute identity rows, and a
+    /// joint-limit residual a unit entry in its `qᵢ` column while the joint is outside its
+    /// limits.
     fn residual_jacobian(
         &self,
         ws: CostWorkspace<'_, Self>,
@@ -675,6 +750,10 @@ impl Cost for ReachCost {
         for i in 0..nx + self.u_ref.len() {
             jac[(3 + i, i)] = 1.0;
         }
+        let off = 3 + nx + self.u_ref.len();
+        for i in 0..self.q_lower.len() {
+            jac[(off + i, i)] = self.limit_residual(i, x[i]).1;
+        }
         true
     }
 
@@ -683,7 +762,9 @@ impl Cost for ReachCost {
     ///
     /// `ℓ = ½(w_p‖r_p‖² + Σ w_x,i (x − x_ref)ᵢ² + Σ w_u,i (u − u_ref)ᵢ²)`,
     /// `ℓ_q = w_p J_pᵀ r_p + w_x ⊙ (q − q_ref)`, `ℓ_v = w_x ⊙ (v − v_ref)`, `ℓ_u = w_u ⊙ (u − u_ref)`,
-    /// `ℓ_qq = w_p J_pᵀ J_p + diag(w_x)`, `ℓ_vv = diag(w_x)`, `ℓ_uu = diag(w_u)`, `ℓ_ux = 0`.
+    /// `ℓ_qq = w_p J_pᵀ J_p + diag(w_x)`, `ℓ_vv = diag(w_x)`, `ℓ_uu = diag(w_u)`, `ℓ_ux = 0`;
+    /// with the limit term, `ℓ += ½ Σ w_lim,i r_lim,i²`, `ℓ_q += w_lim ⊙ r_lim` and
+    /// `ℓ_qq += diag(w_lim ⊙ 1[q outside the limits])` (`r_lim = q − clamp(q, q_min, q_max)`).
     fn gauss_newton_expansion(
         &self,
         ws: CostWorkspace<'_, Self>,
@@ -711,6 +792,10 @@ impl Cost for ReachCost {
         for i in 0..nu {
             r[3 + nx + i] = u[i] - self.u_ref[i];
         }
+        let off = 3 + nx + nu;
+        for i in 0..self.q_lower.len() {
+            r[off + i] = self.limit_residual(i, x[i]).0;
+        }
         out.l = 0.5 * (0..r.len()).map(|i| w[i] * r[i] * r[i]).sum::<f64>();
         for j in 0..nx {
             out.lx[j] = w[3 + j] * r[3 + j];
@@ -733,11 +818,17 @@ impl Cost for ReachCost {
         for j in 0..nu {
             out.luu[(j, j)] = w[3 + nx + j];
         }
+        for i in 0..self.q_lower.len() {
+            let (ri, dri) = self.limit_residual(i, x[i]);
+            out.lx[i] += w[off + i] * ri;
+            out.lxx[(i, i)] += w[off + i] * dri;
+        }
         d.pos_jac = pj;
         true
     }
 
-    /// `Σᵢ cᵢ∇²rᵢ = ∇²_q (c₀..₂ · p_f(q))` in the `q` block (the other residuals are affine),
+    /// `Σᵢ cᵢ∇²rᵢ = ∇²_q (c₀..₂ · p_f(q))` in the `q` block (the other residuals are affine, the
+    /// limit residuals piecewise affine),
     /// in closed form by [`frame_position_hessian`] (one `f64` forward-kinematics pass).
     fn residual_curvature(
         &self,

@@ -2,7 +2,7 @@
 //! analytic residual Jacobian of the reach cost) against the generic dual-number references.
 
 use ddpkit_ad::{
-    CostDerivatives, CostExpansion, CostHessian, Discretized, DynamicsDerivatives, Integrator,
+    Cost, CostDerivatives, CostExpansion, CostHessian, Discretized, DynamicsDerivatives, Integrator,
 };
 use ddpkit_linalg::Mat;
 use ddpkit_rbd::ocp::{ArmDynamics, ReachCost, ReachWeights};
@@ -104,14 +104,18 @@ fn arm_rk4_uses_reference() {
 }
 
 fn check_cost(cost: &ReachCost, nu: usize) {
+    check_cost_at(cost, nu, &points());
+}
+
+fn check_cost_at(cost: &ReachCost, nu: usize, pts: &[(Vec<f64>, Vec<f64>, Vec<f64>)]) {
     let mut e = CostDerivatives::new(cost);
-    for (x, u, _) in points() {
+    for (x, u, _) in pts {
         let u = &u[..nu];
         for h in [CostHessian::GaussNewton, CostHessian::Exact] {
             let mut a = CostExpansion::zeros(14, nu);
             let mut b = CostExpansion::zeros(14, nu);
-            e.expand(cost, 3, &x, u, h, &mut a);
-            e.expand_reference(cost, 3, &x, u, h, &mut b);
+            e.expand(cost, 3, x, u, h, &mut a);
+            e.expand_reference(cost, 3, x, u, h, &mut b);
             assert!((a.l - b.l).abs() <= TOL * b.l.abs().max(1.0));
             let lx = |v: &[f64]| Mat::from_fn(v.len(), 1, |i, _| v[i]);
             assert_close("l_x", &lx(&a.lx), &lx(&b.lx));
@@ -146,6 +150,91 @@ fn reach_cost_matches_reference() {
     check_cost(&running, 7);
     let terminal = ReachCost::new(&model, &frame, [0.4, 0.2, 0.5], w, x0, None, 1.0).unwrap();
     check_cost(&terminal, 0);
+}
+
+/// The joint-limit term (`ReachCost::with_position_limits`): the closed form against the AD
+/// reference at the test points, with joint 4 moved above its upper limit (−0.0698) in every
+/// other point (joint 6 is below its lower limit, −0.0175, in some), and the gradient of the
+/// closed form's value against central differences.
+#[test]
+fn reach_cost_with_position_limits_matches_reference() {
+    let model = Model::panda();
+    let frame = model.frames().last().unwrap().name.clone();
+    let w = ReachWeights {
+        goal: 3.0,
+        state: 0.1,
+        control: 0.01,
+    };
+    let x0 = vec![0.1; 14];
+    let (lo, hi) = (model.lower_limits().to_vec(), model.upper_limits().to_vec());
+    let mut pts = points();
+    for (x, _, _) in pts.iter_mut().step_by(2) {
+        x[3] += 1.5;
+    }
+    let (mut above, mut below, mut inside) = (0, 0, 0);
+    for (x, _, _) in &pts {
+        for i in 0..7 {
+            match x[i] {
+                q if q > hi[i] => above += 1,
+                q if q < lo[i] => below += 1,
+                _ => inside += 1,
+            }
+        }
+    }
+    assert!(
+        above > 0 && below > 0 && inside > 0,
+        "{above} {below} {inside}"
+    );
+    let running = ReachCost::new(
+        &model,
+        &frame,
+        [0.4, 0.2, 0.5],
+        w,
+        x0.clone(),
+        Some(vec![0.0; 7]),
+        0.01,
+    )
+    .unwrap()
+    .with_position_limits(50.0)
+    .unwrap();
+    assert_eq!(running.n_residuals(), 3 + 14 + 7 + 7);
+    check_cost_at(&running, 7, &pts);
+    let terminal = ReachCost::new(&model, &frame, [0.4, 0.2, 0.5], w, x0, None, 1.0)
+        .unwrap()
+        .with_position_limits(50.0)
+        .unwrap();
+    check_cost_at(&terminal, 0, &pts);
+    // Central differences of the closed form's value, step 1e-6, against its gradient.
+    let mut e = CostDerivatives::new(&running);
+    let mut value = |x: &[f64], u: &[f64]| {
+        let mut c = CostExpansion::zeros(14, 7);
+        e.expand(&running, 3, x, u, CostHessian::GaussNewton, &mut c);
+        c
+    };
+    for (x, u, _) in &pts {
+        let g = value(x, u);
+        for j in 0..7 {
+            let h = 1e-6;
+            let (mut xp, mut xm) = (x.clone(), x.clone());
+            xp[j] += h;
+            xm[j] -= h;
+            let fd = (value(&xp, u).l - value(&xm, u).l) / (2.0 * h);
+            assert!(
+                (fd - g.lx[j]).abs() <= 1e-6 * g.lx[j].abs().max(1.0),
+                "l_q[{j}]: {} vs central difference {fd}",
+                g.lx[j]
+            );
+        }
+    }
+    // Weight 0 turns the term off again; a negative weight is an error.
+    let off = running.clone().with_position_limits(0.0).unwrap();
+    assert_eq!(off.n_residuals(), 3 + 14 + 7);
+    assert!(!off.has_position_limits());
+    let err = running.with_position_limits(-1.0).unwrap_err().to_string();
+    assert!(
+        err.contains("position_limits") && err.contains("-1"),
+        "{err}"
+    );
 }
 
 /// The record also lets DDP's contracted Hessian skip ABA: `contracted_hessian_recorded`
