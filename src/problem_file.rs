@@ -23,6 +23,7 @@
 //! terminal = 1000.0
 //! scale_running_by_dt = true                   # optional, default true
 //! position_limits = 0.0                        # optional, default 0 (off)
+//! velocity_limits = 0.0                        # optional, default 0 (off)
 //!
 //! [solver]
 //! solvers = ["ilqr", "ddp"]                    # any of ilqr, ddp, ddp-exact
@@ -129,6 +130,8 @@ struct WeightsSpec {
     scale_running_by_dt: bool,
     #[serde(default)]
     position_limits: f64,
+    #[serde(default)]
+    velocity_limits: f64,
 }
 
 fn default_true() -> bool {
@@ -269,6 +272,7 @@ impl ProblemFile {
             ("weights.control", w.control),
             ("weights.terminal", w.terminal),
             ("weights.position_limits", w.position_limits),
+            ("weights.velocity_limits", w.velocity_limits),
         ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(field(name, format!("{value} is not a finite weight ≥ 0")));
@@ -316,7 +320,8 @@ impl ProblemFile {
             w_state: w.state,
             w_control: w.control,
             w_terminal: w.terminal,
-            w_limits: w.position_limits,
+            w_position_limits: w.position_limits,
+            w_velocity_limits: w.velocity_limits,
             horizon: spec.task.horizon,
             dt: spec.task.dt,
             scale_running_by_dt: w.scale_running_by_dt,
@@ -380,6 +385,27 @@ impl ProblemFile {
             .model
             .frame_id(&reach.frame)
             .map_err(|e| field("robot.frame", e.to_string()))?;
+        // The limit penalties need real ranges in the URDF.
+        let probe = ddpkit_rbd::ocp::ReachCost::new(
+            &reach.model,
+            &reach.frame,
+            reach.target,
+            ddpkit_rbd::ocp::ReachWeights {
+                goal: 0.0,
+                state: 0.0,
+                control: 0.0,
+            },
+            vec![0.0; 2 * nq],
+            None,
+            1.0,
+        )
+        .map_err(|e| file_err(e.to_string()))?;
+        let probe = probe
+            .with_position_limits(w.position_limits)
+            .map_err(|e| field("weights.position_limits", e.to_string()))?;
+        probe
+            .with_velocity_limits(w.velocity_limits)
+            .map_err(|e| field("weights.velocity_limits", e.to_string()))?;
         Ok(Self {
             path: path.to_path_buf(),
             spec: reach,

@@ -312,6 +312,47 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
         ),
         &["neg_limits.toml", "weights.position_limits", "-5"],
     );
+    assert_bad(
+        "nan_vlimits.toml",
+        &base.replace(
+            "terminal = 1000.0",
+            "terminal = 1000.0\nvelocity_limits = nan",
+        ),
+        &["nan_vlimits.toml", "weights.velocity_limits", "NaN"],
+    );
+    // A limit penalty on a URDF joint without lower/upper limits (read as [0, 0]).
+    let unlimited = write_problem(
+        "unlimited.urdf",
+        r#"<robot name="r"><link name="base"/><link name="arm"><inertial><mass value="1"/>
+        <origin xyz="0.2 0 0"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/>
+        </inertial></link><joint name="elbow" type="revolute"><parent link="base"/>
+        <child link="arm"/><axis xyz="0 1 0"/><limit effort="5" velocity="2"/></joint></robot>"#,
+    );
+    let text = format!(
+        "[robot]\nurdf = \"{}\"\nframe = \"arm\"\n[initial]\nq0 = [0.0]\n[task]\n\
+         target = [0.1, 0.0, 0.1]\nhorizon = 20\ndt = 0.01\n[weights]\ngoal = 1.0\n\
+         state = 0.1\ncontrol = 0.1\nterminal = 100.0\nposition_limits = 10.0\n",
+        unlimited.display()
+    );
+    assert_bad(
+        "unlimited.toml",
+        &text,
+        &[
+            "unlimited.toml",
+            "weights.position_limits",
+            "'elbow'",
+            "[0, 0]",
+        ],
+    );
+    // The same file without the penalty solves.
+    let p = write_problem(
+        "unlimited_ok.toml",
+        &text.replace("position_limits = 10.0", "position_limits = 0.0"),
+    );
+    assert_eq!(
+        ddpkit(&["solve", p.to_str().unwrap()]).status.code(),
+        Some(0)
+    );
 }
 
 /// `weights.position_limits` turns on the joint-limit penalty: both solvers converge to the

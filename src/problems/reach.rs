@@ -23,11 +23,11 @@ pub enum InitialGuess {
 
 /// An end-effector reaching problem:
 ///
-/// running cost `s·(½ w_goal ‖p(q) − p*‖² + ½ w_x ‖x − x0‖² + ½ w_u ‖u‖² + ½ w_lim ‖q − clamp(q)‖²)`
-/// with `s = dt` (or 1 when `scale_running_by_dt` is false), terminal cost
-/// `½ w_term ‖p(q_N) − p*‖² + ½ w_lim ‖q_N − clamp(q_N)‖²`, where `clamp` clips each joint to
-/// the model's position limits (the limit terms are off while `w_lim = 0`;
-/// [`ReachCost::with_position_limits`]).
+/// running cost `s·(½ w_goal ‖p(q) − p*‖² + ½ w_x ‖x − x0‖² + ½ w_u ‖u‖² + L(x))` with `s = dt`
+/// (or 1 when `scale_running_by_dt` is false), terminal cost `½ w_term ‖p(q_N) − p*‖² + L(x_N)`,
+/// where `L(x) = ½ w_pos ‖q − clamp(q, q_min, q_max)‖² + ½ w_vel ‖v − clamp(v, −v_max, v_max)‖²`
+/// penalizes leaving the model's position and velocity limits (off while the weights are 0;
+/// [`ReachCost::with_position_limits`], [`ReachCost::with_velocity_limits`]).
 #[derive(Debug, Clone)]
 pub struct ReachSpec {
     /// The arm.
@@ -48,9 +48,11 @@ pub struct ReachSpec {
     pub w_control: f64,
     /// w_term.
     pub w_terminal: f64,
-    /// w_lim: weight of the joint-position limit penalty (0 = off), in the running cost
+    /// w_pos: weight of the joint-position limit penalty (0 = off), in the running cost
     /// (scaled like it) and, unscaled, in the terminal cost.
-    pub w_limits: f64,
+    pub w_position_limits: f64,
+    /// w_vel: weight of the joint-velocity limit penalty (0 = off), applied like `w_pos`.
+    pub w_velocity_limits: f64,
     /// Horizon N.
     pub horizon: usize,
     /// Time step.
@@ -69,7 +71,7 @@ impl ReachSpec {
     /// The built-in `panda-reach`: Panda, frame `panda_hand_tcp`,
     /// q0 = (0, −0.785398, 0, −2.356194, 0, 1.570796, 0.785398), v0 = 0, p* = (0.45, 0.3, 0.35),
     /// N = 100, dt = 0.01, semi-implicit Euler, weights (1, 0.1, 0.1, 1000), no joint-limit
-    /// term (as in the Crocoddyl reference problem), gravity guess.
+    /// terms (as in the Crocoddyl reference problem), gravity guess.
     /// Reference optimum J* = 10.5749640374.
     // The rounded angles are the problem's definition (shared with the reference solver), not
     // approximations of π/4 and π/2.
@@ -85,7 +87,8 @@ impl ReachSpec {
             w_state: 0.1,
             w_control: 0.1,
             w_terminal: 1000.0,
-            w_limits: 0.0,
+            w_position_limits: 0.0,
+            w_velocity_limits: 0.0,
             horizon: 100,
             dt: 0.01,
             scale_running_by_dt: true,
@@ -140,7 +143,8 @@ impl ReachSpec {
             Some(vec![0.0; nq]),
             scale,
         )?
-        .with_position_limits(self.w_limits)?;
+        .with_position_limits(self.w_position_limits)?
+        .with_velocity_limits(self.w_velocity_limits)?;
         let terminal = ReachCost::new(
             &self.model,
             &self.frame,
@@ -154,7 +158,8 @@ impl ReachSpec {
             None,
             1.0,
         )?
-        .with_position_limits(self.w_limits)?;
+        .with_position_limits(self.w_position_limits)?
+        .with_velocity_limits(self.w_velocity_limits)?;
         let u0 = match self.initial_guess {
             InitialGuess::Gravity => {
                 let mut data = self.model.create_data::<f64>();

@@ -145,6 +145,21 @@ pub enum RbdError {
         count: usize,
     },
 
+    /// A joint-limit penalty over limits that cannot be a range.
+    #[error(
+        "joint '{joint}': {which} limits [{lower}, {upper}] are empty or reversed; the {which} limit penalty needs lower < upper (a URDF <limit> without lower and upper gives [0, 0])"
+    )]
+    InvalidLimits {
+        /// Joint name.
+        joint: String,
+        /// `"position"` or `"velocity"`.
+        which: &'static str,
+        /// Lower limit (`−v_max` for velocities).
+        lower: f64,
+        /// Upper limit (`v_max` for velocities).
+        upper: f64,
+    },
+
     /// A numeric parameter (weight, scale, …) is outside its valid range.
     #[error("invalid {name} = {value}: expected {expected}")]
     InvalidParameter {

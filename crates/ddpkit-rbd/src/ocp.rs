@@ -469,13 +469,14 @@ pub struct ReachWeights {
 /// Manipulator stage (or terminal) cost, scaled by `s` (e.g. `dt` for running costs):
 ///
 /// `ℓ(x, u) = s · ( ½ w_goal ‖p_f(q) − p*‖² + ½ w_x ‖x − x_ref‖² + ½ w_u ‖u − u_ref‖²
-///                  + ½ w_lim ‖q − clamp(q, q_min, q_max)‖² )`,
+///                  + ½ w_pos ‖q − clamp(q, q_min, q_max)‖² + ½ w_vel ‖v − clamp(v, −v_max, v_max)‖² )`,
 ///
-/// in least-squares form with residuals `(p_f(q) − p*, x − x_ref, u − u_ref, q − clamp(q))`:
+/// in least-squares form with residuals `(p_f(q) − p*, x − x_ref, u − u_ref, x − clamp(x))`:
 /// iLQR uses the Gauss–Newton Hessian `J_rᵀWJ_r`, DDP's second-order phase the exact one, which
 /// adds `s·w_goal Σᵢ (p_f − p*)ᵢ ∇²p_{f,i}`. A terminal cost has no control (`u_ref` empty).
-/// The joint-limit term is off unless [`with_position_limits`](ReachCost::with_position_limits)
-/// turns it on.
+/// The joint-limit terms are off unless
+/// [`with_position_limits`](ReachCost::with_position_limits) or
+/// [`with_velocity_limits`](ReachCost::with_velocity_limits) turns them on.
 #[derive(Debug, Clone)]
 pub struct ReachCost {
     model: Model,
@@ -486,9 +487,12 @@ pub struct ReachCost {
     u_ref: Vec<f64>,
     weights: Vec<f64>,
     scale: f64,
-    /// `q_min`, `q_max` of the limit residuals; empty while the term is off.
-    q_lower: Vec<f64>,
-    q_upper: Vec<f64>,
+    /// The unscaled position and velocity limit weights `(w_pos, w_vel)`.
+    limit_weights: (f64, f64),
+    /// `x_min`, `x_max` of the state-limit residuals (`±∞` where a term is off); empty while
+    /// both terms are off.
+    x_lower: Vec<f64>,
+    x_upper: Vec<f64>,
 }
 
 impl ReachCost {
@@ -560,58 +564,114 @@ impl ReachCost {
             u_ref,
             weights: w,
             scale,
-            q_lower: Vec::new(),
-            q_upper: Vec::new(),
+            limit_weights: (0.0, 0.0),
+            x_lower: Vec::new(),
+            x_upper: Vec::new(),
         })
     }
 
-    /// Adds the joint-position limit term `s · ½ w_lim Σᵢ (qᵢ − clamp(qᵢ, q_min,i, q_max,i))²`
+    /// Adds the joint-position limit term `s · ½ w_pos Σᵢ (qᵢ − clamp(qᵢ, q_min,i, q_max,i))²`
     /// with the model's limits ([`Model::lower_limits`], [`Model::upper_limits`]; a continuous
-    /// joint's are ±∞, so its residual is always 0), as `nq` more residuals after the control
-    /// ones. Each is `qᵢ − q_max,i` above the range, `qᵢ − q_min,i` below it and 0 inside
-    /// (Crocoddyl's quadratic barrier on the state): the term is zero inside the limits,
-    /// continuously differentiable, and its Hessian is `s·w_lim` on the joints outside them,
-    /// for Gauss–Newton and exact alike. It is a penalty: a solution may leave the limits by
-    /// roughly (the force pushing it out) / (s·w_lim).
+    /// joint's are ±∞, so its residual is always 0). With either limit term on, the cost has
+    /// `2·nq` more residuals after the control ones, `x − clamp(x, x_min, x_max)`: each is
+    /// `xᵢ − x_max,i` above the range, `xᵢ − x_min,i` below it and 0 inside (Crocoddyl's
+    /// quadratic barrier on the state). The term is zero inside the limits, continuously
+    /// differentiable, and its Hessian is `s·w_pos` on the joints outside them, for
+    /// Gauss–Newton and exact alike. It is a penalty: a solution may leave the limits by
+    /// roughly (the force pushing it out) / (s·w_pos).
     ///
-    /// A weight of 0 leaves (or turns) the term off. Calling it again replaces the weight.
-    /// Errors: a negative or non-finite weight.
+    /// A weight of 0 turns the term off. Calling it again replaces the weight.
+    /// Errors: a negative or non-finite weight; a joint whose range is empty or reversed
+    /// (`lower ≥ upper`; a URDF `<limit>` without `lower` and `upper` gives `[0, 0]`).
     pub fn with_position_limits(mut self, weight: f64) -> Result<Self, RbdError> {
-        if !(weight.is_finite() && weight >= 0.0) {
-            return Err(RbdError::InvalidParameter {
-                name: "weight position_limits".to_string(),
-                value: weight,
-                expected: "a finite number ≥ 0",
-            });
-        }
-        let base = 3 + self.x_ref.len() + self.u_ref.len();
-        self.weights.truncate(base);
-        if weight == 0.0 {
-            self.q_lower.clear();
-            self.q_upper.clear();
-        } else {
-            self.q_lower = self.model.lower_limits().to_vec();
-            self.q_upper = self.model.upper_limits().to_vec();
-            let nq = self.q_lower.len();
-            self.weights
-                .extend(std::iter::repeat_n(self.scale * weight, nq));
-        }
+        check_limit_weight("weight position_limits", weight)?;
+        self.limit_weights.0 = weight;
+        self.rebuild_limits()?;
+        Ok(self)
+    }
+
+    /// Adds the joint-velocity limit term `s · ½ w_vel Σᵢ (vᵢ − clamp(vᵢ, −v_max,i, v_max,i))²`
+    /// with the model's [`Model::velocity_limits`] (URDF `<limit velocity>`), in the same
+    /// residuals as [`with_position_limits`](ReachCost::with_position_limits) (see there).
+    ///
+    /// A weight of 0 turns the term off. Calling it again replaces the weight.
+    /// Errors: a negative or non-finite weight; a velocity limit that is not > 0 (URDF
+    /// `velocity="0"`).
+    pub fn with_velocity_limits(mut self, weight: f64) -> Result<Self, RbdError> {
+        check_limit_weight("weight velocity_limits", weight)?;
+        self.limit_weights.1 = weight;
+        self.rebuild_limits()?;
         Ok(self)
     }
 
     /// Whether the joint-position limit term is on.
     pub fn has_position_limits(&self) -> bool {
-        !self.q_lower.is_empty()
+        self.limit_weights.0 > 0.0
     }
 
-    /// The limit residual `qᵢ − clamp(qᵢ, q_min,i, q_max,i)` of joint `i` and its derivative in
-    /// `qᵢ` (1 outside the limits, 0 inside and on them).
-    fn limit_residual(&self, i: usize, q: f64) -> (f64, f64) {
-        let (lo, hi) = (self.q_lower[i], self.q_upper[i]);
-        if q < lo {
-            (q - lo, 1.0)
-        } else if q > hi {
-            (q - hi, 1.0)
+    /// Whether the joint-velocity limit term is on.
+    pub fn has_velocity_limits(&self) -> bool {
+        self.limit_weights.1 > 0.0
+    }
+
+    /// The limit rows' bounds and weights from `limit_weights` (none if both are 0).
+    fn rebuild_limits(&mut self) -> Result<(), RbdError> {
+        let nq = self.model.nq();
+        let (wp, wv) = self.limit_weights;
+        let names = self.model.joint_names();
+        let mut lower = vec![f64::NEG_INFINITY; 2 * nq];
+        let mut upper = vec![f64::INFINITY; 2 * nq];
+        if wp > 0.0 {
+            for i in 0..nq {
+                let (lo, hi) = (self.model.lower_limits()[i], self.model.upper_limits()[i]);
+                if lo >= hi {
+                    return Err(RbdError::InvalidLimits {
+                        joint: names[i].clone(),
+                        which: "position",
+                        lower: lo,
+                        upper: hi,
+                    });
+                }
+                (lower[i], upper[i]) = (lo, hi);
+            }
+        }
+        if wv > 0.0 {
+            for i in 0..nq {
+                let vmax = self.model.velocity_limits()[i];
+                if vmax <= 0.0 {
+                    return Err(RbdError::InvalidLimits {
+                        joint: names[i].clone(),
+                        which: "velocity",
+                        lower: -vmax,
+                        upper: vmax,
+                    });
+                }
+                (lower[nq + i], upper[nq + i]) = (-vmax, vmax);
+            }
+        }
+        let base = 3 + self.x_ref.len() + self.u_ref.len();
+        self.weights.truncate(base);
+        if wp == 0.0 && wv == 0.0 {
+            self.x_lower.clear();
+            self.x_upper.clear();
+        } else {
+            self.x_lower = lower;
+            self.x_upper = upper;
+            let s = self.scale;
+            self.weights.extend(std::iter::repeat_n(s * wp, nq));
+            self.weights.extend(std::iter::repeat_n(s * wv, nq));
+        }
+        Ok(())
+    }
+
+    /// The limit residual `xᵢ − clamp(xᵢ, x_min,i, x_max,i)` of state component `i` and its
+    /// derivative in `xᵢ` (1 outside the limits, 0 inside and on them).
+    fn limit_residual(&self, i: usize, x: f64) -> (f64, f64) {
+        let (lo, hi) = (self.x_lower[i], self.x_upper[i]);
+        if x < lo {
+            (x - lo, 1.0)
+        } else if x > hi {
+            (x - hi, 1.0)
         } else {
             (0.0, 0.0)
         }
@@ -667,6 +727,18 @@ impl ReachCost {
     }
 }
 
+fn check_limit_weight(name: &str, weight: f64) -> Result<(), RbdError> {
+    if weight.is_finite() && weight >= 0.0 {
+        Ok(())
+    } else {
+        Err(RbdError::InvalidParameter {
+            name: name.to_string(),
+            value: weight,
+            expected: "a finite number ≥ 0",
+        })
+    }
+}
+
 impl Cost for ReachCost {
     type Data<T: Scalar> = Data<T>;
     fn nx(&self) -> usize {
@@ -706,12 +778,12 @@ impl Cost for ReachCost {
             r[off + i] = *ui - *ur;
         }
         let off = off + self.u_ref.len();
-        for (i, (lo, hi)) in self.q_lower.iter().zip(&self.q_upper).enumerate() {
-            let q = x[i];
-            r[off + i] = if q.re() < *lo {
-                q - *lo
-            } else if q.re() > *hi {
-                q - *hi
+        for (i, (lo, hi)) in self.x_lower.iter().zip(&self.x_upper).enumerate() {
+            let xi = x[i];
+            r[off + i] = if xi.re() < *lo {
+                xi - *lo
+            } else if xi.re() > *hi {
+                xi - *hi
             } else {
                 T::from(0.0)
             };
@@ -721,7 +793,7 @@ impl Cost for ReachCost {
     /// `J_r` directly: rows `0..3` are the analytic frame position Jacobian `∂p_f/∂q`
     /// ([`frame_position_jacobian`], one `f64` forward-kinematics pass) in the `q` columns, the
     /// state and control residuals `x − x_ref`, `u − u_ref` contribute identity rows, and a
-    /// joint-limit residual a unit entry in its `qᵢ` column while the joint is outside its
+    /// limit residual a unit entry in its `xᵢ` column while that component is outside its
     /// limits.
     fn residual_jacobian(
         &self,
@@ -751,7 +823,7 @@ impl Cost for ReachCost {
             jac[(3 + i, i)] = 1.0;
         }
         let off = 3 + nx + self.u_ref.len();
-        for i in 0..self.q_lower.len() {
+        for i in 0..self.x_lower.len() {
             jac[(off + i, i)] = self.limit_residual(i, x[i]).1;
         }
         true
@@ -763,8 +835,8 @@ impl Cost for ReachCost {
     /// `ℓ = ½(w_p‖r_p‖² + Σ w_x,i (x − x_ref)ᵢ² + Σ w_u,i (u − u_ref)ᵢ²)`,
     /// `ℓ_q = w_p J_pᵀ r_p + w_x ⊙ (q − q_ref)`, `ℓ_v = w_x ⊙ (v − v_ref)`, `ℓ_u = w_u ⊙ (u − u_ref)`,
     /// `ℓ_qq = w_p J_pᵀ J_p + diag(w_x)`, `ℓ_vv = diag(w_x)`, `ℓ_uu = diag(w_u)`, `ℓ_ux = 0`;
-    /// with the limit term, `ℓ += ½ Σ w_lim,i r_lim,i²`, `ℓ_q += w_lim ⊙ r_lim` and
-    /// `ℓ_qq += diag(w_lim ⊙ 1[q outside the limits])` (`r_lim = q − clamp(q, q_min, q_max)`).
+    /// with the limit terms, `ℓ += ½ Σ w_lim,i r_lim,i²`, `ℓ_x += w_lim ⊙ r_lim` and
+    /// `ℓ_xx += diag(w_lim ⊙ 1[x outside the limits])` (`r_lim = x − clamp(x, x_min, x_max)`).
     fn gauss_newton_expansion(
         &self,
         ws: CostWorkspace<'_, Self>,
@@ -793,7 +865,7 @@ impl Cost for ReachCost {
             r[3 + nx + i] = u[i] - self.u_ref[i];
         }
         let off = 3 + nx + nu;
-        for i in 0..self.q_lower.len() {
+        for i in 0..self.x_lower.len() {
             r[off + i] = self.limit_residual(i, x[i]).0;
         }
         out.l = 0.5 * (0..r.len()).map(|i| w[i] * r[i] * r[i]).sum::<f64>();
@@ -818,7 +890,7 @@ impl Cost for ReachCost {
         for j in 0..nu {
             out.luu[(j, j)] = w[3 + nx + j];
         }
-        for i in 0..self.q_lower.len() {
+        for i in 0..self.x_lower.len() {
             let (ri, dri) = self.limit_residual(i, x[i]);
             out.lx[i] += w[off + i] * ri;
             out.lxx[(i, i)] += w[off + i] * dri;

@@ -152,12 +152,13 @@ fn reach_cost_matches_reference() {
     check_cost(&terminal, 0);
 }
 
-/// The joint-limit term (`ReachCost::with_position_limits`): the closed form against the AD
-/// reference at the test points, with joint 4 moved above its upper limit (−0.0698) in every
-/// other point (joint 6 is below its lower limit, −0.0175, in some), and the gradient of the
-/// closed form's value against central differences.
+/// The joint-limit terms (`ReachCost::with_position_limits`, `with_velocity_limits`): the
+/// closed form against the AD reference at the test points, with joint 4 moved above its upper
+/// limit (−0.0698) in every other point (joint 6 is below its lower limit, −0.0175, in some),
+/// joint 3 below −2.175 rad/s in the same points and joint 2 above 2.175 rad/s in the others,
+/// and the gradient of the closed form's value against central differences.
 #[test]
-fn reach_cost_with_position_limits_matches_reference() {
+fn reach_cost_with_joint_limits_matches_reference() {
     let model = Model::panda();
     let frame = model.frames().last().unwrap().name.clone();
     let w = ReachWeights {
@@ -167,9 +168,14 @@ fn reach_cost_with_position_limits_matches_reference() {
     };
     let x0 = vec![0.1; 14];
     let (lo, hi) = (model.lower_limits().to_vec(), model.upper_limits().to_vec());
+    let vl = model.velocity_limits().to_vec();
     let mut pts = points();
     for (x, _, _) in pts.iter_mut().step_by(2) {
         x[3] += 1.5;
+        x[9] -= 3.0;
+    }
+    for (x, _, _) in pts.iter_mut().skip(1).step_by(2) {
+        x[8] += 3.0;
     }
     let (mut above, mut below, mut inside) = (0, 0, 0);
     for (x, _, _) in &pts {
@@ -181,28 +187,34 @@ fn reach_cost_with_position_limits_matches_reference() {
             }
         }
     }
+    let fast_up = pts.iter().filter(|(x, _, _)| x[8] > vl[1]).count();
+    let fast_down = pts.iter().filter(|(x, _, _)| x[9] < -vl[2]).count();
     assert!(
-        above > 0 && below > 0 && inside > 0,
-        "{above} {below} {inside}"
+        above > 0 && below > 0 && inside > 0 && fast_up > 0 && fast_down > 0,
+        "{above} {below} {inside} {fast_up} {fast_down}"
     );
-    let running = ReachCost::new(
-        &model,
-        &frame,
-        [0.4, 0.2, 0.5],
-        w,
-        x0.clone(),
-        Some(vec![0.0; 7]),
-        0.01,
-    )
-    .unwrap()
-    .with_position_limits(50.0)
-    .unwrap();
-    assert_eq!(running.n_residuals(), 3 + 14 + 7 + 7);
+    let limited = |c: ReachCost| {
+        c.with_position_limits(50.0)
+            .unwrap()
+            .with_velocity_limits(20.0)
+            .unwrap()
+    };
+    let running = limited(
+        ReachCost::new(
+            &model,
+            &frame,
+            [0.4, 0.2, 0.5],
+            w,
+            x0.clone(),
+            Some(vec![0.0; 7]),
+            0.01,
+        )
+        .unwrap(),
+    );
+    assert_eq!(running.n_residuals(), 3 + 14 + 7 + 14);
     check_cost_at(&running, 7, &pts);
-    let terminal = ReachCost::new(&model, &frame, [0.4, 0.2, 0.5], w, x0, None, 1.0)
-        .unwrap()
-        .with_position_limits(50.0)
-        .unwrap();
+    let terminal =
+        limited(ReachCost::new(&model, &frame, [0.4, 0.2, 0.5], w, x0, None, 1.0).unwrap());
     check_cost_at(&terminal, 0, &pts);
     // Central differences of the closed form's value, step 1e-6, against its gradient.
     let mut e = CostDerivatives::new(&running);
@@ -213,7 +225,7 @@ fn reach_cost_with_position_limits_matches_reference() {
     };
     for (x, u, _) in &pts {
         let g = value(x, u);
-        for j in 0..7 {
+        for j in 0..14 {
             let h = 1e-6;
             let (mut xp, mut xm) = (x.clone(), x.clone());
             xp[j] += h;
@@ -221,18 +233,34 @@ fn reach_cost_with_position_limits_matches_reference() {
             let fd = (value(&xp, u).l - value(&xm, u).l) / (2.0 * h);
             assert!(
                 (fd - g.lx[j]).abs() <= 1e-6 * g.lx[j].abs().max(1.0),
-                "l_q[{j}]: {} vs central difference {fd}",
+                "l_x[{j}]: {} vs central difference {fd}",
                 g.lx[j]
             );
         }
     }
-    // Weight 0 turns the term off again; a negative weight is an error.
-    let off = running.clone().with_position_limits(0.0).unwrap();
+    // Weight 0 turns a term off again, both off remove the rows; a negative or NaN weight is
+    // an error.
+    let half = running.clone().with_position_limits(0.0).unwrap();
+    assert_eq!(half.n_residuals(), 3 + 14 + 7 + 14);
+    assert!(!half.has_position_limits() && half.has_velocity_limits());
+    let off = half.with_velocity_limits(0.0).unwrap();
     assert_eq!(off.n_residuals(), 3 + 14 + 7);
-    assert!(!off.has_position_limits());
-    let err = running.with_position_limits(-1.0).unwrap_err().to_string();
+    assert!(!off.has_velocity_limits());
+    let err = running
+        .clone()
+        .with_position_limits(-1.0)
+        .unwrap_err()
+        .to_string();
     assert!(
         err.contains("position_limits") && err.contains("-1"),
+        "{err}"
+    );
+    let err = running
+        .with_velocity_limits(f64::NAN)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("velocity_limits") && err.contains("NaN"),
         "{err}"
     );
 }
@@ -396,4 +424,41 @@ fn recorded_acceleration_gives_identical_jacobians() {
             );
         }
     }
+}
+
+/// A limit penalty over a range that is not one is a typed error naming the joint: a
+/// `<limit>` without `lower`/`upper` (urdf-rs reads `[0, 0]`) for positions, with
+/// `velocity="0"` for speeds. The cost without the penalty is fine.
+#[test]
+fn limit_penalty_over_missing_urdf_limits_is_an_error() {
+    let urdf = r#"<robot name="r"><link name="base"/>
+        <link name="arm"><inertial><mass value="1"/>
+        <inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>
+        <joint name="elbow" type="revolute"><parent link="base"/><child link="arm"/>
+        <axis xyz="0 0 1"/><limit effort="5" velocity="0"/></joint></robot>"#;
+    let model = Model::from_urdf_str(urdf).unwrap();
+    let w = ReachWeights {
+        goal: 1.0,
+        state: 0.1,
+        control: 0.1,
+    };
+    let cost = ReachCost::new(&model, "arm", [0.1, 0.0, 0.0], w, vec![0.0; 2], None, 1.0).unwrap();
+    for (err, which) in [
+        (
+            cost.clone().with_position_limits(1.0).unwrap_err(),
+            "position",
+        ),
+        (
+            cost.clone().with_velocity_limits(1.0).unwrap_err(),
+            "velocity",
+        ),
+    ] {
+        let msg = err.to_string();
+        assert!(
+            matches!(err, ddpkit_rbd::RbdError::InvalidLimits { .. }),
+            "{msg}"
+        );
+        assert!(msg.contains("'elbow'") && msg.contains(which), "{msg}");
+    }
+    assert!(cost.with_position_limits(0.0).is_ok());
 }
