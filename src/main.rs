@@ -292,7 +292,7 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 outln!("{}", to_json(&r)?);
             } else {
                 outln!(
-                    "{}: {} steps at {:.0} ms; solve per step median {:.2} ms, worst {:.2} ms; tracking error RMS {:.2} mm (after 1 s: RMS {:.2} mm, max {:.2} mm); max |u|/limit {:.3}\nplot: {}",
+                    "{}: {} steps at {:.0} ms; solve per step median {:.2} ms, worst {:.2} ms; tracking error RMS {:.2} mm (after 1 s: RMS {:.2} mm, max {:.2} mm); max |u|/limit {:.3}; outside the URDF limits by at most {:.2e} (position), {:.2e} (speed)\nplot: {}",
                     r.solver,
                     r.steps,
                     r.period_ms,
@@ -302,6 +302,8 @@ fn run(cli: Cli) -> Result<u8, Error> {
                     1e3 * r.error_rms_after_1s,
                     1e3 * r.error_max_after_1s,
                     r.max_torque_ratio,
+                    r.max_position_excess,
+                    r.max_speed_excess,
                     plot.display()
                 );
             }

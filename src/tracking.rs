@@ -85,6 +85,12 @@ pub struct TrackingReport {
     pub error_max_after_1s: f64,
     /// Largest `|u_i| / limit_i` applied (≤ 1 with limits).
     pub max_torque_ratio: f64,
+    /// Largest distance of a joint of the executed path outside its URDF position limits
+    /// (rad or m; 0 inside).
+    pub max_position_excess: f64,
+    /// Largest excess of a joint speed of the executed path over its URDF velocity limit
+    /// (0 inside).
+    pub max_speed_excess: f64,
     /// End-effector positions `p(q_t)`, t = 0 … steps.
     #[serde(skip)]
     pub ee_path: Vec<[f64; 3]>,
@@ -129,7 +135,9 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
         Some(g0.clone()),
         dt,
     )?
-    .with_target_schedule(targets.clone())?;
+    .with_target_schedule(targets.clone())?
+    .with_position_limits(r.w_position_limits)?
+    .with_velocity_limits(r.w_velocity_limits)?;
     let terminal = ReachCost::new(
         model,
         &r.frame,
@@ -139,7 +147,9 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
         None,
         1.0,
     )?
-    .with_target_schedule(targets.clone())?;
+    .with_target_schedule(targets.clone())?
+    .with_position_limits(r.w_position_limits)?
+    .with_velocity_limits(r.w_velocity_limits)?;
     let mut problem = Problem::new(dynamics, running, terminal, x0.clone(), n)?;
     let limits = r.torque_limits.clone();
     if let Some(lim) = &limits {
@@ -161,6 +171,20 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
     let mut solve_ms = Vec::with_capacity(steps);
     let mut path = vec![ee(&x[..nq])?];
     let mut max_ratio = 0.0_f64;
+    let (q_lo, q_hi, v_lim) = (
+        model.lower_limits(),
+        model.upper_limits(),
+        model.velocity_limits(),
+    );
+    let excess = |x: &[f64]| -> (f64, f64) {
+        (0..nq).fold((0.0_f64, 0.0_f64), |(p, v), i| {
+            (
+                p.max((x[i] - x[i].clamp(q_lo[i], q_hi[i])).abs()),
+                v.max(x[nq + i].abs() - v_lim[i]),
+            )
+        })
+    };
+    let (mut max_pos, mut max_speed) = excess(&x);
     macro_rules! run_loop {
         ($mpc:expr) => {{
             let mut mpc = $mpc;
@@ -175,6 +199,8 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
                 problem.dynamics().step(&mut plant, &x, &s.u, &mut xn);
                 std::mem::swap(&mut x, &mut xn);
                 path.push(ee(&x[..nq])?);
+                let (p, v) = excess(&x);
+                (max_pos, max_speed) = (max_pos.max(p), max_speed.max(v));
             }
         }};
     }
@@ -203,6 +229,8 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
         error_rms_after_1s: rms(&errors[after..]),
         error_max_after_1s: errors[after..].iter().copied().fold(0.0, f64::max),
         max_torque_ratio: max_ratio,
+        max_position_excess: max_pos,
+        max_speed_excess: max_speed.max(0.0),
         ee_path: path,
         targets: targets[..=steps].to_vec(),
     })

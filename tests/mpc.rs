@@ -33,3 +33,31 @@ fn short_circle_tracking_run() {
     assert!(e0 > 0.1 && r.error_max_after_1s < e0 / 20.0);
     assert!(r.solve_ms_median.is_finite() && r.solve_ms_max >= r.solve_ms_median);
 }
+
+/// The window's cost carries the limit penalties of the spec: the default circle run drives
+/// a joint far past its URDF speed limit in the approach (16.6 rad/s over it when measured on
+/// 2026-12-16), the same run with `w_velocity_limits = 1e3` stays within 1 rad/s of the
+/// limits (0.44 measured over 2 s), with the tracking after the first second as good.
+#[test]
+fn limit_penalties_reach_the_window() {
+    let mut spec = CircleTracking::panda();
+    spec.duration = 1.5;
+    let free = tracking::run(&spec).unwrap();
+    assert!(free.max_speed_excess > 5.0, "{}", free.max_speed_excess);
+    assert_eq!(free.max_position_excess, 0.0);
+    spec.reach.w_position_limits = 1e4;
+    spec.reach.w_velocity_limits = 1e3;
+    let limited = tracking::run(&spec).unwrap();
+    assert!(
+        limited.max_speed_excess < 1.0,
+        "{}",
+        limited.max_speed_excess
+    );
+    assert_eq!(limited.max_position_excess, 0.0);
+    assert!(limited.max_torque_ratio <= 1.0 + 1e-12);
+    assert!(
+        limited.error_rms_after_1s < 2e-3,
+        "RMS error {} m",
+        limited.error_rms_after_1s
+    );
+}
