@@ -28,6 +28,10 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// The counter is process-wide: the tests of this file take turns, so that one's set-up does
+/// not count as allocations inside the other's iterations.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Allocation counts at the end of each iteration (the observer itself does not allocate:
 /// the vector is reserved up front).
 fn counts(run: impl FnOnce(&mut dyn Observer)) -> Vec<usize> {
@@ -50,6 +54,7 @@ fn assert_flat(name: &str, c: &[usize]) {
 
 #[test]
 fn no_allocation_in_iterations_after_the_first() {
+    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // The counter is live: an allocation is seen.
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     let v = std::hint::black_box(vec![1u8; 64]);
@@ -76,4 +81,35 @@ fn no_allocation_in_iterations_after_the_first() {
         dd.solve_observed(&b.us_init, obs).unwrap();
     });
     assert_flat("ddp", &c);
+}
+
+/// The same with two threads, over more iterations than rayon's injector queue holds per block
+/// (63 jobs): the solve runs inside the solver's pool, so the derivative phase forks with a
+/// worker-local `join` and queues nothing on the injector. (When each iteration handed its
+/// derivative phase to the pool from outside, a 1520-byte injector block was allocated every
+/// 63 iterations.)
+#[test]
+fn no_allocation_in_iterations_with_two_threads() {
+    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut spec = ReachSpec::panda();
+    // Stiff limit penalties: exact DDP then runs to the iteration cap (docs/problems.md).
+    spec.w_position_limits = 1e4;
+    spec.w_velocity_limits = 1e3;
+    let b = spec.build().unwrap();
+    let s = Settings::default().with_max_iterations(150).with_threads(2);
+    let exact = DdpOptions {
+        strategy: Strategy::Exact,
+        ..Default::default()
+    };
+    let mut dd = ddp::ddp(&b.problem, s.clone(), exact).unwrap();
+    let c = counts(|obs| {
+        dd.solve_observed(&b.us_init, obs).unwrap();
+    });
+    assert!(c.len() >= 130, "only {} iterations", c.len());
+    assert_flat("ddp-exact, 2 threads", &c);
+    let mut il = ilqr::ilqr(&b.problem, s).unwrap();
+    let c = counts(|obs| {
+        il.solve_observed(&b.us_init, obs).unwrap();
+    });
+    assert_flat("ilqr, 2 threads", &c);
 }

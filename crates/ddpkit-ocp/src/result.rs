@@ -118,12 +118,14 @@ pub struct IterationRecord {
 }
 
 /// Receives each iteration as it happens (argmin-style observer; it never holds the solver).
-pub trait Observer {
+/// `Send`, because with several threads the solve, and with it the observer, runs on a thread
+/// of the solver's pool.
+pub trait Observer: Send {
     /// Called once per iteration, after the step decision.
     fn observe(&mut self, record: &IterationRecord);
 }
 
-impl<F: FnMut(&IterationRecord)> Observer for F {
+impl<F: FnMut(&IterationRecord) + Send> Observer for F {
     fn observe(&mut self, record: &IterationRecord) {
         self(record)
     }

@@ -261,7 +261,28 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
     }
 
     /// [`solve`](Self::solve) with an observer called after every iteration.
+    ///
+    /// With [`Settings::threads`] > 1 the whole solve runs inside the solver's thread pool
+    /// (`ThreadPool::install`, one hand-over per solve), so that the per-iteration fork of the
+    /// derivative phase is a worker-local `join`, which does not allocate; the observer is then
+    /// called on a pool thread.
     pub fn solve_observed(
+        &mut self,
+        us_init: &[Vec<f64>],
+        observer: &mut dyn Observer,
+    ) -> Result<SolveResult, ProblemError> {
+        match self.pool.take() {
+            Some(pool) => {
+                let out = pool.install(|| self.solve_here(us_init, observer));
+                self.pool = Some(pool);
+                out
+            }
+            None => self.solve_here(us_init, observer),
+        }
+    }
+
+    /// The solve on the current thread (inside the pool when there is one).
+    fn solve_here(
         &mut self,
         us_init: &[Vec<f64>],
         observer: &mut dyn Observer,
@@ -510,25 +531,24 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 && all_finite_mat(&kn.cost.lux)
                 && all_finite_mat(&kn.cost.luu);
         };
-        match &self.pool {
-            Some(pool) => {
-                // Contiguous chunks of knots, one engine each.
-                let chunk = self.knots.len().div_ceil(self.engines.len()).max(1);
-                let knots = &mut self.knots;
-                let engines = &mut self.engines;
-                pool.install(|| {
-                    knots
-                        .par_chunks_mut(chunk)
-                        .zip(engines.par_iter_mut())
-                        .enumerate()
-                        .for_each(|(c, (part, eng))| {
-                            for (i, kn) in part.iter_mut().enumerate() {
-                                work(c * chunk + i, kn, eng);
-                            }
-                        })
-                })
+        match self.engines.len() {
+            // Several engines: `solve_observed` runs this inside the solver's pool, so the
+            // parallel iterator forks onto that pool's workers (contiguous chunks of knots, one
+            // engine each).
+            n_engines if n_engines > 1 => {
+                debug_assert!(rayon::current_thread_index().is_some());
+                let chunk = self.knots.len().div_ceil(n_engines).max(1);
+                self.knots
+                    .par_chunks_mut(chunk)
+                    .zip(self.engines.par_iter_mut())
+                    .enumerate()
+                    .for_each(|(c, (part, eng))| {
+                        for (i, kn) in part.iter_mut().enumerate() {
+                            work(c * chunk + i, kn, eng);
+                        }
+                    })
             }
-            None => {
+            _ => {
                 let eng = &mut self.engines[0];
                 for (k, kn) in self.knots.iter_mut().enumerate() {
                     work(k, kn, eng);
