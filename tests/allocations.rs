@@ -1,10 +1,11 @@
 //! No heap allocation inside solver iterations: a counting global allocator, read by an
 //! observer after every iteration, sees the same count from the second iteration on.
 
-use ddpkit::ddp::{self, DdpOptions, Strategy};
+use ddpkit::ddp::{self, DdpOptions, SecondOrderPath, Strategy};
 use ddpkit::ilqr;
 use ddpkit::ocp::{IterationRecord, Observer, Settings};
-use ddpkit::problems::ReachSpec;
+use ddpkit::problems::{ArmDiscrete, BuiltProblem, ReachSpec};
+use ddpkit::rbd::ocp::ReachCost;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -32,6 +33,8 @@ static GLOBAL: Counting = Counting;
 /// not count as allocations inside the other's iterations.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+type Built = BuiltProblem<ArmDiscrete, ReachCost, ReachCost>;
+
 /// Allocation counts at the end of each iteration (the observer itself does not allocate:
 /// the vector is reserved up front).
 fn counts(run: impl FnOnce(&mut dyn Observer)) -> Vec<usize> {
@@ -44,6 +47,29 @@ fn counts(run: impl FnOnce(&mut dyn Observer)) -> Vec<usize> {
     run(&mut observer);
     seen
 }
+
+/// The counts of an iLQR solve (`None`) or a DDP solve with `options`, from the guess.
+fn solve_counts(b: &Built, s: &Settings, options: Option<DdpOptions>) -> Vec<usize> {
+    match options {
+        None => {
+            let mut il = ilqr::ilqr(&b.problem, s.clone()).unwrap();
+            counts(|obs| {
+                il.solve_observed(&b.us_init, obs).unwrap();
+            })
+        }
+        Some(o) => {
+            let mut dd = ddp::ddp(&b.problem, s.clone(), o).unwrap();
+            counts(|obs| {
+                dd.solve_observed(&b.us_init, obs).unwrap();
+            })
+        }
+    }
+}
+
+const EXACT: DdpOptions = DdpOptions {
+    strategy: Strategy::Exact,
+    path: SecondOrderPath::Contracted,
+};
 
 fn assert_flat(name: &str, c: &[usize]) {
     assert!(c.len() >= 3, "{name}: only {} iterations", c.len());
@@ -62,25 +88,9 @@ fn no_allocation_in_iterations_after_the_first() {
     drop(v);
     let b = ReachSpec::panda().build().unwrap();
     let s = Settings::default().with_max_iterations(8);
-    let mut il = ilqr::ilqr(&b.problem, s.clone()).unwrap();
-    let c = counts(|obs| {
-        il.solve_observed(&b.us_init, obs).unwrap();
-    });
-    assert_flat("ilqr", &c);
-    let exact = DdpOptions {
-        strategy: Strategy::Exact,
-        ..Default::default()
-    };
-    let mut dd = ddp::ddp(&b.problem, s.clone(), exact).unwrap();
-    let c = counts(|obs| {
-        dd.solve_observed(&b.us_init, obs).unwrap();
-    });
-    assert_flat("ddp-exact", &c);
-    let mut dd = ddp::ddp(&b.problem, s, DdpOptions::default()).unwrap();
-    let c = counts(|obs| {
-        dd.solve_observed(&b.us_init, obs).unwrap();
-    });
-    assert_flat("ddp", &c);
+    assert_flat("ilqr", &solve_counts(&b, &s, None));
+    assert_flat("ddp-exact", &solve_counts(&b, &s, Some(EXACT)));
+    assert_flat("ddp", &solve_counts(&b, &s, Some(DdpOptions::default())));
 }
 
 /// The same with two threads, over more iterations than rayon's injector queue holds per block
@@ -97,19 +107,8 @@ fn no_allocation_in_iterations_with_two_threads() {
     spec.w_velocity_limits = 1e3;
     let b = spec.build().unwrap();
     let s = Settings::default().with_max_iterations(150).with_threads(2);
-    let exact = DdpOptions {
-        strategy: Strategy::Exact,
-        ..Default::default()
-    };
-    let mut dd = ddp::ddp(&b.problem, s.clone(), exact).unwrap();
-    let c = counts(|obs| {
-        dd.solve_observed(&b.us_init, obs).unwrap();
-    });
+    let c = solve_counts(&b, &s, Some(EXACT));
     assert!(c.len() >= 130, "only {} iterations", c.len());
     assert_flat("ddp-exact, 2 threads", &c);
-    let mut il = ilqr::ilqr(&b.problem, s).unwrap();
-    let c = counts(|obs| {
-        il.solve_observed(&b.us_init, obs).unwrap();
-    });
-    assert_flat("ilqr, 2 threads", &c);
+    assert_flat("ilqr, 2 threads", &solve_counts(&b, &s, None));
 }

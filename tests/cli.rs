@@ -187,12 +187,24 @@ solvers = ["ilqr", "ddp"]
     );
     let p = write_problem("other_arm.toml", &text);
     let doc = json(&ddpkit(&["solve", p.to_str().unwrap(), "--json"]));
-    let (a, b) = (solver(&doc, "ilqr"), solver(&doc, "ddp"));
+    agreed_cost(&doc);
+    assert_eq!(
+        solver(&doc, "ilqr")["final_state"]
+            .as_array()
+            .unwrap()
+            .len(),
+        8
+    );
+}
+
+/// Both solvers of a `solve --json` document converged, to the same cost (1e-6); that cost.
+fn agreed_cost(doc: &Value) -> f64 {
+    let (a, b) = (solver(doc, "ilqr"), solver(doc, "ddp"));
     assert_eq!(a["converged"], true);
     assert_eq!(b["converged"], true);
     let (ja, jb) = (a["cost"].as_f64().unwrap(), b["cost"].as_f64().unwrap());
     assert!(rel(ja, jb) <= 1e-6, "{ja} vs {jb}");
-    assert_eq!(a["final_state"].as_array().unwrap().len(), 8);
+    ja
 }
 
 /// Run `solve` on a bad file: exit code 2, one line on stderr containing each of `needles`,
@@ -367,12 +379,8 @@ fn problem_file_position_limits() {
         ),
     );
     let doc = json(&ddpkit(&["solve", p.to_str().unwrap(), "--json"]));
-    let (a, b) = (solver(&doc, "ilqr"), solver(&doc, "ddp"));
-    assert_eq!(a["converged"], true);
-    assert_eq!(b["converged"], true);
-    let (ja, jb) = (a["cost"].as_f64().unwrap(), b["cost"].as_f64().unwrap());
-    assert!(rel(ja, jb) <= 1e-6, "{ja} vs {jb}");
-    assert!(ja > PANDA_OPT + 0.1, "{ja}");
+    let j = agreed_cost(&doc);
+    assert!(j > PANDA_OPT + 0.1, "{j}");
 }
 
 #[test]

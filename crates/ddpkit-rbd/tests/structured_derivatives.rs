@@ -127,9 +127,9 @@ fn check_cost_at(cost: &ReachCost, nu: usize, pts: &[(Vec<f64>, Vec<f64>, Vec<f6
     }
 }
 
-#[test]
-fn reach_cost_matches_reference() {
-    let model = Model::panda();
+/// The test reach costs on the Panda's last frame: running (`dt = 0.01`, 7 controls) and
+/// terminal, weights (3, 0.1, 0.01), x_ref = 0.1.
+fn reach_costs(model: &Model) -> (ReachCost, ReachCost) {
     let frame = model.frames().last().unwrap().name.clone();
     let w = ReachWeights {
         goal: 3.0,
@@ -137,18 +137,25 @@ fn reach_cost_matches_reference() {
         control: 0.01,
     };
     let x0 = vec![0.1; 14];
+    let target = [0.4, 0.2, 0.5];
     let running = ReachCost::new(
-        &model,
+        model,
         &frame,
-        [0.4, 0.2, 0.5],
+        target,
         w,
         x0.clone(),
         Some(vec![0.0; 7]),
         0.01,
     )
     .unwrap();
+    let terminal = ReachCost::new(model, &frame, target, w, x0, None, 1.0).unwrap();
+    (running, terminal)
+}
+
+#[test]
+fn reach_cost_matches_reference() {
+    let (running, terminal) = reach_costs(&Model::panda());
     check_cost(&running, 7);
-    let terminal = ReachCost::new(&model, &frame, [0.4, 0.2, 0.5], w, x0, None, 1.0).unwrap();
     check_cost(&terminal, 0);
 }
 
@@ -160,13 +167,6 @@ fn reach_cost_matches_reference() {
 #[test]
 fn reach_cost_with_joint_limits_matches_reference() {
     let model = Model::panda();
-    let frame = model.frames().last().unwrap().name.clone();
-    let w = ReachWeights {
-        goal: 3.0,
-        state: 0.1,
-        control: 0.01,
-    };
-    let x0 = vec![0.1; 14];
     let (lo, hi) = (model.lower_limits().to_vec(), model.upper_limits().to_vec());
     let vl = model.velocity_limits().to_vec();
     let mut pts = points();
@@ -199,22 +199,10 @@ fn reach_cost_with_joint_limits_matches_reference() {
             .with_velocity_limits(20.0)
             .unwrap()
     };
-    let running = limited(
-        ReachCost::new(
-            &model,
-            &frame,
-            [0.4, 0.2, 0.5],
-            w,
-            x0.clone(),
-            Some(vec![0.0; 7]),
-            0.01,
-        )
-        .unwrap(),
-    );
+    let (running, terminal) = reach_costs(&model);
+    let (running, terminal) = (limited(running), limited(terminal));
     assert_eq!(running.n_residuals(), 3 + 14 + 7 + 14);
     check_cost_at(&running, 7, &pts);
-    let terminal =
-        limited(ReachCost::new(&model, &frame, [0.4, 0.2, 0.5], w, x0, None, 1.0).unwrap());
     check_cost_at(&terminal, 0, &pts);
     // Central differences of the closed form's value, step 1e-6, against its gradient.
     let mut e = CostDerivatives::new(&running);
