@@ -386,25 +386,10 @@ impl ProblemFile {
             .frame_id(&reach.frame)
             .map_err(|e| field("robot.frame", e.to_string()))?;
         // The limit penalties need real ranges in the URDF.
-        let probe = ddpkit_rbd::ocp::ReachCost::new(
-            &reach.model,
-            &reach.frame,
-            reach.target,
-            ddpkit_rbd::ocp::ReachWeights {
-                goal: 0.0,
-                state: 0.0,
-                control: 0.0,
-            },
-            vec![0.0; 2 * nq],
-            None,
-            1.0,
-        )
-        .map_err(|e| file_err(e.to_string()))?;
-        let probe = probe
-            .with_position_limits(w.position_limits)
+        use ddpkit_rbd::ocp::state_limit_bounds;
+        state_limit_bounds(&reach.model, w.position_limits > 0.0, false)
             .map_err(|e| field("weights.position_limits", e.to_string()))?;
-        probe
-            .with_velocity_limits(w.velocity_limits)
+        state_limit_bounds(&reach.model, false, w.velocity_limits > 0.0)
             .map_err(|e| field("weights.velocity_limits", e.to_string()))?;
         Ok(Self {
             path: path.to_path_buf(),

@@ -618,37 +618,7 @@ impl ReachCost {
     fn rebuild_limits(&mut self) -> Result<(), RbdError> {
         let nq = self.model.nq();
         let (wp, wv) = self.limit_weights;
-        let names = self.model.joint_names();
-        let mut lower = vec![f64::NEG_INFINITY; 2 * nq];
-        let mut upper = vec![f64::INFINITY; 2 * nq];
-        if wp > 0.0 {
-            for i in 0..nq {
-                let (lo, hi) = (self.model.lower_limits()[i], self.model.upper_limits()[i]);
-                if lo >= hi {
-                    return Err(RbdError::InvalidLimits {
-                        joint: names[i].clone(),
-                        which: "position",
-                        lower: lo,
-                        upper: hi,
-                    });
-                }
-                (lower[i], upper[i]) = (lo, hi);
-            }
-        }
-        if wv > 0.0 {
-            for i in 0..nq {
-                let vmax = self.model.velocity_limits()[i];
-                if vmax <= 0.0 {
-                    return Err(RbdError::InvalidLimits {
-                        joint: names[i].clone(),
-                        which: "velocity",
-                        lower: -vmax,
-                        upper: vmax,
-                    });
-                }
-                (lower[nq + i], upper[nq + i]) = (-vmax, vmax);
-            }
-        }
+        let (lower, upper) = state_limit_bounds(&self.model, wp > 0.0, wv > 0.0)?;
         let base = 3 + self.x_ref.len() + self.u_ref.len();
         self.weights.truncate(base);
         if wp == 0.0 && wv == 0.0 {
@@ -725,6 +695,54 @@ impl ReachCost {
             n => self.schedule[k.min(n - 1)],
         }
     }
+}
+
+/// The bounds `(x_min, x_max)` on the state `x = (q, v)` of the limit penalties
+/// ([`ReachCost::with_position_limits`], [`ReachCost::with_velocity_limits`]): the model's
+/// `[lower, upper]` for `q` if `position`, `[−velocity, velocity]` for `v` if `velocity`, and
+/// `±∞` for a part that is off.
+///
+/// Errors ([`RbdError::InvalidLimits`], naming the first such joint): a joint whose position
+/// range is empty or reversed (`lower ≥ upper`; a URDF `<limit>` without `lower` and `upper`
+/// gives `[0, 0]`), or whose velocity limit is not > 0, in a part that is on.
+pub fn state_limit_bounds(
+    model: &Model,
+    position: bool,
+    velocity: bool,
+) -> Result<(Vec<f64>, Vec<f64>), RbdError> {
+    let nq = model.nq();
+    let names = model.joint_names();
+    let mut lower = vec![f64::NEG_INFINITY; 2 * nq];
+    let mut upper = vec![f64::INFINITY; 2 * nq];
+    if position {
+        for i in 0..nq {
+            let (lo, hi) = (model.lower_limits()[i], model.upper_limits()[i]);
+            if lo >= hi {
+                return Err(RbdError::InvalidLimits {
+                    joint: names[i].clone(),
+                    which: "position",
+                    lower: lo,
+                    upper: hi,
+                });
+            }
+            (lower[i], upper[i]) = (lo, hi);
+        }
+    }
+    if velocity {
+        for i in 0..nq {
+            let vmax = model.velocity_limits()[i];
+            if vmax <= 0.0 {
+                return Err(RbdError::InvalidLimits {
+                    joint: names[i].clone(),
+                    which: "velocity",
+                    lower: -vmax,
+                    upper: vmax,
+                });
+            }
+            (lower[nq + i], upper[nq + i]) = (-vmax, vmax);
+        }
+    }
+    Ok((lower, upper))
 }
 
 fn check_limit_weight(name: &str, weight: f64) -> Result<(), RbdError> {
