@@ -96,7 +96,8 @@ pub struct Solver<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
     problem: &'p Problem<D, C, CT>,
     settings: Settings,
     curvature: S,
-    pool: Option<rayon::ThreadPool>,
+    /// The pool for `threads > 1` (shared with the solve running inside it).
+    pool: Option<std::sync::Arc<rayon::ThreadPool>>,
     knots: Vec<Knot>,
     engines: Vec<Engine<D, C>>,
     term_ad: CostDerivatives<CT>,
@@ -150,7 +151,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         settings.validate()?;
         let (nx, nu, n) = (problem.nx(), problem.nu(), problem.horizon());
         let pool = if settings.threads > 1 {
-            Some(
+            Some(std::sync::Arc::new(
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(settings.threads)
                     .build()
@@ -159,7 +160,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                         value: format!("{} ({e})", settings.threads),
                         expected: "a thread count the system can start",
                     })?,
-            )
+            ))
         } else {
             None
         };
@@ -271,12 +272,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         us_init: &[Vec<f64>],
         observer: &mut dyn Observer,
     ) -> Result<SolveResult, ProblemError> {
-        match self.pool.take() {
-            Some(pool) => {
-                let out = pool.install(|| self.solve_here(us_init, observer));
-                self.pool = Some(pool);
-                out
-            }
+        match self.pool.clone() {
+            Some(pool) => pool.install(|| self.solve_here(us_init, observer)),
             None => self.solve_here(us_init, observer),
         }
     }
