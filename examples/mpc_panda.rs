@@ -23,6 +23,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         1e3 * r.error_max_after_1s
     );
     println!("largest |u_i| / limit_i applied: {:.3}", r.max_torque_ratio);
+    println!(
+        "largest excess over the URDF limits: {:.2e} rad (position), {:.2e} rad/s (speed; no limit penalties in this window)",
+        r.max_position_excess, r.max_speed_excess
+    );
     let file = plots::tracking_svg(Path::new("target/ddpkit/mpc"), "mpc_panda_ilqr.svg", &r)?;
     println!("plot: {}", file.display());
     Ok(())
