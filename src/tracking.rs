@@ -179,7 +179,9 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
     let excess = |x: &[f64]| -> (f64, f64) {
         (0..nq).fold((0.0_f64, 0.0_f64), |(p, v), i| {
             (
-                p.max((x[i] - x[i].clamp(q_lo[i], q_hi[i])).abs()),
+                // Distance outside [lower, upper]; no `clamp`, which panics on a URDF whose
+                // lower limit exceeds the upper one.
+                p.max(q_lo[i] - x[i]).max(x[i] - q_hi[i]),
                 v.max(x[nq + i].abs() - v_lim[i]),
             )
         })
