@@ -544,13 +544,7 @@ impl ReachCost {
             ("weight control", weights.control),
             ("scale", scale),
         ] {
-            if !(w.is_finite() && w >= 0.0) {
-                return Err(RbdError::InvalidParameter {
-                    name: field.to_string(),
-                    value: w,
-                    expected: "a finite number ≥ 0",
-                });
-            }
+            check_weight(field, w)?;
         }
         let mut w = vec![scale * weights.goal; 3];
         w.extend(std::iter::repeat_n(scale * weights.state, nx));
@@ -584,7 +578,7 @@ impl ReachCost {
     /// Errors: a negative or non-finite weight; a joint whose range is empty or reversed
     /// (`lower ≥ upper`; a URDF `<limit>` without `lower` and `upper` gives `[0, 0]`).
     pub fn with_position_limits(mut self, weight: f64) -> Result<Self, RbdError> {
-        check_limit_weight("weight position_limits", weight)?;
+        check_weight("weight position_limits", weight)?;
         self.limit_weights.0 = weight;
         self.rebuild_limits()?;
         Ok(self)
@@ -598,7 +592,7 @@ impl ReachCost {
     /// Errors: a negative or non-finite weight; a velocity limit that is not > 0 (URDF
     /// `velocity="0"`).
     pub fn with_velocity_limits(mut self, weight: f64) -> Result<Self, RbdError> {
-        check_limit_weight("weight velocity_limits", weight)?;
+        check_weight("weight velocity_limits", weight)?;
         self.limit_weights.1 = weight;
         self.rebuild_limits()?;
         Ok(self)
@@ -745,7 +739,8 @@ pub fn state_limit_bounds(
     Ok((lower, upper))
 }
 
-fn check_limit_weight(name: &str, weight: f64) -> Result<(), RbdError> {
+/// A weight (or scale) must be finite and ≥ 0.
+fn check_weight(name: &str, weight: f64) -> Result<(), RbdError> {
     if weight.is_finite() && weight >= 0.0 {
         Ok(())
     } else {
