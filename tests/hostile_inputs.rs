@@ -659,12 +659,27 @@ fn urdf_cases() -> Vec<(String, String, Option<Outcome>)> {
             None,
         );
     }
-    for limit in [
-        "lower=\"NaN\" upper=\"1\" effort=\"1\" velocity=\"1\"",
-        "lower=\"1e400\" upper=\"-1e400\" effort=\"1\" velocity=\"1\"",
-        "lower=\"1\" upper=\"-1\" effort=\"-1\" velocity=\"-1\"",
-        "lower=\"x\"",
-        "",
+    for (limit, expect) in [
+        (
+            "lower=\"NaN\" upper=\"1\" effort=\"1\" velocity=\"1\"",
+            Some(Rejected),
+        ),
+        // Reversed (1e400 reads as +inf), and negative velocity and effort: rejected
+        // (`RbdError::InvalidJointLimit`).
+        (
+            "lower=\"1e400\" upper=\"-1e400\" effort=\"1\" velocity=\"1\"",
+            Some(Rejected),
+        ),
+        (
+            "lower=\"1\" upper=\"-1\" effort=\"-1\" velocity=\"-1\"",
+            Some(Rejected),
+        ),
+        (
+            "lower=\"-1\" upper=\"1\" effort=\"1\" velocity=\"-1e-300\"",
+            Some(Rejected),
+        ),
+        ("lower=\"x\"", None),
+        ("", None),
     ] {
         let j = joint("j", "revolute", "r", "a").replace(
             "lower=\"-1\" upper=\"1\" effort=\"10\" velocity=\"1\"",
@@ -673,7 +688,7 @@ fn urdf_cases() -> Vec<(String, String, Option<Outcome>)> {
         add(
             &format!("limit '{limit}'"),
             robot(&format!("{}{}{}", link("r", "1"), link("a", "1"), j)),
-            None,
+            expect,
         );
     }
     for inertia in [

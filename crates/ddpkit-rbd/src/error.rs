@@ -145,6 +145,22 @@ pub enum RbdError {
         count: usize,
     },
 
+    /// A URDF `<limit>` that cannot describe a joint: `lower > upper`, a `lower` of `+∞` or an
+    /// `upper` of `−∞`, or a negative `velocity` or `effort`. (`lower = upper`, which a
+    /// `<limit>` without `lower` and `upper` gives as `[0, 0]`, is accepted here and rejected
+    /// where a range is needed: [`RbdError::InvalidLimits`].)
+    #[error("joint '{joint}': <limit {field}=\"{value}\">: expected {expected}")]
+    InvalidJointLimit {
+        /// Joint name.
+        joint: String,
+        /// The `<limit>` attribute: `"lower"`, `"upper"`, `"velocity"` or `"effort"`.
+        field: &'static str,
+        /// The value found.
+        value: f64,
+        /// What was expected (for `lower`, quoting `upper`).
+        expected: String,
+    },
+
     /// A joint-limit penalty over limits that cannot be a range.
     #[error(
         "joint '{joint}': {which} limits [{lower}, {upper}] are empty or reversed; the {which} limit penalty needs lower < upper (a URDF <limit> without lower and upper gives [0, 0])"

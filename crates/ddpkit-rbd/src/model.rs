@@ -192,6 +192,40 @@ fn check_not_nan(
     }
 }
 
+/// The `<limit>` checks beyond NaN: `lower ≤ upper` with `lower < +∞` and `upper > −∞`
+/// (position limits are ignored for continuous joints, as in the URDF specification), and
+/// `velocity ≥ 0`, `effort ≥ 0`.
+fn check_limit(joint: &str, kind: JointKind, lim: &urdf_rs::JointLimit) -> Result<(), RbdError> {
+    let bad = |field, value, expected: String| RbdError::InvalidJointLimit {
+        joint: joint.to_string(),
+        field,
+        value,
+        expected,
+    };
+    if kind != JointKind::Continuous {
+        if lim.lower == f64::INFINITY {
+            return Err(bad("lower", lim.lower, "a lower limit below +inf".into()));
+        }
+        if lim.upper == f64::NEG_INFINITY {
+            return Err(bad("upper", lim.upper, "an upper limit above -inf".into()));
+        }
+        if lim.lower > lim.upper {
+            return Err(bad(
+                "lower",
+                lim.lower,
+                format!("lower <= upper (upper=\"{}\")", lim.upper),
+            ));
+        }
+    }
+    if lim.velocity < 0.0 {
+        return Err(bad("velocity", lim.velocity, "velocity >= 0".into()));
+    }
+    if lim.effort < 0.0 {
+        return Err(bad("effort", lim.effort, "effort >= 0".into()));
+    }
+    Ok(())
+}
+
 fn pose_to_se3(
     element: &'static str,
     name: &str,
@@ -461,6 +495,7 @@ impl Model {
                     "limit",
                     &[lim.lower, lim.upper, lim.velocity, lim.effort],
                 )?;
+                check_limit(&j.name, kind, lim)?;
                 let (damping, friction) = j
                     .dynamics
                     .as_ref()

@@ -162,6 +162,110 @@ fn non_finite_numbers_name_the_field() {
     assert!(e.to_string().contains("link 'l1'"), "{e}");
 }
 
+/// `robot()` with its `<limit>` replaced.
+fn with_limit(joint_type: &str, limit: &str) -> String {
+    robot(joint_type, "0 0 1", GOOD_INERTIAL).replace(
+        r#"<limit lower="-1" upper="1" effort="1" velocity="1"/>"#,
+        limit,
+    )
+}
+
+#[test]
+fn joint_limits_that_cannot_be_limits() {
+    let cases: [(&str, &str, &str, f64, &str); 5] = [
+        (
+            "revolute",
+            r#"<limit lower="1.5" upper="-1.5" effort="1" velocity="1"/>"#,
+            "lower",
+            1.5,
+            "lower <= upper (upper=\"-1.5\")",
+        ),
+        (
+            "prismatic",
+            r#"<limit lower="inf" upper="inf" effort="1" velocity="1"/>"#,
+            "lower",
+            f64::INFINITY,
+            "below +inf",
+        ),
+        (
+            "revolute",
+            r#"<limit lower="-inf" upper="-inf" effort="1" velocity="1"/>"#,
+            "upper",
+            f64::NEG_INFINITY,
+            "above -inf",
+        ),
+        (
+            "revolute",
+            r#"<limit lower="-1" upper="1" effort="1" velocity="-2"/>"#,
+            "velocity",
+            -2.0,
+            "velocity >= 0",
+        ),
+        (
+            "continuous",
+            r#"<limit effort="-0.5" velocity="1"/>"#,
+            "effort",
+            -0.5,
+            "effort >= 0",
+        ),
+    ];
+    for (kind, limit, field, value, expected) in cases {
+        let e = err(&with_limit(kind, limit));
+        match &e {
+            RbdError::InvalidJointLimit {
+                joint,
+                field: f,
+                value: v,
+                ..
+            } => {
+                assert_eq!((joint.as_str(), *f, *v), ("j1", field, value), "{limit}");
+            }
+            other => panic!("{limit}: expected InvalidJointLimit, got {other:?}"),
+        }
+        let msg = e.to_string();
+        assert!(
+            msg.contains("joint 'j1'") && msg.contains(field) && msg.contains(expected),
+            "{msg}"
+        );
+    }
+    // Accepted: continuous joints ignore reversed position limits (the URDF specification
+    // ignores them), a `<limit>` without lower and upper reads [0, 0], infinite ranges and
+    // zero velocity and effort.
+    for (kind, limit) in [
+        (
+            "continuous",
+            r#"<limit lower="2" upper="-2" effort="1" velocity="1"/>"#,
+        ),
+        ("revolute", r#"<limit effort="0" velocity="0"/>"#),
+        (
+            "prismatic",
+            r#"<limit lower="-inf" upper="inf" effort="1" velocity="inf"/>"#,
+        ),
+        (
+            "revolute",
+            r#"<limit lower="0.25" upper="0.25" effort="1" velocity="1"/>"#,
+        ),
+    ] {
+        let m = Model::from_urdf_str(&with_limit(kind, limit))
+            .unwrap_or_else(|e| panic!("{limit} must load: {e}"));
+        assert_eq!(m.nq(), 1);
+    }
+    let m = Model::from_urdf_str(&with_limit(
+        "revolute",
+        r#"<limit lower="-0.5" upper="2" effort="3" velocity="4"/>"#,
+    ))
+    .unwrap();
+    assert_eq!(
+        (
+            m.lower_limits(),
+            m.upper_limits(),
+            m.velocity_limits(),
+            m.effort_limits()
+        ),
+        (&[-0.5][..], &[2.0][..], &[4.0][..], &[3.0][..])
+    );
+}
+
 #[test]
 fn two_parents() {
     let urdf = format!(
