@@ -30,6 +30,8 @@
 //! max_iterations = 500                         # optional
 //! reduction_tolerance = 1e-12                  # optional
 //! gradient_tolerance = 1e-9                    # optional
+//! # optional, defaults of ddpkit_ocp::Settings: lambda_init, lambda_min, lambda_max,
+//! # lambda_factor, line_search_steps, armijo, threads
 //! ```
 //!
 //! Every field is documented in `docs/problems.md`. Unknown fields are errors.
@@ -145,6 +147,13 @@ struct SolverSpec {
     max_iterations: Option<usize>,
     reduction_tolerance: Option<f64>,
     gradient_tolerance: Option<f64>,
+    lambda_init: Option<f64>,
+    lambda_min: Option<f64>,
+    lambda_max: Option<f64>,
+    lambda_factor: Option<f64>,
+    line_search_steps: Option<usize>,
+    armijo: Option<f64>,
+    threads: Option<usize>,
 }
 
 /// A loaded problem file: the problem, the solvers to run and their settings.
@@ -292,16 +301,23 @@ impl ProblemFile {
                 .map_err(|e| field("solver.solvers", e.to_string()))?,
             None => vec![SolverKind::Ilqr, SolverKind::Ddp],
         };
-        let mut settings = Settings::default();
-        if let Some(m) = spec.solver.max_iterations {
-            settings.max_iterations = m;
-        }
-        if let Some(t) = spec.solver.reduction_tolerance {
-            settings.reduction_tolerance = t;
-        }
-        if let Some(t) = spec.solver.gradient_tolerance {
-            settings.gradient_tolerance = t;
-        }
+        // Each field given replaces the default of `Settings`; `validate` then names the first
+        // value out of its range (`field 'solver': invalid setting <name> = …`).
+        let sv = &spec.solver;
+        let d = Settings::default();
+        let settings = Settings {
+            max_iterations: sv.max_iterations.unwrap_or(d.max_iterations),
+            reduction_tolerance: sv.reduction_tolerance.unwrap_or(d.reduction_tolerance),
+            gradient_tolerance: sv.gradient_tolerance.unwrap_or(d.gradient_tolerance),
+            lambda_init: sv.lambda_init.unwrap_or(d.lambda_init),
+            lambda_min: sv.lambda_min.unwrap_or(d.lambda_min),
+            lambda_max: sv.lambda_max.unwrap_or(d.lambda_max),
+            lambda_factor: sv.lambda_factor.unwrap_or(d.lambda_factor),
+            line_search_steps: sv.line_search_steps.unwrap_or(d.line_search_steps),
+            armijo: sv.armijo.unwrap_or(d.armijo),
+            threads: sv.threads.unwrap_or(d.threads),
+            ..d
+        };
         settings
             .validate()
             .map_err(|e| field("solver", e.to_string()))?;

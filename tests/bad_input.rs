@@ -180,6 +180,7 @@ fn invalid_settings() {
         Settings::default().with_line_search_steps(0),
         Settings::default().with_armijo(1.5),
         Settings::default().with_threads(0),
+        Settings::default().with_threads(ddpkit::ocp::MAX_THREADS + 1),
         Settings::default().with_lambda_min(0.0),
     ] {
         assert!(matches!(

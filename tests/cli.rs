@@ -332,6 +332,50 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
         ),
         &["nan_vlimits.toml", "weights.velocity_limits", "NaN"],
     );
+    // Solver settings out of range: `field 'solver'` and the setting's name and value.
+    for (setting, needle) in [
+        ("lambda_factor = 1.0", "lambda_factor = 1"),
+        ("lambda_min = 0.0", "lambda_min = 0"),
+        ("lambda_init = 1e12", "lambda_init = 1000000000000"),
+        ("line_search_steps = 61", "line_search_steps = 61"),
+        ("armijo = 1.5", "armijo = 1.5"),
+        ("threads = 0", "threads = 0"),
+        ("threads = 100000", "threads = 100000"),
+    ] {
+        assert_bad(
+            "bad_setting.toml",
+            &base.replace(
+                "max_iterations = 500",
+                &format!("max_iterations = 500\n{setting}"),
+            ),
+            &["bad_setting.toml", "field 'solver'", needle],
+        );
+    }
+    // A URDF joint whose limits are reversed.
+    let reversed = write_problem(
+        "reversed.urdf",
+        r#"<robot name="r"><link name="base"/><link name="arm"><inertial><mass value="1"/>
+        <origin xyz="0.2 0 0"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/>
+        </inertial></link><joint name="elbow" type="revolute"><parent link="base"/>
+        <child link="arm"/><axis xyz="0 1 0"/>
+        <limit lower="1.2" upper="-1.2" effort="5" velocity="2"/></joint></robot>"#,
+    );
+    assert_bad(
+        "reversed.toml",
+        &format!(
+            "[robot]\nurdf = \"{}\"\nframe = \"arm\"\n[initial]\nq0 = [0.0]\n[task]\n\
+             target = [0.1, 0.0, 0.1]\nhorizon = 20\ndt = 0.01\n[weights]\ngoal = 1.0\n\
+             state = 0.1\ncontrol = 0.1\nterminal = 100.0\n",
+            reversed.display()
+        ),
+        &[
+            "reversed.toml",
+            "field 'robot.urdf'",
+            "'elbow'",
+            "lower=\"1.2\"",
+            "lower <= upper",
+        ],
+    );
     // A limit penalty on a URDF joint without lower/upper limits (read as [0, 0]).
     let unlimited = write_problem(
         "unlimited.urdf",
@@ -364,6 +408,55 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
     assert_eq!(
         ddpkit(&["solve", p.to_str().unwrap()]).status.code(),
         Some(0)
+    );
+}
+
+/// The `[solver]` table's settings reach the solver: the file's values are the loaded
+/// `Settings`, and the iteration log shows the file's λ and line search.
+#[test]
+fn problem_file_solver_settings() {
+    let text = panda_file().replace(
+        "max_iterations = 500",
+        "max_iterations = 3\nlambda_init = 0.5\nlambda_min = 1e-3\nlambda_max = 1e8\n\
+         lambda_factor = 3.0\nline_search_steps = 1\narmijo = 0.25\nthreads = 2",
+    );
+    let p = write_problem("settings.toml", &text);
+    let pf = ddpkit::problem_file::ProblemFile::load(&p).unwrap();
+    let want = ddpkit::ocp::Settings::default()
+        .with_max_iterations(3)
+        .with_lambda_init(0.5)
+        .with_lambda_min(1e-3)
+        .with_lambda_max(1e8)
+        .with_lambda_factor(3.0)
+        .with_line_search_steps(1)
+        .with_armijo(0.25)
+        .with_threads(2);
+    assert_eq!(pf.settings, want);
+    // Three iterations do not converge: exit code 1, the JSON on stdout all the same.
+    let out = ddpkit(&["solve", p.to_str().unwrap(), "--json"]);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ilqr = solver(&doc, "ilqr");
+    assert_eq!(ilqr["status"], "iteration-limit");
+    let log = ilqr["log"].as_array().unwrap();
+    assert_eq!(log.len(), 3);
+    // The first pass factors at λ_init; after an accepted step λ falls by Δ₀ = 3 to 1/6.
+    assert_eq!(log[0]["lambda"], 0.5);
+    // One line-search step: α is 1 or the step is rejected (α = 0).
+    for l in log {
+        let a = l["alpha"].as_f64().unwrap();
+        assert!(a == 1.0 || a == 0.0, "{l}");
+    }
+    assert_eq!(log[0]["accepted"], true, "{}", log[0]);
+    assert!(
+        (log[1]["lambda"].as_f64().unwrap() - 0.5 / 3.0).abs() < 1e-15,
+        "{}",
+        log[1]
     );
 }
 

@@ -2,6 +2,10 @@
 
 use crate::error::ProblemError;
 
+/// The largest [`Settings::threads`]: each thread gets its own derivative workspace, and
+/// more threads than cores or knots gain nothing.
+pub const MAX_THREADS: usize = 1024;
+
 /// Settings of the shared iLQR/DDP outer loop. Build with [`Settings::default`] and the `with_*`
 /// builder methods; [`Settings::validate`] is called by every solver.
 #[derive(Debug, Clone, PartialEq)]
@@ -31,7 +35,8 @@ pub struct Settings {
     pub line_search_steps: usize,
     /// Accept a step when the actual reduction is at least `armijo · ΔJ_exp(α)` (default 1e-4).
     pub armijo: f64,
-    /// Threads for the derivative evaluation over knots (default 1 = sequential, no pool).
+    /// Threads for the derivative evaluation over knots (default 1 = sequential, no pool);
+    /// at most [`MAX_THREADS`].
     pub threads: usize,
     /// After the last accepted step, evaluate the derivatives once more so that
     /// [`SolveResult::gradient_norm`](crate::SolveResult) is the gradient at the returned
@@ -162,8 +167,12 @@ impl Settings {
         if !(self.armijo.is_finite() && (0.0..1.0).contains(&self.armijo)) {
             return bad("armijo", self.armijo.to_string(), "a number in [0, 1)");
         }
-        if self.threads == 0 {
-            return bad("threads", "0".into(), "at least 1");
+        if self.threads == 0 || self.threads > MAX_THREADS {
+            return bad(
+                "threads",
+                self.threads.to_string(),
+                "between 1 and 1024 (MAX_THREADS)",
+            );
         }
         Ok(())
     }
