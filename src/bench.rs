@@ -6,7 +6,7 @@
 //! line search (a solve capped at one iteration, without the final gradient evaluation). The
 //! solver and its workspaces are created once, outside the timed region.
 
-use crate::harness::SolverKind;
+use crate::harness::{DdpTuning, SolverKind};
 use crate::Error;
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
 use ddpkit_ocp::{Curvature, Problem, Settings, SolveResult, Solver};
@@ -117,7 +117,8 @@ fn time_solver<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
 }
 
 /// Benchmark `kind` on `problem` from `us_init` with `trials` one-iteration trials and
-/// `solve_trials` full solves, using `threads` threads for the derivatives.
+/// `solve_trials` full solves, using `threads` threads for the derivatives; DDP with `tuning`.
+#[allow(clippy::too_many_arguments)]
 pub fn run<D: Dynamics, C: Cost, CT: Cost>(
     name: &str,
     problem: &Problem<D, C, CT>,
@@ -127,6 +128,7 @@ pub fn run<D: Dynamics, C: Cost, CT: Cost>(
     solve_trials: usize,
     threads: usize,
     base: &Settings,
+    tuning: DdpTuning,
 ) -> Result<BenchResult, Error>
 where
     DynamicsDerivatives<D>: Send,
@@ -138,7 +140,7 @@ where
         .clone()
         .with_max_iterations(1)
         .with_final_gradient(false);
-    let (parts, passes, mut solves, mut one_pass, last) = match kind.ddp_options() {
+    let (parts, passes, mut solves, mut one_pass, last) = match kind.ddp_options_with(tuning) {
         None => time_solver(
             ddpkit_ilqr::ilqr(problem, one_s)?,
             ddpkit_ilqr::ilqr(problem, full_s)?,

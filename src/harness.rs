@@ -4,7 +4,7 @@
 use crate::problems::{PendulumSpec, ReachSpec};
 use crate::Error;
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
-use ddpkit_ddp::{DdpOptions, Strategy};
+use ddpkit_ddp::{DdpOptions, SecondOrderPath, Strategy};
 use ddpkit_ocp::{IterationRecord, Problem, Settings, SolveResult};
 use ddpkit_rbd::ocp::ReachCost;
 use serde::Serialize;
@@ -48,16 +48,24 @@ impl SolverKind {
         }
     }
 
-    /// The DDP options of `ddp` (globalized) and `ddp-exact`; `None` for iLQR.
+    /// The DDP options of `ddp` (globalized) and `ddp-exact` with the default
+    /// [`DdpTuning`]; `None` for iLQR.
     pub fn ddp_options(self) -> Option<DdpOptions> {
-        match self {
-            SolverKind::Ilqr => None,
-            SolverKind::Ddp => Some(DdpOptions::default()),
-            SolverKind::DdpExact => Some(DdpOptions {
-                strategy: Strategy::Exact,
-                ..Default::default()
-            }),
-        }
+        self.ddp_options_with(DdpTuning::default())
+    }
+
+    /// The DDP options of `ddp` (`Strategy::Globalized { tau }`) and `ddp-exact`
+    /// (`Strategy::Exact`), both on `tuning.path`; `None` for iLQR.
+    pub fn ddp_options_with(self, tuning: DdpTuning) -> Option<DdpOptions> {
+        let strategy = match self {
+            SolverKind::Ilqr => return None,
+            SolverKind::Ddp => Strategy::Globalized { tau: tuning.tau },
+            SolverKind::DdpExact => Strategy::Exact,
+        };
+        Some(DdpOptions {
+            strategy,
+            path: tuning.path,
+        })
     }
 
     /// Parse a comma-separated, non-empty list (`ilqr,ddp`).
@@ -75,6 +83,30 @@ impl SolverKind {
             });
         }
         Ok(v)
+    }
+}
+
+/// The DDP choices the harness exposes besides [`Settings`]: the switching threshold τ of `ddp`
+/// (`Strategy::Globalized`; `ddp-exact` ignores it) and the second-order path of `ddp` and
+/// `ddp-exact`. Problem files set them in `[solver]` (`tau`, `second_order`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DdpTuning {
+    /// τ: Gauss–Newton steps while `ΔJ_exp(1) > τ·max(1, |J|)` (default 1e-3).
+    pub tau: f64,
+    /// How the dynamics' second-order terms are computed (default `Contracted`).
+    pub path: SecondOrderPath,
+}
+
+impl Default for DdpTuning {
+    fn default() -> Self {
+        let tau = match Strategy::default() {
+            Strategy::Globalized { tau } => tau,
+            Strategy::Exact => 0.0,
+        };
+        Self {
+            tau,
+            path: SecondOrderPath::default(),
+        }
     }
 }
 
@@ -128,7 +160,7 @@ pub struct Comparison {
     pub solvers: Vec<SolverRun>,
 }
 
-/// Run one solver.
+/// Run one solver (DDP with the default [`DdpTuning`]).
 pub fn run_solver<D: Dynamics, C: Cost, CT: Cost>(
     problem: &Problem<D, C, CT>,
     us_init: &[Vec<f64>],
@@ -138,7 +170,21 @@ pub fn run_solver<D: Dynamics, C: Cost, CT: Cost>(
 where
     DynamicsDerivatives<D>: Send,
 {
-    let result = match kind.ddp_options() {
+    run_solver_with(problem, us_init, kind, settings, DdpTuning::default())
+}
+
+/// Run one solver, DDP with `tuning`.
+pub fn run_solver_with<D: Dynamics, C: Cost, CT: Cost>(
+    problem: &Problem<D, C, CT>,
+    us_init: &[Vec<f64>],
+    kind: SolverKind,
+    settings: &Settings,
+    tuning: DdpTuning,
+) -> Result<SolverRun, Error>
+where
+    DynamicsDerivatives<D>: Send,
+{
+    let result = match kind.ddp_options_with(tuning) {
         None => ddpkit_ilqr::solve(problem, settings.clone(), us_init)?,
         Some(opts) => ddpkit_ddp::solve(problem, settings.clone(), opts, us_init)?,
     };
@@ -171,19 +217,39 @@ impl SolverRun {
 /// Names of the built-in problems.
 pub const BUILTIN_PROBLEMS: [&str; 3] = ["pendulum", "swingup", "panda-reach"];
 
-/// Run `solvers` on a reach problem, adding the final end-effector positions.
+/// Run `solvers` on a reach problem, adding the final end-effector positions (DDP with the
+/// default [`DdpTuning`]).
 pub fn compare_reach(
     name: &str,
     spec: &ReachSpec,
     solvers: &[SolverKind],
     settings: &Settings,
+    progress: impl FnMut(&str, SolverKind),
+) -> Result<Comparison, Error> {
+    compare_reach_with(
+        name,
+        spec,
+        solvers,
+        settings,
+        DdpTuning::default(),
+        progress,
+    )
+}
+
+/// [`compare_reach`] with DDP's `tuning` (a problem file's `[solver]` table).
+pub fn compare_reach_with(
+    name: &str,
+    spec: &ReachSpec,
+    solvers: &[SolverKind],
+    settings: &Settings,
+    tuning: DdpTuning,
     mut progress: impl FnMut(&str, SolverKind),
 ) -> Result<Comparison, Error> {
     let built = spec.build()?;
     let mut runs = Vec::new();
     for &kind in solvers {
         progress(name, kind);
-        let mut run = run_solver(&built.problem, &built.us_init, kind, settings)?;
+        let mut run = run_solver_with(&built.problem, &built.us_init, kind, settings, tuning)?;
         let path = run
             .solution
             .xs

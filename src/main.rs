@@ -4,7 +4,7 @@
 
 use clap::{Parser, Subcommand};
 use ddpkit::bench;
-use ddpkit::harness::{self, Comparison, SolverKind, BUILTIN_PROBLEMS};
+use ddpkit::harness::{self, Comparison, DdpTuning, SolverKind, BUILTIN_PROBLEMS};
 use ddpkit::ocp::Settings;
 use ddpkit::plots;
 use ddpkit::problem_file::ProblemFile;
@@ -218,14 +218,20 @@ fn run(cli: Cli) -> Result<u8, Error> {
                         solve_trials,
                         threads,
                         &settings,
+                        DdpTuning::default(),
                     )?
                 }
                 _ => {
-                    let (name, mut spec, settings) = if problem == "panda-reach" {
-                        (problem.clone(), ReachSpec::panda(), settings)
+                    let (name, mut spec, settings, tuning) = if problem == "panda-reach" {
+                        (
+                            problem.clone(),
+                            ReachSpec::panda(),
+                            settings,
+                            DdpTuning::default(),
+                        )
                     } else if problem.ends_with(".toml") {
                         let pf = ProblemFile::load(&problem)?;
-                        (problem.clone(), pf.spec, pf.settings)
+                        (problem.clone(), pf.spec, pf.settings, pf.ddp)
                     } else {
                         return Err(bench::unknown_problem(&problem));
                     };
@@ -245,6 +251,7 @@ fn run(cli: Cli) -> Result<u8, Error> {
                         solve_trials,
                         threads,
                         &settings,
+                        tuning,
                     )?
                 }
             };
@@ -324,7 +331,14 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_else(|| "problem".into());
-            let c = harness::compare_reach(&name, &pf.spec, &solvers, &pf.settings, |_, _| {})?;
+            let c = harness::compare_reach_with(
+                &name,
+                &pf.spec,
+                &solvers,
+                &pf.settings,
+                pf.ddp,
+                |_, _| {},
+            )?;
             if json {
                 outln!("{}", to_json(&c)?);
             } else {

@@ -32,14 +32,17 @@
 //! gradient_tolerance = 1e-9                    # optional
 //! # optional, defaults of ddpkit_ocp::Settings: lambda_init, lambda_min, lambda_max,
 //! # lambda_factor, line_search_steps, armijo, threads
+//! tau = 1e-3                                   # optional: ddp's switching threshold
+//! second_order = "contracted"                  # optional, or "tensor" (ddp, ddp-exact)
 //! ```
 //!
 //! Every field is documented in `docs/problems.md`. Unknown fields are errors.
 
-use crate::harness::SolverKind;
+use crate::harness::{DdpTuning, SolverKind};
 use crate::problems::{InitialGuess, ReachSpec};
 use crate::Error;
 use ddpkit_ad::Integrator;
+use ddpkit_ddp::SecondOrderPath;
 use ddpkit_ocp::Settings;
 use ddpkit_rbd::Model;
 use serde::Deserialize;
@@ -154,6 +157,8 @@ struct SolverSpec {
     line_search_steps: Option<usize>,
     armijo: Option<f64>,
     threads: Option<usize>,
+    tau: Option<f64>,
+    second_order: Option<String>,
 }
 
 /// A loaded problem file: the problem, the solvers to run and their settings.
@@ -167,6 +172,8 @@ pub struct ProblemFile {
     pub solvers: Vec<SolverKind>,
     /// Solver settings.
     pub settings: Settings,
+    /// DDP's switching threshold τ and second-order path (`[solver]` `tau`, `second_order`).
+    pub ddp: DdpTuning,
     /// The `[mpc]` table, if present.
     pub mpc: Option<MpcSpec>,
 }
@@ -321,6 +328,30 @@ impl ProblemFile {
         settings
             .validate()
             .map_err(|e| field("solver", e.to_string()))?;
+        let mut ddp = DdpTuning::default();
+        if let Some(tau) = sv.tau {
+            if !(tau.is_finite() && tau >= 0.0) {
+                return Err(field(
+                    "solver.tau",
+                    format!("{tau} is not a finite number ≥ 0"),
+                ));
+            }
+            ddp.tau = tau;
+        }
+        if let Some(path) = &sv.second_order {
+            ddp.path = match path.trim() {
+                "contracted" => SecondOrderPath::Contracted,
+                "tensor" => SecondOrderPath::Tensor,
+                other => {
+                    return Err(field(
+                        "solver.second_order",
+                        format!(
+                            "unknown second-order path '{other}'; expected contracted or tensor"
+                        ),
+                    ))
+                }
+            };
+        }
         let target = [
             spec.task.target[0],
             spec.task.target[1],
@@ -412,6 +443,7 @@ impl ProblemFile {
             spec: reach,
             solvers,
             settings,
+            ddp,
             mpc: spec.mpc.clone(),
         })
     }

@@ -432,6 +432,7 @@ fn problem_file_solver_settings() {
         .with_armijo(0.25)
         .with_threads(2);
     assert_eq!(pf.settings, want);
+    assert_eq!(pf.ddp, ddpkit::harness::DdpTuning::default());
     // Three iterations do not converge: exit code 1, the JSON on stdout all the same.
     let out = ddpkit(&["solve", p.to_str().unwrap(), "--json"]);
     assert_eq!(
@@ -458,6 +459,135 @@ fn problem_file_solver_settings() {
         "{}",
         log[1]
     );
+}
+
+/// `[solver]`'s `tau` and `second_order` reach DDP: τ = 0 never leaves the Gauss–Newton phase
+/// (`ddp` is then iLQR, iterate for iterate), a huge τ switches at the first pass (`ddp` is then
+/// `ddp-exact`), and the tensor path agrees with the contracted one.
+#[test]
+fn problem_file_ddp_tuning() {
+    let run = |name: &str, solvers: &str, extra: &str, edit: &dyn Fn(String) -> String| {
+        let text = edit(panda_file()).replace(
+            "solvers = [\"ilqr\", \"ddp\"]",
+            &format!("solvers = {solvers}\n{extra}"),
+        );
+        let p = write_problem(name, &text);
+        let out = ddpkit(&["solve", p.to_str().unwrap(), "--json"]);
+        assert!(
+            matches!(out.status.code(), Some(0 | 1)),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<Value>(&out.stdout).unwrap()
+    };
+    let phases = |s: &Value| -> Vec<String> {
+        s["log"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|l| l["phase"].as_str().unwrap().to_string())
+            .collect()
+    };
+    let same = |a: &Value, b: &Value| {
+        assert_eq!(a["iterations"], b["iterations"]);
+        assert_eq!(a["cost"].as_f64(), b["cost"].as_f64());
+        let lam = |s: &Value| -> Vec<f64> {
+            s["log"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|l| l["lambda"].as_f64().unwrap())
+                .collect()
+        };
+        assert_eq!(lam(a), lam(b));
+    };
+    let keep = |t: String| t;
+    // τ = 0: Gauss–Newton throughout.
+    let doc = run("tau0.toml", "[\"ilqr\", \"ddp\"]", "tau = 0.0", &keep);
+    let (il, dd) = (solver(&doc, "ilqr"), solver(&doc, "ddp"));
+    assert!(
+        phases(dd).iter().all(|p| p == "gauss-newton"),
+        "{:?}",
+        phases(dd)
+    );
+    same(il, dd);
+    // τ = 1e9: exact from the first iteration.
+    let doc = run(
+        "tau_huge.toml",
+        "[\"ddp\", \"ddp-exact\"]",
+        "tau = 1e9",
+        &keep,
+    );
+    let (dd, ex) = (solver(&doc, "ddp"), solver(&doc, "ddp-exact"));
+    assert!(phases(dd).iter().all(|p| p == "exact"), "{:?}", phases(dd));
+    assert_eq!(dd["converged"], true);
+    same(dd, ex);
+    // The default τ mixes both phases (10 iterations, 3 exact, in docs/problems.md).
+    let doc = run("tau_default.toml", "[\"ddp\"]", "", &keep);
+    let ph = phases(solver(&doc, "ddp"));
+    assert!(ph.iter().any(|p| p == "exact") && ph.iter().any(|p| p == "gauss-newton"));
+    // The tensor path: the same iterations as the contracted one, on a short horizon.
+    let short = |t: String| {
+        t.replace("horizon = 100", "horizon = 20")
+            .replace("max_iterations = 500", "max_iterations = 4")
+    };
+    let c = run(
+        "contracted.toml",
+        "[\"ddp-exact\"]",
+        "second_order = \"contracted\"",
+        &short,
+    );
+    let t = run(
+        "tensor.toml",
+        "[\"ddp-exact\"]",
+        "second_order = \"tensor\"",
+        &short,
+    );
+    let loaded = |name: &str| {
+        let p = Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .join("problems")
+            .join(name);
+        ddpkit::problem_file::ProblemFile::load(p).unwrap().ddp
+    };
+    assert_eq!(
+        loaded("tensor.toml").path,
+        ddpkit::ddp::SecondOrderPath::Tensor
+    );
+    assert_eq!(
+        loaded("contracted.toml").path,
+        ddpkit::ddp::SecondOrderPath::Contracted
+    );
+    assert_eq!(loaded("tau_huge.toml").tau, 1e9);
+    let (c, t) = (solver(&c, "ddp-exact"), solver(&t, "ddp-exact"));
+    assert_eq!(c["iterations"], 4);
+    assert_eq!(c["iterations"], t["iterations"]);
+    let (jc, jt) = (c["cost"].as_f64().unwrap(), t["cost"].as_f64().unwrap());
+    assert!(rel(jc, jt) <= 1e-9, "{jc} vs {jt}");
+    // Bad values name the field.
+    let base = panda_file();
+    for (line, needles) in [
+        ("tau = -1.0", &["field 'solver.tau'", "-1"][..]),
+        ("tau = nan", &["field 'solver.tau'", "NaN"][..]),
+        (
+            "second_order = \"hessian\"",
+            &[
+                "field 'solver.second_order'",
+                "'hessian'",
+                "contracted or tensor",
+            ][..],
+        ),
+    ] {
+        let mut n = vec!["bad_tuning.toml"];
+        n.extend_from_slice(needles);
+        assert_bad(
+            "bad_tuning.toml",
+            &base.replace(
+                "max_iterations = 500",
+                &format!("max_iterations = 500\n{line}"),
+            ),
+            &n,
+        );
+    }
 }
 
 /// `weights.position_limits` turns on the joint-limit penalty: both solvers converge to the
