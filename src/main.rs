@@ -282,6 +282,8 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 spec.frequency = m.frequency;
                 spec.duration = m.duration;
                 spec.iterations_per_step = m.iterations_per_step;
+                spec.settings = pf.settings;
+                spec.ddp = pf.ddp;
             }
             spec.solver = SolverKind::parse(&solver)?;
             if let Some(d) = duration {

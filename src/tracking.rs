@@ -1,7 +1,7 @@
 //! Receding-horizon tracking of a moving end-effector target with torque limits: the Panda
 //! following a circle, solved by iLQR or DDP in an MPC loop at the control rate.
 
-use crate::harness::SolverKind;
+use crate::harness::{DdpTuning, SolverKind};
 use crate::problems::ReachSpec;
 use crate::Error;
 use ddpkit_ad::{Discretized, Dynamics};
@@ -29,6 +29,11 @@ pub struct CircleTracking {
     pub iterations_per_step: usize,
     /// `ilqr` or `ddp`.
     pub solver: SolverKind,
+    /// The window solver's settings; `max_iterations` is replaced by `iterations_per_step`
+    /// and the final gradient evaluation is off (default `Settings::default()`).
+    pub settings: Settings,
+    /// DDP's τ and second-order path (default [`DdpTuning::default`]).
+    pub ddp: DdpTuning,
 }
 
 impl CircleTracking {
@@ -50,6 +55,8 @@ impl CircleTracking {
             duration: 5.0,
             iterations_per_step: 2,
             solver: SolverKind::Ilqr,
+            settings: Settings::default(),
+            ddp: DdpTuning::default(),
         }
     }
 
@@ -155,7 +162,9 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
     if let Some(lim) = &limits {
         problem = problem.with_control_bounds(ControlBounds::symmetric(lim, n))?;
     }
-    let settings = Settings::default()
+    let settings = spec
+        .settings
+        .clone()
         .with_max_iterations(spec.iterations_per_step)
         .with_final_gradient(false);
     let us0 = vec![g0; n];
@@ -206,7 +215,7 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
             }
         }};
     }
-    match spec.solver.ddp_options() {
+    match spec.solver.ddp_options_with(spec.ddp) {
         None => run_loop!(Mpc::new(ddpkit_ilqr::ilqr(&problem, settings)?, us0)),
         Some(opts) => run_loop!(Mpc::new(ddpkit_ddp::ddp(&problem, settings, opts)?, us0)),
     }

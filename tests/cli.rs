@@ -590,6 +590,58 @@ fn problem_file_ddp_tuning() {
     }
 }
 
+/// `ddpkit mpc FILE`: the file's window and circle, and its `[solver]` settings for the
+/// window solver (a λ starting at 10⁶ makes the two iterations per step gradient steps, which
+/// leave the end effector far from the circle: an RMS error over 0.5 s of 0.183 m against
+/// 0.058 m, measured 2026-12-17).
+#[test]
+fn mpc_problem_file_uses_its_solver_settings() {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/problems/panda_mpc.toml"),
+    )
+    .unwrap()
+    .replace(
+        "../../crates/ddpkit-rbd/models/panda_arm.urdf",
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("crates/ddpkit-rbd/models/panda_arm.urdf")
+            .to_string_lossy(),
+    );
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("mpc_out");
+    let report = |name: &str, text: &str| {
+        let p = write_problem(name, text);
+        let out = ddpkit(&[
+            "mpc",
+            p.to_str().unwrap(),
+            "--duration",
+            "0.5",
+            "--json",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        json(&out)
+    };
+    let plain = report("mpc_plain.toml", &text);
+    assert_eq!(plain["steps"], 50);
+    let stiff = report(
+        "mpc_stiff.toml",
+        &format!("{text}\n[solver]\nlambda_init = 1e6\nlambda_min = 1e5\n"),
+    );
+    assert_eq!(stiff["steps"], 50);
+    let rms = |r: &Value| r["error_rms"].as_f64().unwrap();
+    assert!(
+        rms(&stiff) > 2.0 * rms(&plain),
+        "{} vs {}",
+        rms(&stiff),
+        rms(&plain)
+    );
+    // A bad setting is the file's error.
+    assert_bad(
+        "mpc_bad.toml",
+        &format!("{text}\n[solver]\narmijo = 2.0\n"),
+        &["mpc_bad.toml", "field 'solver'", "armijo = 2"],
+    );
+}
+
 /// `weights.position_limits` turns on the joint-limit penalty: both solvers converge to the
 /// same, costlier optimum (panda-reach's unpenalized one leaves joint 6's limits).
 #[test]

@@ -61,3 +61,39 @@ fn limit_penalties_reach_the_window() {
         limited.error_rms_after_1s
     );
 }
+
+/// The spec's settings reach the window solver: two threads track exactly as one (1e-12), and
+/// a λ that starts at 10⁶ (Levenberg–Marquardt steps of about 1/λ) makes the two iterations
+/// per step gradient steps, which track measurably worse.
+#[test]
+fn settings_reach_the_window_solver() {
+    let mut spec = CircleTracking::panda();
+    spec.duration = 0.5;
+    let one = tracking::run(&spec).unwrap();
+    spec.settings = spec.settings.clone().with_threads(2);
+    let two = tracking::run(&spec).unwrap();
+    assert_eq!(one.ee_path.len(), two.ee_path.len());
+    for (a, b) in one.ee_path.iter().zip(&two.ee_path) {
+        for i in 0..3 {
+            assert!((a[i] - b[i]).abs() <= 1e-12, "{a:?} vs {b:?}");
+        }
+    }
+    spec.settings = ddpkit::ocp::Settings::default()
+        .with_lambda_init(1e6)
+        .with_lambda_min(1e5);
+    let stiff = tracking::run(&spec).unwrap();
+    let last = |r: &tracking::TrackingReport| {
+        let (p, t) = (
+            r.ee_path[r.ee_path.len() - 1],
+            r.targets[r.ee_path.len() - 1],
+        );
+        ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt()
+    };
+    // Measured 2026-12-17: 0.156 m against 1.0e-4 m after 0.5 s.
+    assert!(
+        last(&one) < 1e-3 && last(&stiff) > 0.05,
+        "{} vs {}",
+        last(&stiff),
+        last(&one)
+    );
+}
