@@ -112,3 +112,64 @@ fn no_allocation_in_iterations_with_two_threads() {
     assert_flat("ddp-exact, 2 threads", &c);
     assert_flat("ilqr, 2 threads", &solve_counts(&b, &s, None));
 }
+
+/// A receding-horizon loop allocates only in its first step: `Mpc::step` solves into the
+/// driver's own result (`Solver::solve_into`) and refills the returned step in place, so the
+/// steps after the first allocate nothing, for iLQR and for DDP, with a moving measured state.
+/// (The controls check of every solve formatted its field names eagerly: 2 allocations per
+/// knot per step, until this test.)
+#[test]
+fn no_allocation_in_mpc_steps_after_the_first() {
+    use ddpkit::ocp::Mpc;
+    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut spec = ReachSpec::panda();
+    spec.horizon = 20;
+    let b = spec.build().unwrap();
+    let s = Settings::default()
+        .with_max_iterations(3)
+        .with_final_gradient(false);
+    fn run<S: ddpkit::ocp::Curvature<ArmDiscrete>>(
+        name: &str,
+        mut mpc: Mpc<'_, ArmDiscrete, ReachCost, ReachCost, S>,
+        x0: &[f64],
+    ) {
+        let mut x = x0.to_vec();
+        let mut xp = x0.to_vec();
+        let mut u = vec![0.0; 7];
+        let mut seen = Vec::with_capacity(16);
+        for _ in 0..12 {
+            let step = mpc.step(&x).unwrap();
+            // The policy at a nearby state; then the measured state moves.
+            xp.copy_from_slice(&x);
+            xp[0] += 1e-3;
+            step.policy(&xp, &mut u);
+            assert!(u.iter().all(|v| v.is_finite()), "{name}: {u:?}");
+            assert!(step.iterations >= 1, "{name}");
+            for (i, xi) in x.iter_mut().enumerate().take(7) {
+                *xi += 1e-3 * (i as f64 + 1.0);
+            }
+            seen.push(ALLOCATIONS.load(Ordering::Relaxed));
+        }
+        // Step 1 allocates the driver's result and step; the later ones nothing.
+        for w in seen.windows(2) {
+            assert_eq!(w[0], w[1], "{name}: allocations inside a step: {seen:?}");
+        }
+    }
+    let x0 = b.problem.x0().to_vec();
+    run(
+        "ilqr",
+        Mpc::new(
+            ilqr::ilqr(&b.problem, s.clone()).unwrap(),
+            b.us_init.clone(),
+        ),
+        &x0,
+    );
+    run(
+        "ddp",
+        Mpc::new(
+            ddp::ddp(&b.problem, s.clone(), DdpOptions::default()).unwrap(),
+            b.us_init.clone(),
+        ),
+        &x0,
+    );
+}

@@ -3,7 +3,7 @@
 //! iterations per step, and return the first control and the local feedback policy.
 
 use crate::error::ProblemError;
-use crate::result::Status;
+use crate::result::{IterationRecord, SolveResult, Status};
 use crate::solver::{Curvature, Solver};
 use ddpkit_ad::{Cost, Dynamics};
 use ddpkit_linalg::Mat;
@@ -48,6 +48,10 @@ pub struct Mpc<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
     solver: Solver<'p, D, C, CT, S>,
     warm: Vec<Vec<f64>>,
     step: usize,
+    /// The window's solution, refilled in place every step.
+    result: SolveResult,
+    /// The step handed out, refilled in place (`None` before the first step).
+    last: Option<MpcStep>,
 }
 
 impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
@@ -58,6 +62,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
             solver,
             warm: us_init,
             step: 0,
+            result: SolveResult::empty(),
+            last: None,
         }
     }
 
@@ -68,17 +74,28 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
 
     /// Solve the window starting at the measured state `x`, then shift the solution by one
     /// knot (the last control repeated) as the next warm start.
-    pub fn step(&mut self, x: &[f64]) -> Result<MpcStep, ProblemError> {
+    ///
+    /// The step is returned by reference into storage the driver keeps: after the first step
+    /// (which allocates it), a step allocates nothing with one thread (`Settings::threads` = 1;
+    /// `tests/allocations.rs`). Clone it to keep it past the next step.
+    pub fn step(&mut self, x: &[f64]) -> Result<&MpcStep, ProblemError> {
         self.solver.set_initial_state(x)?;
         self.solver.set_knot_offset(self.step);
-        let r = self.solver.solve(&self.warm)?;
+        self.solver
+            .solve_into(&self.warm, &mut |_: &IterationRecord| {}, &mut self.result)?;
+        let r = &self.result;
         let n = self.warm.len();
         for k in 0..n {
             let src = &r.us[(k + 1).min(n - 1)];
             self.warm[k].copy_from_slice(src);
         }
         self.step += 1;
-        Ok(MpcStep {
+        if let Some(out) = &mut self.last {
+            out.u.copy_from_slice(&r.us[0]);
+            out.x_nominal.copy_from_slice(&r.xs[0]);
+            out.gain.copy_from(&r.gains[0]);
+        }
+        let out = self.last.get_or_insert_with(|| MpcStep {
             u: r.us[0].clone(),
             x_nominal: r.xs[0].clone(),
             gain: r.gains[0].clone(),
@@ -86,7 +103,12 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
             iterations: r.iterations,
             cost: r.cost,
             solve_time: r.solve_time,
-        })
+        });
+        out.status = r.status;
+        out.iterations = r.iterations;
+        out.cost = r.cost;
+        out.solve_time = r.solve_time;
+        Ok(out)
     }
 }
 

@@ -195,9 +195,13 @@ impl<D: Dynamics, C: Cost, CT: Cost> Problem<D, C, CT> {
                 got: us.len(),
             });
         }
+        // The messages are formatted only for a bad knot: this check runs at every solve,
+        // also in the receding-horizon loop, which must not allocate.
         for (k, u) in us.iter().enumerate() {
-            check_len(&format!("u_init[{k}]"), u, self.nu())?;
-            check_finite(&format!("u_init[{k}]"), u)?;
+            if u.len() != self.nu() || !u.iter().all(|v| v.is_finite()) {
+                check_len(&format!("u_init[{k}]"), u, self.nu())?;
+                check_finite(&format!("u_init[{k}]"), u)?;
+            }
         }
         Ok(())
     }

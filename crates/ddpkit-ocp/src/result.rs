@@ -157,3 +157,22 @@ pub struct SolveResult {
     /// log into this result.
     pub solve_time: Duration,
 }
+
+impl SolveResult {
+    /// A result with no trajectory (status `IterationLimit`, zero iterations, NaN cost), the
+    /// storage that [`Solver::solve_into`](crate::Solver::solve_into) fills.
+    pub fn empty() -> Self {
+        Self {
+            status: Status::IterationLimit,
+            iterations: 0,
+            cost: f64::NAN,
+            gradient_norm: f64::NAN,
+            xs: Vec::new(),
+            us: Vec::new(),
+            k: Vec::new(),
+            gains: Vec::new(),
+            log: Vec::new(),
+            solve_time: Duration::ZERO,
+        }
+    }
+}

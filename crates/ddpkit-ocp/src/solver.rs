@@ -68,6 +68,15 @@ pub trait Curvature<D: Dynamics>: Send {
 
 /// Derivative scratch (dual-number model data): one per worker thread, not per knot, so the
 /// per-knot storage is only the results and stays cache-friendly for long horizons.
+/// How a solve ended, before its trajectories are copied out ([`SolveResult`]'s scalars).
+struct Summary {
+    status: Status,
+    iterations: usize,
+    cost: f64,
+    gradient_norm: f64,
+    solve_time: std::time::Duration,
+}
+
 struct Engine<D: Dynamics, C: Cost> {
     dyn_ad: DynamicsDerivatives<D>,
     cost_ad: CostDerivatives<C>,
@@ -272,10 +281,28 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         us_init: &[Vec<f64>],
         observer: &mut dyn Observer,
     ) -> Result<SolveResult, ProblemError> {
-        match self.pool.clone() {
-            Some(pool) => pool.install(|| self.solve_here(us_init, observer)),
-            None => self.solve_here(us_init, observer),
-        }
+        let mut out = SolveResult::empty();
+        self.solve_into(us_init, observer, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`solve_observed`](Self::solve_observed) into an existing result, reusing its storage:
+    /// when `out` already holds a result of this solver's problem (same horizon and sizes, a log
+    /// at least this long), copying the trajectories, gains and log into it allocates nothing.
+    /// This is the receding-horizon loop's path ([`Mpc::step`](crate::Mpc::step)). On an error
+    /// `out` is left as it was.
+    pub fn solve_into(
+        &mut self,
+        us_init: &[Vec<f64>],
+        observer: &mut dyn Observer,
+        out: &mut SolveResult,
+    ) -> Result<(), ProblemError> {
+        let summary = match self.pool.clone() {
+            Some(pool) => pool.install(|| self.solve_here(us_init, observer))?,
+            None => self.solve_here(us_init, observer)?,
+        };
+        self.write_result(summary, out);
+        Ok(())
     }
 
     /// The solve on the current thread (inside the pool when there is one).
@@ -283,7 +310,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         &mut self,
         us_init: &[Vec<f64>],
         observer: &mut dyn Observer,
-    ) -> Result<SolveResult, ProblemError> {
+    ) -> Result<Summary, ProblemError> {
         self.problem.check_controls(us_init)?;
         let start = Instant::now();
         self.log.clear();
@@ -473,21 +500,48 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         cost: f64,
         gradient_norm: f64,
         start: Instant,
-    ) -> SolveResult {
-        // The solve's own time: taken before the result's copies of the trajectories and gains.
-        let solve_time = start.elapsed();
-        SolveResult {
+    ) -> Summary {
+        Summary {
             status,
             iterations,
             cost,
             gradient_norm,
-            xs: self.xs.clone(),
-            us: self.us.clone(),
-            k: self.knots.iter().map(|kn| kn.k.clone()).collect(),
-            gains: self.knots.iter().map(|kn| kn.gain.clone()).collect(),
-            log: self.log.clone(),
-            solve_time,
+            // The solve's own time: taken before the result's copies of the trajectories and
+            // gains.
+            solve_time: start.elapsed(),
         }
+    }
+
+    /// Copy the solver's trajectories, gains and log into `out`, reusing its storage where the
+    /// sizes match (`Vec::clone_from` keeps capacity; gains of the right shape are copied in
+    /// place).
+    fn write_result(&self, summary: Summary, out: &mut SolveResult) {
+        out.status = summary.status;
+        out.iterations = summary.iterations;
+        out.cost = summary.cost;
+        out.gradient_norm = summary.gradient_norm;
+        out.solve_time = summary.solve_time;
+        out.xs.clone_from(&self.xs);
+        out.us.clone_from(&self.us);
+        out.k.truncate(self.knots.len());
+        for (i, kn) in self.knots.iter().enumerate() {
+            match out.k.get_mut(i) {
+                Some(k) => k.clone_from(&kn.k),
+                None => out.k.push(kn.k.clone()),
+            }
+        }
+        out.gains.truncate(self.knots.len());
+        for (i, kn) in self.knots.iter().enumerate() {
+            match out.gains.get_mut(i) {
+                Some(g) if g.nrows() == kn.gain.nrows() && g.ncols() == kn.gain.ncols() => {
+                    g.copy_from(&kn.gain)
+                }
+                Some(g) => *g = kn.gain.clone(),
+                None => out.gains.push(kn.gain.clone()),
+            }
+        }
+        out.log.clear();
+        out.log.extend_from_slice(&self.log);
     }
 
     /// Derivatives at the nominal trajectory: `f_x, f_u` and the running-cost expansions at every
