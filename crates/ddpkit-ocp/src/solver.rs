@@ -66,8 +66,6 @@ pub trait Curvature<D: Dynamics>: Send {
     }
 }
 
-/// Derivative scratch (dual-number model data): one per worker thread, not per knot, so the
-/// per-knot storage is only the results and stays cache-friendly for long horizons.
 /// How a solve ended, before its trajectories are copied out ([`SolveResult`]'s scalars).
 struct Summary {
     status: Status,
@@ -77,6 +75,8 @@ struct Summary {
     solve_time: std::time::Duration,
 }
 
+/// Derivative scratch (dual-number model data): one per worker thread, not per knot, so the
+/// per-knot storage is only the results and stays cache-friendly for long horizons.
 struct Engine<D: Dynamics, C: Cost> {
     dyn_ad: DynamicsDerivatives<D>,
     cost_ad: CostDerivatives<C>,
