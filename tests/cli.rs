@@ -148,9 +148,13 @@ fn fixture(name: &str) -> String {
         .into_owned()
 }
 
-fn panda_file() -> String {
+/// An example problem file's text, its URDF path made absolute (the tests write their files
+/// elsewhere).
+fn example_file(name: &str) -> String {
     std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/problems/panda_reach.toml"),
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("examples/problems")
+            .join(name),
     )
     .unwrap()
     .replace(
@@ -159,6 +163,10 @@ fn panda_file() -> String {
             .join("crates/ddpkit-rbd/models/panda_arm.urdf")
             .to_string_lossy(),
     )
+}
+
+fn panda_file() -> String {
+    example_file("panda_reach.toml")
 }
 
 #[test]
@@ -596,16 +604,7 @@ fn problem_file_ddp_tuning() {
 /// 0.058 m, measured 2026-12-17).
 #[test]
 fn mpc_problem_file_uses_its_solver_settings() {
-    let text = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/problems/panda_mpc.toml"),
-    )
-    .unwrap()
-    .replace(
-        "../../crates/ddpkit-rbd/models/panda_arm.urdf",
-        &Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("crates/ddpkit-rbd/models/panda_arm.urdf")
-            .to_string_lossy(),
-    );
+    let text = example_file("panda_mpc.toml");
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("mpc_out");
     let report = |name: &str, text: &str| {
         let p = write_problem(name, text);
