@@ -188,8 +188,8 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
     let excess = |x: &[f64]| -> (f64, f64) {
         (0..nq).fold((0.0_f64, 0.0_f64), |(p, v), i| {
             (
-                // Distance outside [lower, upper]; no `clamp`, which panics on a URDF whose
-                // lower limit exceeds the upper one.
+                // Distance outside [lower, upper] (the URDF loader rejects lower > upper,
+                // `RbdError::InvalidJointLimit`).
                 p.max(q_lo[i] - x[i]).max(x[i] - q_hi[i]),
                 v.max(x[nq + i].abs() - v_lim[i]),
             )
