@@ -199,20 +199,25 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
     macro_rules! run_loop {
         ($mpc:expr) => {{
             let mut mpc = $mpc;
-            for _ in 0..steps {
-                let s = mpc.step(&x)?;
-                solve_ms.push(s.solve_time.as_secs_f64() * 1e3);
-                if let Some(lim) = &limits {
-                    for (ui, li) in s.u.iter().zip(lim) {
-                        max_ratio = max_ratio.max(ui.abs() / li);
+            // The whole loop on a pool thread (with `threads > 1`): the steps then hand
+            // nothing to the pool (`Mpc::in_pool`).
+            mpc.in_pool(|mpc| -> Result<(), Error> {
+                for _ in 0..steps {
+                    let s = mpc.step(&x)?;
+                    solve_ms.push(s.solve_time.as_secs_f64() * 1e3);
+                    if let Some(lim) = &limits {
+                        for (ui, li) in s.u.iter().zip(lim) {
+                            max_ratio = max_ratio.max(ui.abs() / li);
+                        }
                     }
+                    problem.dynamics().step(&mut plant, &x, &s.u, &mut xn);
+                    std::mem::swap(&mut x, &mut xn);
+                    path.push(ee(&x[..nq])?);
+                    let (p, v) = excess(&x);
+                    (max_pos, max_speed) = (max_pos.max(p), max_speed.max(v));
                 }
-                problem.dynamics().step(&mut plant, &x, &s.u, &mut xn);
-                std::mem::swap(&mut x, &mut xn);
-                path.push(ee(&x[..nq])?);
-                let (p, v) = excess(&x);
-                (max_pos, max_speed) = (max_pos.max(p), max_speed.max(v));
-            }
+                Ok(())
+            })?
         }};
     }
     match spec.solver.ddp_options_with(spec.ddp) {

@@ -128,48 +128,53 @@ fn no_allocation_in_mpc_steps_after_the_first() {
     let s = Settings::default()
         .with_max_iterations(3)
         .with_final_gradient(false);
-    fn run<S: ddpkit::ocp::Curvature<ArmDiscrete>>(
-        name: &str,
-        mut mpc: Mpc<'_, ArmDiscrete, ReachCost, ReachCost, S>,
-        x0: &[f64],
-    ) {
-        let mut x = x0.to_vec();
-        let mut xp = x0.to_vec();
-        let mut u = vec![0.0; 7];
-        let mut seen = Vec::with_capacity(16);
-        for _ in 0..12 {
-            let step = mpc.step(&x).unwrap();
-            // The policy at a nearby state; then the measured state moves.
-            xp.copy_from_slice(&x);
-            xp[0] += 1e-3;
-            step.policy(&xp, &mut u);
-            assert!(u.iter().all(|v| v.is_finite()), "{name}: {u:?}");
-            assert!(step.iterations >= 1, "{name}");
-            for (i, xi) in x.iter_mut().enumerate().take(7) {
-                *xi += 1e-3 * (i as f64 + 1.0);
-            }
-            seen.push(ALLOCATIONS.load(Ordering::Relaxed));
-        }
-        // Step 1 allocates the driver's result and step; the later ones nothing.
-        for w in seen.windows(2) {
-            assert_eq!(w[0], w[1], "{name}: allocations inside a step: {seen:?}");
-        }
-    }
     let x0 = b.problem.x0().to_vec();
-    run(
-        "ilqr",
-        Mpc::new(
-            ilqr::ilqr(&b.problem, s.clone()).unwrap(),
-            b.us_init.clone(),
-        ),
-        &x0,
+    let mut il = Mpc::new(
+        ilqr::ilqr(&b.problem, s.clone()).unwrap(),
+        b.us_init.clone(),
     );
-    run(
-        "ddp",
-        Mpc::new(
-            ddp::ddp(&b.problem, s.clone(), DdpOptions::default()).unwrap(),
-            b.us_init.clone(),
-        ),
-        &x0,
+    run_steps("ilqr", &mut il, &x0, 12);
+    let mut dd = Mpc::new(
+        ddp::ddp(&b.problem, s.clone(), DdpOptions::default()).unwrap(),
+        b.us_init.clone(),
     );
+    run_steps("ddp", &mut dd, &x0, 12);
+    // Two threads, more steps than rayon's injector holds per block (63 hand-overs): the loop
+    // runs inside the pool (`Mpc::in_pool`), so no step hands its solve over.
+    let mut two = Mpc::new(
+        ilqr::ilqr(&b.problem, s.clone().with_threads(2)).unwrap(),
+        b.us_init.clone(),
+    );
+    two.in_pool(|mpc| run_steps("ilqr, 2 threads", mpc, &x0, 80));
+}
+
+/// `steps` MPC steps from `x0` with a moving measured state; the allocation count must stay
+/// the same from the end of the first step on.
+fn run_steps<S: ddpkit::ocp::Curvature<ArmDiscrete>>(
+    name: &str,
+    mpc: &mut ddpkit::ocp::Mpc<'_, ArmDiscrete, ReachCost, ReachCost, S>,
+    x0: &[f64],
+    steps: usize,
+) {
+    let mut x = x0.to_vec();
+    let mut xp = x0.to_vec();
+    let mut u = vec![0.0; 7];
+    let mut seen = Vec::with_capacity(100);
+    for _ in 0..steps {
+        let step = mpc.step(&x).unwrap();
+        // The policy at a nearby state; then the measured state moves.
+        xp.copy_from_slice(&x);
+        xp[0] += 1e-3;
+        step.policy(&xp, &mut u);
+        assert!(u.iter().all(|v| v.is_finite()), "{name}: {u:?}");
+        assert!(step.iterations >= 1, "{name}");
+        for (i, xi) in x.iter_mut().enumerate().take(7) {
+            *xi += 1e-3 * (i as f64 + 1.0);
+        }
+        seen.push(ALLOCATIONS.load(Ordering::Relaxed));
+    }
+    // Step 1 allocates the driver's result and step; the later ones nothing.
+    for w in seen.windows(2) {
+        assert_eq!(w[0], w[1], "{name}: allocations inside a step: {seen:?}");
+    }
 }

@@ -67,6 +67,16 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
         }
     }
 
+    /// Run `f` (a control loop calling [`step`](Self::step)) on one of the solver's pool
+    /// threads ([`Solver::in_pool`]): with `threads > 1` the steps inside then allocate nothing
+    /// either, as with one thread. With one thread it just calls `f`.
+    pub fn in_pool<R: Send>(&mut self, f: impl FnOnce(&mut Self) -> R + Send) -> R {
+        match self.solver.pool() {
+            Some(pool) => pool.install(|| f(self)),
+            None => f(self),
+        }
+    }
+
     /// The step index (number of [`step`](Self::step) calls so far).
     pub fn time_step(&self) -> usize {
         self.step
@@ -76,8 +86,9 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
     /// knot (the last control repeated) as the next warm start.
     ///
     /// The step is returned by reference into storage the driver keeps: after the first step
-    /// (which allocates it), a step allocates nothing with one thread (`Settings::threads` = 1;
-    /// `tests/allocations.rs`). Clone it to keep it past the next step.
+    /// (which allocates it), a step allocates nothing with one thread, and with
+    /// `Settings::threads > 1` inside [`in_pool`](Self::in_pool) (`tests/allocations.rs`).
+    /// Clone it to keep it past the next step.
     pub fn step(&mut self, x: &[f64]) -> Result<&MpcStep, ProblemError> {
         self.solver.set_initial_state(x)?;
         self.solver.set_knot_offset(self.step);

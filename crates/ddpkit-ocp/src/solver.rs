@@ -286,6 +286,23 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         Ok(out)
     }
 
+    /// The solver's pool (`threads > 1`).
+    pub(crate) fn pool(&self) -> Option<std::sync::Arc<rayon::ThreadPool>> {
+        self.pool.clone()
+    }
+
+    /// Run `f` with this solver on one of its pool's threads (on the current thread when
+    /// [`Settings::threads`] = 1). Every solve inside `f` then runs there directly instead of
+    /// being handed to the pool, so a loop of solves (a receding-horizon controller,
+    /// [`Mpc::in_pool`](crate::Mpc::in_pool)) queues nothing on rayon's injector, which
+    /// allocates a block every 63 hand-overs.
+    pub fn in_pool<R: Send>(&mut self, f: impl FnOnce(&mut Self) -> R + Send) -> R {
+        match self.pool.clone() {
+            Some(pool) => pool.install(|| f(self)),
+            None => f(self),
+        }
+    }
+
     /// [`solve_observed`](Self::solve_observed) into an existing result, reusing its storage:
     /// when `out` already holds a result of this solver's problem (same horizon and sizes, a log
     /// at least this long), copying the trajectories, gains and log into it allocates nothing.
