@@ -4,7 +4,7 @@
 
 use crate::error::ProblemError;
 use crate::result::{IterationRecord, SolveResult, Status};
-use crate::solver::{Curvature, Solver};
+use crate::solver::{on_pool, Curvature, Solver};
 use ddpkit_ad::{Cost, Dynamics};
 use ddpkit_linalg::Mat;
 use std::time::Duration;
@@ -71,10 +71,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
     /// threads ([`Solver::in_pool`]): with `threads > 1` the steps inside then allocate nothing
     /// either, as with one thread. With one thread it just calls `f`.
     pub fn in_pool<R: Send>(&mut self, f: impl FnOnce(&mut Self) -> R + Send) -> R {
-        match self.solver.pool() {
-            Some(pool) => pool.install(|| f(self)),
-            None => f(self),
-        }
+        on_pool(self.solver.pool(), || f(self))
     }
 
     /// The step index (number of [`step`](Self::step) calls so far).

@@ -15,6 +15,8 @@ use ddpkit_linalg::{
     BoxQpStatus, Mat, MatMut, MatRef, RegularizedCholesky, Scale,
 };
 use rayon::prelude::*;
+use rayon::ThreadPool;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// Most iterations a [`SolveResult::log`](crate::SolveResult) keeps (the first ones).
@@ -66,6 +68,15 @@ pub trait Curvature<D: Dynamics>: Send {
     }
 }
 
+/// Run `f` on a thread of `pool`, or on the current thread when there is none
+/// (`threads = 1`). On a thread of the pool already, `ThreadPool::install` runs `f` in place.
+pub(crate) fn on_pool<R: Send>(pool: Option<Arc<ThreadPool>>, f: impl FnOnce() -> R + Send) -> R {
+    match pool {
+        Some(pool) => pool.install(f),
+        None => f(),
+    }
+}
+
 /// How a solve ended, before its trajectories are copied out ([`SolveResult`]'s scalars).
 struct Summary {
     status: Status,
@@ -106,7 +117,7 @@ pub struct Solver<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
     settings: Settings,
     curvature: S,
     /// The pool for `threads > 1` (shared with the solve running inside it).
-    pool: Option<std::sync::Arc<rayon::ThreadPool>>,
+    pool: Option<Arc<ThreadPool>>,
     knots: Vec<Knot>,
     engines: Vec<Engine<D, C>>,
     term_ad: CostDerivatives<CT>,
@@ -160,7 +171,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         settings.validate()?;
         let (nx, nu, n) = (problem.nx(), problem.nu(), problem.horizon());
         let pool = if settings.threads > 1 {
-            Some(std::sync::Arc::new(
+            Some(Arc::new(
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(settings.threads)
                     .build()
@@ -287,7 +298,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
     }
 
     /// The solver's pool (`threads > 1`).
-    pub(crate) fn pool(&self) -> Option<std::sync::Arc<rayon::ThreadPool>> {
+    pub(crate) fn pool(&self) -> Option<Arc<ThreadPool>> {
         self.pool.clone()
     }
 
@@ -297,10 +308,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
     /// [`Mpc::in_pool`](crate::Mpc::in_pool)) queues nothing on rayon's injector, which
     /// allocates a block every 63 hand-overs.
     pub fn in_pool<R: Send>(&mut self, f: impl FnOnce(&mut Self) -> R + Send) -> R {
-        match self.pool.clone() {
-            Some(pool) => pool.install(|| f(self)),
-            None => f(self),
-        }
+        on_pool(self.pool(), || f(self))
     }
 
     /// [`solve_observed`](Self::solve_observed) into an existing result, reusing its storage:
@@ -314,10 +322,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         observer: &mut dyn Observer,
         out: &mut SolveResult,
     ) -> Result<(), ProblemError> {
-        let summary = match self.pool.clone() {
-            Some(pool) => pool.install(|| self.solve_here(us_init, observer))?,
-            None => self.solve_here(us_init, observer)?,
-        };
+        let summary = on_pool(self.pool(), || self.solve_here(us_init, observer))?;
         self.write_result(summary, out);
         Ok(())
     }
