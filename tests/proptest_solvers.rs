@@ -87,8 +87,11 @@ struct Lq {
 
 fn lq_problem() -> impl Strategy<Value = Lq> {
     (1usize..=5, 1usize..=3, 1usize..40).prop_flat_map(|(nx, nu, horizon)| {
-        // A with spectral radius ≲ 1.2 (entries scaled by 1/√nx) so that long horizons stay
-        // well conditioned; B of order one.
+        // A with ‖A‖_F ≤ 1.2, hence spectral radius ≤ 1.2, so that the horizons up to 39
+        // knots stay well conditioned (growth ≤ 1.2³⁹ ≈ 1.2e3); B of order one. Entries are
+        // drawn in ±1.2/√nx and the matrix is scaled down when its norm exceeds 1.2 (drawn
+        // unscaled, a 2×2 A with ρ = 1.38 over 38 knots once moved the optimum's controls by
+        // 1.4e-9 relative, past the 1e-9 below).
         let scale = 1.2 / (nx as f64).sqrt();
         (
             prop::collection::vec(-scale..scale, nx * nx),
@@ -103,17 +106,23 @@ fn lq_problem() -> impl Strategy<Value = Lq> {
             prop::collection::vec(prop::collection::vec(-1.0..1.0f64, nu), horizon),
         )
             .prop_map(
-                move |(a, b, q, r, p, x_ref, u_ref, x_term, x0, us_init)| Lq {
-                    dynamics: Linear { nx, nu, a, b },
-                    q,
-                    r,
-                    p,
-                    x_ref,
-                    u_ref,
-                    x_term,
-                    x0,
-                    horizon,
-                    us_init,
+                move |(mut a, b, q, r, p, x_ref, u_ref, x_term, x0, us_init)| {
+                    let norm = a.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    if norm > 1.2 {
+                        a.iter_mut().for_each(|v| *v *= 1.2 / norm);
+                    }
+                    Lq {
+                        dynamics: Linear { nx, nu, a, b },
+                        q,
+                        r,
+                        p,
+                        x_ref,
+                        u_ref,
+                        x_term,
+                        x0,
+                        horizon,
+                        us_init,
+                    }
                 },
             )
     })
