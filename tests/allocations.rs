@@ -1,5 +1,11 @@
 //! No heap allocation inside solver iterations: a counting global allocator, read by an
 //! observer after every iteration, sees the same count from the second iteration on.
+//!
+//! The counter is process-wide, so this test binary has no libtest harness (`harness = false`
+//! in Cargo.toml): `main` runs the checks one after another on its own thread. Under libtest
+//! the main thread prints each finished test's result while the next test runs, and those
+//! allocations were counted inside the next test's iterations (seen once in CI: 4 allocations
+//! between two MPC steps).
 
 use ddpkit::ddp::{self, DdpOptions, SecondOrderPath, Strategy};
 use ddpkit::ilqr;
@@ -28,10 +34,6 @@ unsafe impl GlobalAlloc for Counting {
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
-
-/// The counter is process-wide: the tests of this file take turns, so that one's set-up does
-/// not count as allocations inside the other's iterations.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 type Built = BuiltProblem<ArmDiscrete, ReachCost, ReachCost>;
 
@@ -78,9 +80,7 @@ fn assert_flat(name: &str, c: &[usize]) {
     }
 }
 
-#[test]
 fn no_allocation_in_iterations_after_the_first() {
-    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // The counter is live: an allocation is seen.
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     let v = std::hint::black_box(vec![1u8; 64]);
@@ -98,9 +98,7 @@ fn no_allocation_in_iterations_after_the_first() {
 /// worker-local `join` and queues nothing on the injector. (When each iteration handed its
 /// derivative phase to the pool from outside, a 1520-byte injector block was allocated every
 /// 63 iterations.)
-#[test]
 fn no_allocation_in_iterations_with_two_threads() {
-    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut spec = ReachSpec::panda();
     // Stiff limit penalties: exact DDP then runs to the iteration cap (docs/problems.md).
     spec.w_position_limits = 1e4;
@@ -118,10 +116,8 @@ fn no_allocation_in_iterations_with_two_threads() {
 /// steps after the first allocate nothing, for iLQR and for DDP, with a moving measured state.
 /// (The controls check of every solve formatted its field names eagerly: 2 allocations per
 /// knot per step, until this test.)
-#[test]
 fn no_allocation_in_mpc_steps_after_the_first() {
     use ddpkit::ocp::Mpc;
-    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut spec = ReachSpec::panda();
     spec.horizon = 20;
     let b = spec.build().unwrap();
@@ -177,4 +173,27 @@ fn run_steps<S: ddpkit::ocp::Curvature<ArmDiscrete>>(
     for w in seen.windows(2) {
         assert_eq!(w[0], w[1], "{name}: allocations inside a step: {seen:?}");
     }
+}
+
+fn main() {
+    let checks: [(&str, fn()); 3] = [
+        (
+            "no_allocation_in_iterations_after_the_first",
+            no_allocation_in_iterations_after_the_first,
+        ),
+        (
+            "no_allocation_in_iterations_with_two_threads",
+            no_allocation_in_iterations_with_two_threads,
+        ),
+        (
+            "no_allocation_in_mpc_steps_after_the_first",
+            no_allocation_in_mpc_steps_after_the_first,
+        ),
+    ];
+    // A panic fails the binary (exit code 101), which `cargo test` reports.
+    for (name, check) in checks {
+        check();
+        println!("test {name} ... ok");
+    }
+    println!("test result: ok. {} passed (allocations)", checks.len());
 }
