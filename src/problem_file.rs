@@ -330,13 +330,11 @@ impl ProblemFile {
             .map_err(|e| field("solver", e.to_string()))?;
         let mut ddp = DdpTuning::default();
         if let Some(tau) = sv.tau {
-            if !(tau.is_finite() && tau >= 0.0) {
-                return Err(field(
-                    "solver.tau",
-                    format!("{tau} is not a finite number ≥ 0"),
-                ));
-            }
             ddp.tau = tau;
+            SolverKind::Ddp
+                .ddp_options_with(ddp)
+                .map_or(Ok(()), |o| o.validate())
+                .map_err(|e| field("solver.tau", e.to_string()))?;
         }
         if let Some(path) = &sv.second_order {
             ddp.path = match path.trim() {

@@ -60,6 +60,23 @@ pub struct DdpOptions {
     pub path: SecondOrderPath,
 }
 
+impl DdpOptions {
+    /// Check the options: τ of [`Strategy::Globalized`] must be finite and ≥ 0
+    /// ([`ProblemError::InvalidSetting`] otherwise). [`ddp`] calls it.
+    pub fn validate(&self) -> Result<(), ProblemError> {
+        if let Strategy::Globalized { tau } = self.strategy {
+            if !(tau.is_finite() && tau >= 0.0) {
+                return Err(ProblemError::InvalidSetting {
+                    name: "tau",
+                    value: tau.to_string(),
+                    expected: "a finite number ≥ 0",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The DDP curvature: the dynamics' second-order terms, and the phase logic of the strategy.
 pub struct SecondOrder<D: Dynamics> {
     options: DdpOptions,
@@ -265,15 +282,7 @@ pub fn ddp<'p, D: Dynamics, C: Cost, CT: Cost>(
 where
     DynamicsDerivatives<D>: Send,
 {
-    if let Strategy::Globalized { tau } = options.strategy {
-        if !(tau.is_finite() && tau >= 0.0) {
-            return Err(ProblemError::InvalidSetting {
-                name: "tau",
-                value: tau.to_string(),
-                expected: "a finite number ≥ 0",
-            });
-        }
-    }
+    options.validate()?;
     let curvature = SecondOrder::new(problem.dynamics(), problem.horizon(), options);
     Solver::new(problem, settings, curvature)
 }

@@ -60,8 +60,9 @@ pub enum ProblemError {
     },
 }
 
-/// Check that every entry of `v` is finite.
-pub fn check_finite(what: &str, v: &[f64]) -> Result<(), ProblemError> {
+/// Check that every entry of `v` is finite. `what` names `v` in the error and is formatted
+/// only then (pass `format_args!(…)` to name a knot without allocating on success).
+pub fn check_finite(what: impl std::fmt::Display, v: &[f64]) -> Result<(), ProblemError> {
     match v.iter().position(|x| !x.is_finite()) {
         Some(index) => Err(ProblemError::NonFinite {
             what: what.to_string(),
@@ -72,8 +73,13 @@ pub fn check_finite(what: &str, v: &[f64]) -> Result<(), ProblemError> {
     }
 }
 
-/// Check that `v` has length `expected`.
-pub fn check_len(what: &str, v: &[f64], expected: usize) -> Result<(), ProblemError> {
+/// Check that `v` has length `expected`. `what` is formatted only for the error, as in
+/// [`check_finite`].
+pub fn check_len(
+    what: impl std::fmt::Display,
+    v: &[f64],
+    expected: usize,
+) -> Result<(), ProblemError> {
     if v.len() != expected {
         return Err(ProblemError::Dimension {
             what: what.to_string(),

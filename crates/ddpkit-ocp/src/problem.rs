@@ -135,8 +135,8 @@ impl<D: Dynamics, C: Cost, CT: Cost> Problem<D, C, CT> {
         }
         for k in 0..self.horizon {
             let (lo, hi) = (&bounds.lower[k], &bounds.upper[k]);
-            check_len(&format!("lower control bound[{k}]"), lo, self.nu())?;
-            check_len(&format!("upper control bound[{k}]"), hi, self.nu())?;
+            check_len(format_args!("lower control bound[{k}]"), lo, self.nu())?;
+            check_len(format_args!("upper control bound[{k}]"), hi, self.nu())?;
             for i in 0..self.nu() {
                 if lo[i].is_nan() || hi[i].is_nan() || lo[i] > hi[i] {
                     return Err(ProblemError::InvalidBounds {
@@ -195,13 +195,11 @@ impl<D: Dynamics, C: Cost, CT: Cost> Problem<D, C, CT> {
                 got: us.len(),
             });
         }
-        // The messages are formatted only for a bad knot: this check runs at every solve,
-        // also in the receding-horizon loop, which must not allocate.
+        // `format_args!`: the knot's name is formatted only for an error, since this check
+        // runs at every solve, also in the receding-horizon loop, which must not allocate.
         for (k, u) in us.iter().enumerate() {
-            if u.len() != self.nu() || !u.iter().all(|v| v.is_finite()) {
-                check_len(&format!("u_init[{k}]"), u, self.nu())?;
-                check_finite(&format!("u_init[{k}]"), u)?;
-            }
+            check_len(format_args!("u_init[{k}]"), u, self.nu())?;
+            check_finite(format_args!("u_init[{k}]"), u)?;
         }
         Ok(())
     }
