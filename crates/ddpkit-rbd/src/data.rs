@@ -110,6 +110,8 @@ pub struct Data<T: RealField + Copy> {
     pub(crate) dd_jac: DMatrix<f64>,
     pub(crate) dd_h: [DMatrix<f64>; 4],
     pub(crate) dd_nu: Vec<f64>,
+    /// `H_qa · ∂a/∂(q, v, τ)` (nv × 3nv), the one product of the contracted Hessian's assembly.
+    pub(crate) dd_ha: DMatrix<f64>,
     /// Right-hand sides `[−∂RNEA/∂(q, v) | I]` (nv × 3nv), row-major, for one blocked solve.
     pub(crate) dd_rows: Vec<f64>,
 }
@@ -250,6 +252,7 @@ impl<T: RealField + Copy> Data<T> {
             dd_jac: DMatrix::zeros(nv, 3 * nv),
             dd_h: std::array::from_fn(|_| DMatrix::zeros(nv, nv)),
             dd_nu: vec![0.0; nv],
+            dd_ha: DMatrix::zeros(nv, 3 * nv),
             dd_rows: vec![0.0; 3 * nv * nv],
         }
     }

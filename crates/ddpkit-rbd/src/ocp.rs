@@ -420,21 +420,22 @@ fn arm_contracted_hessian(
             hqq[(j, i)] = s;
         }
     }
-    // Assemble −G over z = (q, v, τ).
-    let a = &d0.dd_jac;
+    // Assemble −G over z = (q, v, τ), with HA = H_qa [A_q A_v A_τ] from one product
+    // (n × n × 3n; faer's small kernels, vectorized, instead of a scalar triple loop).
+    let ha = &mut d0.dd_ha;
+    ddpkit_linalg::gemm(
+        MatMut::from_column_major_slice_mut(ha.as_mut_slice(), n, 3 * n),
+        ddpkit_linalg::Accum::Replace,
+        MatRef::from_column_major_slice(hqa.as_slice(), n, n),
+        MatRef::from_column_major_slice(d0.dd_jac.as_slice(), n, 3 * n),
+        1.0,
+    );
     for bj in 0..n {
         for ai in 0..n {
-            // (H_qa A_q)[ai][bj], (H_qa A_v)[ai][bj], (H_qa A_τ)[ai][bj].
-            let (mut sq, mut sv, mut st) = (0.0, 0.0, 0.0);
-            for k in 0..n {
-                let h = hqa[(ai, k)];
-                sq += h * a[(k, bj)];
-                sv += h * a[(k, n + bj)];
-                st += h * a[(k, 2 * n + bj)];
-            }
-            hess[(ai, bj)] = -(hqq[(ai, bj)] + sq);
-            hess[(ai, n + bj)] = -(hqv[(ai, bj)] + sv);
-            hess[(n + bj, ai)] = -(hqv[(ai, bj)] + sv);
+            let (sv, st) = (ha[(ai, n + bj)], ha[(ai, 2 * n + bj)]);
+            let qv = -(hqv[(ai, bj)] + sv);
+            hess[(ai, n + bj)] = qv;
+            hess[(n + bj, ai)] = qv;
             hess[(ai, 2 * n + bj)] = -st;
             hess[(2 * n + bj, ai)] = -st;
             hess[(n + ai, n + bj)] = -hvv[(ai, bj)];
@@ -443,10 +444,10 @@ fn arm_contracted_hessian(
             hess[(2 * n + ai, 2 * n + bj)] = 0.0;
         }
     }
-    // hess_qq currently −(H_qq + P), P = H_qa A_q; make it −(H_qq + P + Pᵀ).
-    for i in 0..n {
-        for j in i..n {
-            let s = hess[(i, j)] + hess[(j, i)] + hqq[(i, j)];
+    // The q–q block −(H_qq + P + Pᵀ), P = H_qa A_q = HA's first n columns.
+    for j in 0..n {
+        for i in j..n {
+            let s = -(hqq[(i, j)] + ha[(i, j)] + ha[(j, i)]);
             hess[(i, j)] = s;
             hess[(j, i)] = s;
         }
