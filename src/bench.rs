@@ -116,8 +116,13 @@ fn time_solver<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
     Ok((parts, passes, solves, one_pass, last))
 }
 
+/// The most one-iteration or full-solve trials [`run`] accepts: every trial keeps its
+/// timings until the medians are taken.
+pub const MAX_TRIALS: usize = 1_000_000;
+
 /// Benchmark `kind` on `problem` from `us_init` with `trials` one-iteration trials and
-/// `solve_trials` full solves, using `threads` threads for the derivatives; DDP with `tuning`.
+/// `solve_trials` full solves (0 counts as 1; at most [`MAX_TRIALS`] each), using `threads`
+/// threads for the derivatives; DDP with `tuning`.
 #[allow(clippy::too_many_arguments)]
 pub fn run<D: Dynamics, C: Cost, CT: Cost>(
     name: &str,
@@ -133,6 +138,14 @@ pub fn run<D: Dynamics, C: Cost, CT: Cost>(
 where
     DynamicsDerivatives<D>: Send,
 {
+    for (field, n) in [("--trials", trials), ("--solve-trials", solve_trials)] {
+        if n > MAX_TRIALS {
+            return Err(Error::Field {
+                field,
+                message: format!("{n} trials: expected at most {MAX_TRIALS}"),
+            });
+        }
+    }
     let trials = trials.max(1);
     let solve_trials = solve_trials.max(1);
     let full_s = base.clone().with_threads(threads);

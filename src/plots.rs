@@ -280,11 +280,12 @@ pub fn trajectory_svg(path: &Path, c: &Comparison) -> Result<(), Error> {
         )
         .map_err(|e| out_err(path, e))?;
     let panels = root.split_evenly((2, 2));
+    // A run without a trajectory (e.g. `SolveResult::empty()`) has no state to size by.
     let nq = c
         .solvers
-        .first()
-        .map(|r| r.solution.xs[0].len() / 2)
-        .unwrap_or(1);
+        .iter()
+        .find_map(|r| r.solution.xs.first())
+        .map_or(1, |x| x.len() / 2);
     let comp = |r: &SolverRun, idx: usize, of_u: bool| -> Vec<(f64, f64)> {
         if of_u {
             r.solution
@@ -489,4 +490,44 @@ pub fn tracking_svg(
         .map_err(|e| out_err(path, e))?;
     root.present().map_err(|e| out_err(path, e))?;
     Ok(dir.join(name))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::harness::SolverRun;
+    use ddpkit_ocp::SolveResult;
+
+    /// A run that holds no trajectory (`SolveResult::empty()`) plots as empty panels instead of
+    /// panicking on `xs[0]`.
+    #[test]
+    fn trajectory_plot_of_an_empty_run() {
+        let run = SolverRun {
+            name: "ilqr",
+            status: "iteration-limit",
+            status_detail: String::new(),
+            converged: false,
+            iterations: 0,
+            cost: f64::NAN,
+            gradient_norm: f64::NAN,
+            solve_ms: 0.0,
+            ms_per_iteration: 0.0,
+            final_state: Vec::new(),
+            final_ee_position: None,
+            ee_path: None,
+            log: Vec::new(),
+            solution: SolveResult::empty(),
+        };
+        let c = Comparison {
+            problem: "empty".into(),
+            dt: 0.01,
+            target: None,
+            solvers: vec![run],
+        };
+        let path = std::env::temp_dir().join(format!("ddpkit_empty_{}.svg", std::process::id()));
+        trajectory_svg(&path, &c).unwrap();
+        let svg = std::fs::read_to_string(&path).unwrap();
+        assert!(svg.contains("empty: optimal trajectories"), "{svg}");
+        std::fs::remove_file(&path).unwrap();
+    }
 }

@@ -106,28 +106,66 @@ pub struct TrackingReport {
     pub targets: Vec<[f64; 3]>,
 }
 
+/// The most control steps [`run`] takes (`duration / dt`): the run keeps a target, an
+/// end-effector position and a solve time per step, so an unbounded count would only end in
+/// an allocation failure. 10⁶ steps are 10⁴ s of control at dt = 0.01 s.
+pub const MAX_STEPS: usize = 1_000_000;
+
 /// Run the MPC loop: plant = the same discrete arm dynamics, state measured exactly.
+///
+/// Errors name the field: a time step that is not a finite positive number (`dt`, from the
+/// integrator's check), a horizon outside [`ddpkit_ocp::check_horizon`]'s range, a `duration / dt` of
+/// zero or more than [`MAX_STEPS`] steps, a circle whose targets are not finite.
 pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
     let r = &spec.reach;
     let model = &r.model;
     let nq = model.nq();
     let dt = r.dt;
-    let steps = (spec.duration / dt).round() as usize;
+    // The time step and the horizon first: both size what follows.
+    let dynamics = Discretized::new(ArmDynamics::new(model.clone()), r.integrator, dt)?;
+    let n = r.horizon;
+    ddpkit_ocp::check_horizon(n)?;
+    let ratio = (spec.duration / dt).round();
+    if ratio.is_nan() || ratio > MAX_STEPS as f64 {
+        return Err(Error::Field {
+            field: "mpc.duration",
+            message: format!(
+                "duration {:?} s at dt = {dt:?} s is {ratio:?} steps: expected at most {MAX_STEPS}",
+                spec.duration
+            ),
+        });
+    }
+    let steps = ratio as usize;
     if steps == 0 || spec.iterations_per_step == 0 {
         return Err(Error::Field {
             field: "mpc",
             message: "duration and iterations per step must be positive".into(),
         });
     }
-    let n = r.horizon;
     let targets: Vec<[f64; 3]> = (0..=steps + n)
         .map(|k| spec.target(k as f64 * dt))
         .collect();
+    if let Some(k) = targets
+        .iter()
+        .position(|p| p.iter().any(|c| !c.is_finite()))
+    {
+        return Err(Error::Field {
+            field: "mpc",
+            message: format!(
+                "the circle's target at t = {:?} s is {:?}: expected finite numbers \
+                 (center {:?}, radius {:?}, frequency {:?})",
+                k as f64 * dt,
+                targets[k],
+                spec.center,
+                spec.radius,
+                spec.frequency
+            ),
+        });
+    }
     let mut x0 = r.q0.clone();
     x0.extend_from_slice(&r.v0);
     let mut data = model.create_data::<f64>();
     let g0 = gravity_torque(model, &mut data, &r.q0)?.to_vec();
-    let dynamics = Discretized::new(ArmDynamics::new(model.clone()), r.integrator, dt)?;
     let w = |goal, state, control| ReachWeights {
         goal,
         state,
@@ -160,7 +198,7 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
     let mut problem = Problem::new(dynamics, running, terminal, x0.clone(), n)?;
     let limits = r.torque_limits.clone();
     if let Some(lim) = &limits {
-        problem = problem.with_control_bounds(ControlBounds::symmetric(lim, n))?;
+        problem = problem.with_control_bounds(ControlBounds::symmetric(lim, n)?)?;
     }
     let settings = spec
         .settings
@@ -178,7 +216,8 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
     let mut x = x0.clone();
     let mut xn = x.clone();
     let mut solve_ms = Vec::with_capacity(steps);
-    let mut path = vec![ee(&x[..nq])?];
+    let mut path = Vec::with_capacity(steps + 1);
+    path.push(ee(&x[..nq])?);
     let mut max_ratio = 0.0_f64;
     let (q_lo, q_hi, v_lim) = (
         model.lower_limits(),

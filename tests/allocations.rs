@@ -161,7 +161,7 @@ fn run_steps<S: ddpkit::ocp::Curvature<ArmDiscrete>>(
         // The policy at a nearby state; then the measured state moves.
         xp.copy_from_slice(&x);
         xp[0] += 1e-3;
-        step.policy(&xp, &mut u);
+        step.policy(&xp, &mut u).unwrap();
         assert!(u.iter().all(|v| v.is_finite()), "{name}: {u:?}");
         assert!(step.iterations >= 1, "{name}");
         for (i, xi) in x.iter_mut().enumerate().take(7) {

@@ -246,3 +246,96 @@ fn steps_into_non_finite_territory_are_rejected() {
     );
     assert!(r.status.converged(), "{:?}", r.status);
 }
+
+/// A second-order workspace made for another horizon or another system is a dimension error
+/// from `Solver::new` (not an index panic in the first exact backward pass), and its options
+/// are validated there too (not only by `ddp()`).
+#[test]
+fn second_order_workspace_must_fit_the_problem() {
+    use ddpkit::ddp::{DdpOptions, SecondOrder, SecondOrderPath, Strategy};
+    use ddpkit::ocp::Solver;
+    let (running, terminal) = costs();
+    let p = Problem::new(pendulum_dynamics(), running, terminal, vec![0.5, 0.0], 300).unwrap();
+    let exact = DdpOptions {
+        strategy: Strategy::Exact,
+        path: SecondOrderPath::Tensor,
+    };
+    let dims = |curv| match Solver::new(&p, Settings::default(), curv) {
+        Err(ProblemError::Dimension {
+            what,
+            expected,
+            got,
+        }) => (what, expected, got),
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("accepted"),
+    };
+    let (what, expected, got) = dims(SecondOrder::new(p.dynamics(), 1, exact));
+    assert_eq!((expected, got), (300, 1));
+    assert!(what.contains("horizon"), "{what}");
+    // Another arm: a workspace for the fixture arm's 8 states against the Panda's 14.
+    let panda = ddpkit::problems::ReachSpec::panda().build().unwrap();
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/three_link_arm.urdf"
+    );
+    let arm = ddpkit::rbd::Model::from_urdf_file(path).unwrap();
+    let small = Discretized::new(
+        ddpkit::rbd::ocp::ArmDynamics::new(arm),
+        Integrator::SemiImplicitEuler,
+        0.01,
+    )
+    .unwrap();
+    let n = panda.problem.horizon();
+    match Solver::new(
+        &panda.problem,
+        Settings::default(),
+        SecondOrder::new(&small, n, exact),
+    ) {
+        Err(ProblemError::Dimension {
+            what,
+            expected: 14,
+            got: 8,
+        }) => assert!(what.contains("state"), "{what}"),
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("accepted"),
+    }
+    let bad_tau = DdpOptions {
+        strategy: Strategy::Globalized { tau: f64::NAN },
+        ..Default::default()
+    };
+    assert!(matches!(
+        Solver::new(
+            &p,
+            Settings::default(),
+            SecondOrder::new(p.dynamics(), 300, bad_tau)
+        ),
+        Err(ProblemError::InvalidSetting { name: "tau", .. })
+    ));
+    // The fitting workspace solves.
+    let mut s = Solver::new(
+        &p,
+        Settings::default(),
+        SecondOrder::new(p.dynamics(), 300, exact),
+    )
+    .unwrap();
+    assert!(s.solve(&vec![vec![0.0]; 300]).unwrap().status.converged());
+}
+
+/// A knot offset whose terminal index `offset + N` overflows is an error (the costs would
+/// otherwise see a wrapped index in release builds, and debug builds would panic).
+#[test]
+fn knot_offset_overflow_is_an_error() {
+    let (running, terminal) = costs();
+    let p = Problem::new(pendulum_dynamics(), running, terminal, vec![0.5, 0.0], 300).unwrap();
+    let mut s = ilqr::ilqr(&p, Settings::default()).unwrap();
+    assert!(matches!(
+        s.set_knot_offset(usize::MAX - 299),
+        Err(ProblemError::InvalidSetting {
+            name: "knot offset",
+            ..
+        })
+    ));
+    s.set_knot_offset(usize::MAX - 300).unwrap();
+    s.set_knot_offset(0).unwrap();
+    assert!(s.solve(&vec![vec![0.0]; 300]).unwrap().status.converged());
+}

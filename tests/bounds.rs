@@ -86,36 +86,76 @@ fn generous_bounds_reproduce_the_unconstrained_solution() {
 fn invalid_bounds_are_errors() {
     let b = ReachSpec::panda().build().unwrap();
     let p = b.problem;
-    let e = p
-        .clone()
-        .with_control_bounds(ControlBounds::uniform(vec![1.0; 7], vec![0.0; 7], 100))
-        .unwrap_err();
-    assert!(matches!(
-        e,
-        ProblemError::InvalidBounds {
-            knot: 0,
-            index: 0,
-            ..
+    let bad = |lower: f64, upper: f64, index: usize| {
+        let (mut lo, mut hi) = (vec![-1.0; 7], vec![1.0; 7]);
+        (lo[index], hi[index]) = (lower, upper);
+        match ControlBounds::uniform(lo, hi, 100) {
+            Err(ProblemError::InvalidBounds {
+                knot: 0,
+                index: i,
+                lower: l,
+                upper: u,
+            }) => {
+                assert_eq!(i, index);
+                assert!(l.to_bits() == lower.to_bits() && u.to_bits() == upper.to_bits());
+            }
+            other => panic!("({lower}, {upper}) at {index}: {other:?}"),
         }
+    };
+    bad(1.0, 0.0, 0);
+    bad(f64::NAN, 1.0, 3);
+    bad(-1.0, f64::NAN, 6);
+    // An empty box at infinity: u would be clamped to ±∞ (and ∞ − ∞ = NaN in the box-QP).
+    bad(f64::INFINITY, f64::INFINITY, 2);
+    bad(f64::NEG_INFINITY, f64::NEG_INFINITY, 5);
+    // Infinite bounds on the open side are allowed.
+    assert!(
+        ControlBounds::uniform(vec![f64::NEG_INFINITY; 7], vec![f64::INFINITY; 7], 100).is_ok()
+    );
+    let e = ControlBounds::symmetric(&[1.0, 1.0, -2.0, 1.0, 1.0, 1.0, 1.0], 100).unwrap_err();
+    assert!(e.to_string().contains("lower 2 / upper -2"), "{e}");
+    // Knot counts and lengths of lower and upper must agree.
+    assert!(matches!(
+        ControlBounds::per_knot(vec![vec![0.0; 7]; 3], vec![vec![1.0; 7]; 2]),
+        Err(ProblemError::Dimension {
+            expected: 3,
+            got: 2,
+            ..
+        })
+    ));
+    assert!(matches!(
+        ControlBounds::per_knot(
+            vec![vec![0.0; 7]; 3],
+            vec![vec![1.0; 7], vec![1.0; 6], vec![1.0; 7]]
+        ),
+        Err(ProblemError::Dimension {
+            expected: 7,
+            got: 6,
+            ..
+        })
+    ));
+    // Lengths against the problem.
+    assert!(matches!(
+        p.clone()
+            .with_control_bounds(ControlBounds::symmetric(&[1.0; 6], 100).unwrap()),
+        Err(ProblemError::Dimension {
+            expected: 7,
+            got: 6,
+            ..
+        })
     ));
     assert!(matches!(
         p.clone()
-            .with_control_bounds(ControlBounds::symmetric(&[1.0; 6], 100)),
-        Err(ProblemError::Dimension { .. })
-    ));
-    assert!(matches!(
-        p.clone()
-            .with_control_bounds(ControlBounds::symmetric(&[1.0; 7], 99)),
+            .with_control_bounds(ControlBounds::symmetric(&[1.0; 7], 99).unwrap()),
         Err(ProblemError::Dimension {
             expected: 100,
             got: 99,
             ..
         })
     ));
-    assert!(matches!(
-        p.with_control_bounds(ControlBounds::uniform(vec![f64::NAN; 7], vec![1.0; 7], 100)),
-        Err(ProblemError::InvalidBounds { .. })
-    ));
+    assert!(p
+        .with_control_bounds(ControlBounds::symmetric(&[1.0; 7], 100).unwrap())
+        .is_ok());
     let mut spec = ReachSpec::panda();
     spec.torque_limits = Some(vec![-1.0; 7]);
     assert!(spec.build().is_err());

@@ -733,3 +733,52 @@ fn bench_json_has_the_documented_fields() {
     );
     assert!(doc["iter_ms_min"].as_f64() <= doc["iter_ms_median"].as_f64());
 }
+
+/// Sizes that would only end in an allocation failure are typed errors (exit 2, one line
+/// naming the field), checked before anything is allocated by them.
+#[test]
+fn oversized_runs_exit_2_before_allocating() {
+    let one_line = |out: &Output, needles: &[&str]| {
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(!err.contains("panicked"), "{err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        for n in needles {
+            assert!(err.contains(n), "'{n}' not in: {err}");
+        }
+    };
+    // 1e302 steps of 10 ms; and 10⁹ s, 10¹¹ steps (about 2.4 TB of targets before the fix).
+    for d in ["1e300", "1e9"] {
+        let out = ddpkit(&["mpc", "--duration", d]);
+        one_line(&out, &["mpc.duration", "expected at most 1000000"]);
+    }
+    let text = example_file("panda_mpc.toml");
+    let mpc_file = |name: &str, text: &str| {
+        let p = write_problem(name, text);
+        ddpkit(&["mpc", p.to_str().unwrap()])
+    };
+    // A tiny dt: 5 s / 1e-300 s.
+    let out = mpc_file(
+        "mpc_tiny_dt.toml",
+        &text.replace("dt = 0.01", "dt = 1e-300"),
+    );
+    one_line(&out, &["mpc.duration", "expected at most 1000000"]);
+    // A horizon beyond MAX_HORIZON: rejected before the window's targets are collected.
+    let out = mpc_file(
+        "mpc_long_horizon.toml",
+        &text.replace("horizon = 30", "horizon = 9223372036854775807"),
+    );
+    one_line(&out, &["horizon", "at most 10,000,000 knots"]);
+    // A frequency whose angle overflows: the circle's targets are not finite.
+    let out = mpc_file(
+        "mpc_frequency.toml",
+        &text.replace("frequency = 0.5", "frequency = 1e308"),
+    );
+    one_line(&out, &["field 'mpc'", "target", "frequency 1e308"]);
+    // Trial counts.
+    let max = usize::MAX.to_string();
+    for flag in ["--trials", "--solve-trials"] {
+        let out = ddpkit(&["bench", "pendulum", "--solver", "ilqr", flag, &max]);
+        one_line(&out, &[flag, "expected at most 1000000"]);
+    }
+}

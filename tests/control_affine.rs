@@ -163,7 +163,8 @@ fn checking_quu_first_changes_no_iterate() {
             limits.iter().map(|l| -l).collect(),
             limits.to_vec(),
             p.horizon(),
-        );
+        )
+        .unwrap();
         let bound_if = bounded.then_some(&bounds);
         let plain = with_bounds(
             bound_if,

@@ -181,7 +181,7 @@ impl ReachSpec {
                     message: format!("limit {i} = {} must be > 0 (or +inf)", lim[i]),
                 });
             }
-            problem = problem.with_control_bounds(ControlBounds::symmetric(lim, self.horizon))?;
+            problem = problem.with_control_bounds(ControlBounds::symmetric(lim, self.horizon)?)?;
         }
         Ok(BuiltProblem {
             problem,

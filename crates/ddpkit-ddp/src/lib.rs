@@ -185,6 +185,26 @@ impl<D: Dynamics> Curvature<D> for SecondOrder<D>
 where
     DynamicsDerivatives<D>: Send,
 {
+    /// The options ([`DdpOptions::validate`]) and the sizes this curvature was made for
+    /// ([`SecondOrder::new`]'s dynamics and horizon) against the solver's problem.
+    fn check(&self, nx: usize, nu: usize, horizon: usize) -> Result<(), ProblemError> {
+        self.options.validate()?;
+        for (what, expected, got) in [
+            ("second-order workspace (state size)", nx, self.hxx.nrows()),
+            ("second-order workspace (controls)", nu, self.huu.nrows()),
+            ("second-order workspace (horizon)", horizon, self.horizon),
+        ] {
+            if expected != got {
+                return Err(ProblemError::Dimension {
+                    what: what.into(),
+                    expected,
+                    got,
+                });
+            }
+        }
+        Ok(())
+    }
+
     fn phase(&self) -> Phase {
         self.phase
     }
@@ -282,7 +302,6 @@ pub fn ddp<'p, D: Dynamics, C: Cost, CT: Cost>(
 where
     DynamicsDerivatives<D>: Send,
 {
-    options.validate()?;
     let curvature = SecondOrder::new(problem.dynamics(), problem.horizon(), options);
     Solver::new(problem, settings, curvature)
 }

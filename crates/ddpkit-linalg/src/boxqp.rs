@@ -21,6 +21,10 @@ pub enum BoxQpStatus {
     IterationLimit,
     /// `H_FF` is not positive definite.
     NotPositiveDefinite,
+    /// `q`, `lower`, `upper` or `x0` is not of the workspace's dimension, or a bound pair is
+    /// NaN or has `lower > upper`; nothing was solved ([`BoxQp::solution`] and
+    /// [`BoxQp::free`] still describe the previous solve).
+    InvalidInput,
 }
 
 /// Workspace for box-QPs of a fixed dimension (allocated once).
@@ -136,8 +140,8 @@ impl BoxQp {
     /// from `x0` (clamped into the box). Afterwards [`solution`](Self::solution),
     /// [`free`](Self::free) and [`solve_free_rows`](Self::solve_free_rows) refer to it.
     ///
-    /// Bounds may be infinite; `lower ≤ upper` is required (not checked here: the problem
-    /// validates its bounds).
+    /// Bounds may be infinite; `lower ≤ upper` and no NaN are required
+    /// ([`BoxQpStatus::InvalidInput`] otherwise, as for slices of the wrong length).
     pub fn solve(
         &mut self,
         h: &dyn Fn(usize, usize) -> f64,
@@ -147,6 +151,14 @@ impl BoxQp {
         x0: &[f64],
     ) -> BoxQpStatus {
         let n = self.n;
+        if [q.len(), lower.len(), upper.len(), x0.len()] != [n; 4]
+            || lower
+                .iter()
+                .zip(upper)
+                .any(|(l, u)| l.is_nan() || u.is_nan() || l > u)
+        {
+            return BoxQpStatus::InvalidInput;
+        }
         for i in 0..n {
             self.x[i] = x0[i].clamp(lower[i], upper[i]);
         }
@@ -399,6 +411,29 @@ mod tests {
                 assert!(qp.solution()[i] >= lo[i] && qp.solution()[i] <= hi[i]);
             }
         }
+    }
+
+    #[test]
+    fn bad_inputs_are_reported_not_solved() {
+        let h = [[4.0, 1.0], [1.0, 3.0]];
+        let mut qp = BoxQp::new(2);
+        let (lo, hi) = ([-1.0; 2], [1.0; 2]);
+        type Case<'a> = (&'a [f64], &'a [f64], &'a [f64], &'a [f64]);
+        let cases: [Case; 6] = [
+            (&[1.0], &lo, &hi, &[0.0; 2]),
+            (&[1.0; 2], &[-1.0], &hi, &[0.0; 2]),
+            (&[1.0; 2], &lo, &[1.0; 3], &[0.0; 2]),
+            (&[1.0; 2], &lo, &hi, &[0.0]),
+            (&[1.0; 2], &[2.0, -1.0], &hi, &[0.0; 2]),
+            (&[1.0; 2], &lo, &[1.0, f64::NAN], &[0.0; 2]),
+        ];
+        for (i, (q, l, u, x0)) in cases.into_iter().enumerate() {
+            let st = qp.solve(&|i, j| h[i][j], q, l, u, x0);
+            assert_eq!(st, BoxQpStatus::InvalidInput, "case {i}");
+        }
+        // The workspace still solves a good problem afterwards.
+        let st = qp.solve(&|i, j| h[i][j], &[1.0, -2.0], &lo, &hi, &[0.0; 2]);
+        assert_eq!(st, BoxQpStatus::Converged);
     }
 
     #[test]

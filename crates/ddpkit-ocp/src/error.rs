@@ -33,8 +33,9 @@ pub enum ProblemError {
         /// The value.
         value: f64,
     },
-    /// A control bound is NaN or its lower bound exceeds the upper one.
-    #[error("control bounds at knot {knot}, control {index}: lower {lower} / upper {upper}: expected lower ≤ upper, no NaN")]
+    /// A control bound is NaN, its lower bound exceeds the upper one, or the box is empty
+    /// (`lower = +∞` or `upper = −∞`).
+    #[error("control bounds at knot {knot}, control {index}: lower {lower} / upper {upper}: expected lower ≤ upper, lower < +∞, upper > −∞, no NaN")]
     InvalidBounds {
         /// Knot.
         knot: usize,

@@ -23,7 +23,7 @@ mod solver;
 pub use costs::QuadraticCost;
 pub use error::{check_finite, check_len, check_weights, ProblemError};
 pub use mpc::{Mpc, MpcStep};
-pub use problem::{ControlBounds, Problem, MAX_HORIZON};
+pub use problem::{check_horizon, ControlBounds, Problem, MAX_HORIZON};
 pub use result::{ConvergenceTest, IterationRecord, Observer, Phase, SolveResult, Status};
 pub use settings::{Settings, MAX_THREADS};
 pub use solver::{Curvature, Solver, LOG_CAPACITY};

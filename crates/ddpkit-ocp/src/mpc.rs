@@ -2,7 +2,7 @@
 //! measured state with the previous solution shifted by one knot as the warm start, a few
 //! iterations per step, and return the first control and the local feedback policy.
 
-use crate::error::ProblemError;
+use crate::error::{check_finite, check_len, ProblemError};
 use crate::result::{IterationRecord, SolveResult, Status};
 use crate::solver::{on_pool, Curvature, Solver};
 use ddpkit_ad::{Cost, Dynamics};
@@ -31,14 +31,19 @@ pub struct MpcStep {
 
 impl MpcStep {
     /// The local policy `u = ū_0 + K_0 (x − x̄_0)`, written into `u` (no allocation: it may
-    /// run at a higher rate than the solves).
-    pub fn policy(&self, x: &[f64], u: &mut [f64]) {
+    /// run at a higher rate than the solves). Errors: `x` not of length `nx` or not finite,
+    /// `u` not of length `nu` (`u` is then left as it was).
+    pub fn policy(&self, x: &[f64], u: &mut [f64]) -> Result<(), ProblemError> {
+        check_len("policy state x", x, self.x_nominal.len())?;
+        check_finite("policy state x", x)?;
+        check_len("policy control u", u, self.u.len())?;
         for (i, ui) in u.iter_mut().enumerate() {
             *ui = self.u[i]
                 + (0..x.len())
                     .map(|j| self.gain[(i, j)] * (x[j] - self.x_nominal[j]))
                     .sum::<f64>();
         }
+        Ok(())
     }
 }
 
@@ -88,7 +93,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
     /// Clone it to keep it past the next step.
     pub fn step(&mut self, x: &[f64]) -> Result<&MpcStep, ProblemError> {
         self.solver.set_initial_state(x)?;
-        self.solver.set_knot_offset(self.step);
+        self.solver.set_knot_offset(self.step)?;
         self.solver
             .solve_into(&self.warm, &mut |_: &IterationRecord| {}, &mut self.result)?;
         let r = &self.result;
@@ -136,7 +141,30 @@ mod tests {
             solve_time: Duration::ZERO,
         };
         let mut u = [0.0; 2];
-        step.policy(&[1.5, 2.0, 0.0], &mut u); // dx = (1, 2, −1)
+        step.policy(&[1.5, 2.0, 0.0], &mut u).unwrap(); // dx = (1, 2, −1)
         assert_eq!(u, [1.0 + (0.0 + 2.0 - 2.0), -2.0 + (3.0 + 8.0 - 5.0)]);
+        // Wrong lengths and non-finite states are errors, and leave u alone.
+        let before = u;
+        for (x, n_u, want) in [
+            (&[1.5, 2.0][..], 2, ("policy state x", 3, 2)),
+            (&[1.5, 2.0, 0.0, 1.0][..], 2, ("policy state x", 3, 4)),
+            (&[1.5, 2.0, 0.0][..], 3, ("policy control u", 2, 3)),
+        ] {
+            let mut u3 = [0.0; 3];
+            let target = if n_u == 2 { &mut u[..] } else { &mut u3[..] };
+            match step.policy(x, target) {
+                Err(ProblemError::Dimension {
+                    what,
+                    expected,
+                    got,
+                }) => assert_eq!((what.as_str(), expected, got), want),
+                other => panic!("{x:?}: {other:?}"),
+            }
+        }
+        assert!(matches!(
+            step.policy(&[1.5, f64::NAN, 0.0], &mut u),
+            Err(ProblemError::NonFinite { index: 1, .. })
+        ));
+        assert_eq!(u, before);
     }
 }

@@ -6,6 +6,22 @@ use ddpkit_ad::{Cost, Dynamics};
 /// Largest horizon a problem accepts (memory for the per-knot workspaces grows linearly).
 pub const MAX_HORIZON: usize = 10_000_000;
 
+/// Check a horizon before anything is sized by it: `1 ≤ horizon ≤` [`MAX_HORIZON`]
+/// ([`ProblemError::EmptyHorizon`], [`ProblemError::InvalidSetting`] naming `horizon`).
+pub fn check_horizon(horizon: usize) -> Result<(), ProblemError> {
+    if horizon == 0 {
+        return Err(ProblemError::EmptyHorizon);
+    }
+    if horizon > MAX_HORIZON {
+        return Err(ProblemError::InvalidSetting {
+            name: "horizon",
+            value: horizon.to_string(),
+            expected: "at most 10,000,000 knots",
+        });
+    }
+    Ok(())
+}
+
 /// `min_u  φ(x_N) + Σ_{k=0}^{N−1} ℓ(k, x_k, u_k)  s.t.  x_{k+1} = f(x_k, u_k), x_0 given.`
 ///
 /// Immutable once built; [`Problem::new`] checks every dimension and number a user supplies.
@@ -20,6 +36,11 @@ pub struct Problem<D, C, CT> {
 }
 
 /// Box bounds on the controls, `lower_k ≤ u_k ≤ upper_k` at every knot `k`.
+///
+/// Valid by construction: every constructor checks each pair (no NaN, `lower ≤ upper`,
+/// `lower < +∞`, `upper > −∞`, so the box is never empty) and that `lower[k]` and `upper[k]`
+/// have the same length; [`Problem::with_control_bounds`] checks the lengths against the
+/// problem's `nu` and horizon.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControlBounds {
     lower: Vec<Vec<f64>>,
@@ -28,29 +49,60 @@ pub struct ControlBounds {
 
 impl ControlBounds {
     /// The same bounds at every knot of a horizon `N`.
-    pub fn uniform(lower: Vec<f64>, upper: Vec<f64>, horizon: usize) -> Self {
-        Self {
-            lower: vec![lower; horizon],
-            upper: vec![upper; horizon],
-        }
+    pub fn uniform(lower: Vec<f64>, upper: Vec<f64>, horizon: usize) -> Result<Self, ProblemError> {
+        Self::per_knot(vec![lower; horizon], vec![upper; horizon])
     }
-    /// Symmetric bounds `−limit ≤ u ≤ limit` at every knot.
-    pub fn symmetric(limit: &[f64], horizon: usize) -> Self {
+    /// Symmetric bounds `−limit ≤ u ≤ limit` at every knot (each limit ≥ 0).
+    pub fn symmetric(limit: &[f64], horizon: usize) -> Result<Self, ProblemError> {
         Self::uniform(limit.iter().map(|l| -l).collect(), limit.to_vec(), horizon)
     }
     /// Bounds given per knot (`lower[k]`, `upper[k]` for k = 0 … N−1).
-    pub fn per_knot(lower: Vec<Vec<f64>>, upper: Vec<Vec<f64>>) -> Self {
-        Self { lower, upper }
+    pub fn per_knot(lower: Vec<Vec<f64>>, upper: Vec<Vec<f64>>) -> Result<Self, ProblemError> {
+        if lower.len() != upper.len() {
+            return Err(ProblemError::Dimension {
+                what: "control bounds (upper, number of knots)".into(),
+                expected: lower.len(),
+                got: upper.len(),
+            });
+        }
+        for (k, (lo, hi)) in lower.iter().zip(&upper).enumerate() {
+            check_len(format_args!("upper control bound[{k}]"), hi, lo.len())?;
+            for (i, (&l, &h)) in lo.iter().zip(hi).enumerate() {
+                if l.is_nan() || h.is_nan() || l > h || l == f64::INFINITY || h == f64::NEG_INFINITY
+                {
+                    return Err(ProblemError::InvalidBounds {
+                        knot: k,
+                        index: i,
+                        lower: l,
+                        upper: h,
+                    });
+                }
+            }
+        }
+        Ok(Self { lower, upper })
+    }
+    /// Number of knots the bounds cover.
+    pub fn knots(&self) -> usize {
+        self.lower.len()
     }
     /// Lower bound at knot `k`.
+    ///
+    /// # Panics
+    /// If `k ≥` [`knots`](Self::knots), as slice indexing does.
     pub fn lower(&self, k: usize) -> &[f64] {
         &self.lower[k]
     }
     /// Upper bound at knot `k`.
+    ///
+    /// # Panics
+    /// If `k ≥` [`knots`](Self::knots), as slice indexing does.
     pub fn upper(&self, k: usize) -> &[f64] {
         &self.upper[k]
     }
-    /// Clamp `u` into the bounds of knot `k`.
+    /// Clamp `u` into the bounds of knot `k` (its first `min(u.len(), nu)` entries).
+    ///
+    /// # Panics
+    /// If `k ≥` [`knots`](Self::knots), as slice indexing does.
     pub fn clamp(&self, k: usize, u: &mut [f64]) {
         for ((ui, lo), hi) in u.iter_mut().zip(&self.lower[k]).zip(&self.upper[k]) {
             *ui = ui.clamp(*lo, *hi);
@@ -71,16 +123,7 @@ impl<D: Dynamics, C: Cost, CT: Cost> Problem<D, C, CT> {
         x0: Vec<f64>,
         horizon: usize,
     ) -> Result<Self, ProblemError> {
-        if horizon == 0 {
-            return Err(ProblemError::EmptyHorizon);
-        }
-        if horizon > MAX_HORIZON {
-            return Err(ProblemError::InvalidSetting {
-                name: "horizon",
-                value: horizon.to_string(),
-                expected: "at most 10,000,000 knots",
-            });
-        }
+        check_horizon(horizon)?;
         let (nx, nu) = (dynamics.nx(), dynamics.nu());
         check_len("x0", &x0, nx)?;
         check_finite("x0", &x0)?;
@@ -121,32 +164,24 @@ impl<D: Dynamics, C: Cost, CT: Cost> Problem<D, C, CT> {
         })
     }
 
-    /// Add control bounds (control-limited DDP/iLQR). Errors: not `N` knots, a bound of the
-    /// wrong length, a NaN, or `lower > upper` (infinite bounds are allowed).
+    /// Add control bounds (control-limited DDP/iLQR). Errors: not `N` knots or bounds of a
+    /// length other than `nu` ([`ProblemError::Dimension`]); the values were checked by the
+    /// [`ControlBounds`] constructor (infinite bounds are allowed).
     pub fn with_control_bounds(mut self, bounds: ControlBounds) -> Result<Self, ProblemError> {
-        for (what, v) in [("lower", &bounds.lower), ("upper", &bounds.upper)] {
-            if v.len() != self.horizon {
-                return Err(ProblemError::Dimension {
-                    what: format!("control bounds ({what}, number of knots)"),
-                    expected: self.horizon,
-                    got: v.len(),
-                });
-            }
+        if bounds.knots() != self.horizon {
+            return Err(ProblemError::Dimension {
+                what: "control bounds (number of knots)".into(),
+                expected: self.horizon,
+                got: bounds.knots(),
+            });
         }
         for k in 0..self.horizon {
-            let (lo, hi) = (&bounds.lower[k], &bounds.upper[k]);
-            check_len(format_args!("lower control bound[{k}]"), lo, self.nu())?;
-            check_len(format_args!("upper control bound[{k}]"), hi, self.nu())?;
-            for i in 0..self.nu() {
-                if lo[i].is_nan() || hi[i].is_nan() || lo[i] > hi[i] {
-                    return Err(ProblemError::InvalidBounds {
-                        knot: k,
-                        index: i,
-                        lower: lo[i],
-                        upper: hi[i],
-                    });
-                }
-            }
+            // Each pair was checked by the constructor; the lengths against nu here.
+            check_len(
+                format_args!("lower control bound[{k}]"),
+                &bounds.lower[k],
+                self.nu(),
+            )?;
         }
         self.bounds = Some(bounds);
         Ok(self)

@@ -29,6 +29,12 @@ pub const LOG_CAPACITY: usize = 100_000;
 /// implementation does nothing; DDP's computes these blocks (from contracted AD or from explicit
 /// tensors) in [`add_dynamics_terms`](Curvature::add_dynamics_terms).
 pub trait Curvature<D: Dynamics>: Send {
+    /// Check that this curvature fits a problem of state size `nx`, `nu` controls and
+    /// `horizon` knots, and that its own options are valid; called by [`Solver::new`]
+    /// (default: nothing to check).
+    fn check(&self, _nx: usize, _nu: usize, _horizon: usize) -> Result<(), ProblemError> {
+        Ok(())
+    }
     /// The expansion the next derivatives and backward pass use.
     fn phase(&self) -> Phase;
     /// Called at the start of every solve: return to the initial phase (a solver may be reused,
@@ -162,7 +168,8 @@ pub struct Solver<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
 }
 
 impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S> {
-    /// Validate the settings and allocate every buffer for `problem`.
+    /// Validate the settings and the curvature against `problem` ([`Curvature::check`]), and
+    /// allocate every buffer for `problem`.
     pub fn new(
         problem: &'p Problem<D, C, CT>,
         settings: Settings,
@@ -170,6 +177,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
     ) -> Result<Self, ProblemError> {
         settings.validate()?;
         let (nx, nu, n) = (problem.nx(), problem.nu(), problem.horizon());
+        curvature.check(nx, nu, n)?;
         let pool = if settings.threads > 1 {
             Some(Arc::new(
                 rayon::ThreadPoolBuilder::new()
@@ -261,9 +269,18 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
 
     /// Offset added to the knot index passed to the costs (`ℓ(k + offset, x, u)`,
     /// `φ(N + offset, x)`): a receding-horizon driver sets it to the current time step so that
-    /// time-indexed references move with the window. Default 0.
-    pub fn set_knot_offset(&mut self, offset: usize) {
+    /// time-indexed references move with the window. Default 0. Errors when `offset + N`
+    /// does not fit in a `usize` (the terminal cost's index); the offset is then unchanged.
+    pub fn set_knot_offset(&mut self, offset: usize) -> Result<(), ProblemError> {
+        if offset.checked_add(self.problem.horizon()).is_none() {
+            return Err(ProblemError::InvalidSetting {
+                name: "knot offset",
+                value: offset.to_string(),
+                expected: "offset + horizon ≤ usize::MAX",
+            });
+        }
         self.offset = offset;
+        Ok(())
     }
 
     /// The settings in use.
@@ -792,6 +809,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 let quu = &self.quu;
                 let h = |i: usize, j: usize| quu[(i, j)] + if i == j { lambda } else { 0.0 };
                 let status = self.boxqp.solve(&h, &self.qu, &self.lo, &self.hi, &kn.k);
+                // Validated bounds and the solver's own sizes: never invalid input here.
+                debug_assert_ne!(status, BoxQpStatus::InvalidInput);
                 if status == BoxQpStatus::NotPositiveDefinite {
                     return Err(k);
                 }

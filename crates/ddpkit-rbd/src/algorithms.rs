@@ -40,6 +40,11 @@ fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), RbdE
 
 #[inline]
 fn check_data<T: RealField + Copy>(model: &Model, data: &Data<T>) -> Result<(), RbdError> {
+    if data.model_id != model.id() {
+        return Err(RbdError::ForeignData {
+            model: model.name().to_string(),
+        });
+    }
     check_len("data (model nv)", model.nv(), data.nv)?;
     check_len(
         "data (model frame count)",

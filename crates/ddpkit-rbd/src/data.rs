@@ -21,6 +21,8 @@ use num_traits::Zero;
 #[derive(Clone, Debug)]
 pub struct Data<T: RealField + Copy> {
     // ----- cached model constants (converted to T) -----
+    /// The identity of the model these constants come from (`Model::id`).
+    pub(crate) model_id: u64,
     pub(crate) nv: usize,
     pub(crate) parents: Vec<Option<usize>>,
     pub(crate) revolute: Vec<bool>,
@@ -199,6 +201,7 @@ impl<T: RealField + Copy> Data<T> {
             .collect();
         let nf = model.frames().len();
         Data {
+            model_id: model.id(),
             nv,
             parents: joints.iter().map(|j| j.parent).collect(),
             revolute: joints.iter().map(|j| j.kind.is_revolute()).collect(),

@@ -41,10 +41,11 @@ pub enum RbdError {
         joint: String,
     },
 
-    /// A number in the URDF is NaN or infinite where a finite value is required.
+    /// A number in the URDF (or given to the model) is NaN or infinite where a finite value is
+    /// required.
     #[error("{element} '{name}': field '{field}' must be finite, got {value}")]
     NonFinite {
-        /// `"joint"` or `"link"`.
+        /// `"joint"`, `"link"`, or `"model"` ([`Model::set_gravity`](crate::Model::set_gravity)).
         element: &'static str,
         /// Joint or link name.
         name: String,
@@ -185,6 +186,13 @@ pub enum RbdError {
         value: f64,
         /// What is accepted.
         expected: &'static str,
+    },
+    /// A [`Data`](crate::Data) workspace made from another model (even one of the same
+    /// size: the workspace caches the model's inertias, joint axes and tree).
+    #[error("the data workspace was not made from model '{model}' (or a clone of it): create it with that model's create_data()")]
+    ForeignData {
+        /// Name of the model the algorithm was called with.
+        model: String,
     },
     /// An input slice or output buffer has the wrong size.
     #[error("dimension mismatch for {what}: expected {expected}, got {got}")]

@@ -143,6 +143,9 @@ pub struct Frame {
 /// link is fixed to the world (its frame is the world frame); its own mass is irrelevant.
 #[derive(Clone, Debug)]
 pub struct Model {
+    /// Identity of the loaded model, shared by its clones and kept by every [`Data`] made
+    /// from it, so that an algorithm can tell a workspace of another model of the same size.
+    id: u64,
     name: String,
     root_link: String,
     joints: Vec<Joint>,
@@ -157,6 +160,9 @@ pub struct Model {
     gravity: Vector3<f64>,
     apply_damping: bool,
 }
+
+/// Source of [`Model`] identities: one per loaded model.
+static NEXT_MODEL_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 fn check_finite(
     element: &'static str,
@@ -601,6 +607,7 @@ impl Model {
         }
 
         Ok(Model {
+            id: NEXT_MODEL_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
             name: robot.name.clone(),
             root_link: robot.links[root].name.clone(),
             joint_names: joints.iter().map(|j| j.name.clone()).collect(),
@@ -615,6 +622,11 @@ impl Model {
             gravity: Vector3::new(0.0, 0.0, -9.81),
             apply_damping: false,
         })
+    }
+
+    /// The model's identity ([`Data`] made from this model or a clone of it carries it).
+    pub(crate) fn id(&self) -> u64 {
+        self.id
     }
 
     /// Allocates a workspace for scalar `T` (same as [`Data::new`]).
@@ -688,9 +700,19 @@ impl Model {
     }
 
     /// Sets the gravity vector in world coordinates. Takes effect on every subsequent
-    /// algorithm call (existing [`Data`] stays valid).
-    pub fn set_gravity(&mut self, g: Vector3<f64>) {
+    /// algorithm call (existing [`Data`] stays valid). A NaN or infinite component is
+    /// [`RbdError::NonFinite`] (field `gravity`), and the model keeps its gravity.
+    pub fn set_gravity(&mut self, g: Vector3<f64>) -> Result<(), RbdError> {
+        if let Some(&value) = g.iter().find(|c| !c.is_finite()) {
+            return Err(RbdError::NonFinite {
+                element: "model",
+                name: self.name().to_string(),
+                field: "gravity",
+                value,
+            });
+        }
         self.gravity = g;
+        Ok(())
     }
 
     /// Whether RNEA/ABA add viscous joint damping `τ_damp = damping ⊙ v` (default `false`).

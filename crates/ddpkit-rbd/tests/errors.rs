@@ -396,7 +396,23 @@ fn wrong_lengths() {
     let other = Model::from_urdf_str(&robot("revolute", "0 0 1", GOOD_INERTIAL)).unwrap();
     let mut d1 = other.create_data::<f64>();
     let e = rnea(&m, &mut d1, &x7, &x7, &x7).unwrap_err();
-    assert!(matches!(e, RbdError::Dimension { .. }), "{e:?}");
+    assert!(matches!(e, RbdError::ForeignData { .. }), "{e:?}");
+    // Even one of the same size: a second load of the Panda (the workspace caches the first
+    // load's inertias and tree, so it must not be used with another model). A clone shares
+    // the model's identity and its workspaces.
+    let twin = Model::panda();
+    let e = rnea(&twin, &mut d, &x7, &x7, &x7).unwrap_err();
+    match &e {
+        RbdError::ForeignData { model } => assert_eq!(model, twin.name()),
+        other => panic!("{other:?}"),
+    }
+    assert!(e.to_string().contains("create_data"), "{e}");
+    let e = crba(&twin, &mut d, &x7).unwrap_err();
+    assert!(matches!(e, RbdError::ForeignData { .. }), "{e:?}");
+    let clone = m.clone();
+    let tau_clone = rnea(&clone, &mut d, &x7, &x7, &x7).unwrap().to_vec();
+    let tau = rnea(&m, &mut d, &x7, &x7, &x7).unwrap().to_vec();
+    assert_eq!(tau_clone, tau);
 }
 
 #[test]

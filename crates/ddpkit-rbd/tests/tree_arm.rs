@@ -252,11 +252,24 @@ fn damping_option_and_gravity_setting() {
         .unwrap()
         .to_vec();
     assert_close("damped aba vs crba", &ddq, &ddq2, 1e-10);
-    m.set_gravity(Vector3::zeros());
+    m.set_gravity(Vector3::zeros()).unwrap();
     let g = gravity_torque(&m, &mut d, &q).unwrap();
     assert!(g.iter().all(|x| x.abs() < 1e-15));
     // Gravity along −y instead: g(q) changes but stays consistent with RNEA.
-    m.set_gravity(Vector3::new(0.0, -9.81, 0.0));
+    m.set_gravity(Vector3::new(0.0, -9.81, 0.0)).unwrap();
+    // A non-finite gravity is an error naming the field, and leaves the model's gravity.
+    for bad in [f64::NAN, f64::INFINITY] {
+        match m.set_gravity(Vector3::new(0.0, bad, 0.0)) {
+            Err(ddpkit_rbd::RbdError::NonFinite {
+                element: "model",
+                field: "gravity",
+                value,
+                ..
+            }) => assert!(value.to_bits() == bad.to_bits()),
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(m.gravity(), Vector3::new(0.0, -9.81, 0.0));
+    }
     let g = gravity_torque(&m, &mut d, &q).unwrap().to_vec();
     let zero = vec![0.0; 5];
     let g0 = rnea(&m, &mut d, &q, &zero, &zero).unwrap().to_vec();
