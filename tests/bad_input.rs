@@ -247,9 +247,11 @@ fn steps_into_non_finite_territory_are_rejected() {
     assert!(r.status.converged(), "{:?}", r.status);
 }
 
-/// A second-order workspace made for another horizon or another system is a dimension error
-/// from `Solver::new` (not an index panic in the first exact backward pass), and its options
-/// are validated there too (not only by `ddp()`).
+/// A second-order workspace made for another system, or whose tensors do not cover the
+/// horizon, is a dimension error from `Solver::new` (not an index panic in the first exact
+/// backward pass), and its options are validated there too (not only by `ddp()`). On the
+/// contracted path another horizon is accepted: it only moves the bitwise-keyed last-knot
+/// cache (tests/last_knot_cache.rs relies on that).
 #[test]
 fn second_order_workspace_must_fit_the_problem() {
     use ddpkit::ddp::{DdpOptions, SecondOrder, SecondOrderPath, Strategy};
@@ -272,6 +274,23 @@ fn second_order_workspace_must_fit_the_problem() {
     let (what, expected, got) = dims(SecondOrder::new(p.dynamics(), 1, exact));
     assert_eq!((expected, got), (300, 1));
     assert!(what.contains("horizon"), "{what}");
+    let contracted = DdpOptions {
+        path: SecondOrderPath::Contracted,
+        ..exact
+    };
+    assert!(Solver::new(
+        &p,
+        Settings::default(),
+        SecondOrder::new(p.dynamics(), 1, contracted)
+    )
+    .is_ok());
+    // Tensors for more knots than the problem has are enough.
+    assert!(Solver::new(
+        &p,
+        Settings::default(),
+        SecondOrder::new(p.dynamics(), 301, exact)
+    )
+    .is_ok());
     // Another arm: a workspace for the fixture arm's 8 states against the Panda's 14.
     let panda = ddpkit::problems::ReachSpec::panda().build().unwrap();
     let path = concat!(

@@ -186,13 +186,25 @@ where
     DynamicsDerivatives<D>: Send,
 {
     /// The options ([`DdpOptions::validate`]) and the sizes this curvature was made for
-    /// ([`SecondOrder::new`]'s dynamics and horizon) against the solver's problem.
+    /// ([`SecondOrder::new`]'s dynamics and horizon) against the solver's problem: the state
+    /// and control sizes must be the problem's, and the [`SecondOrderPath::Tensor`] path's
+    /// per-knot tensors must cover its horizon. On the contracted path the horizon only places
+    /// the last-knot cache, which is keyed bitwise on the knot's `x`, `u` and `V_x'`, so any
+    /// horizon gives the same results (another one only leaves the cache unused).
     fn check(&self, nx: usize, nu: usize, horizon: usize) -> Result<(), ProblemError> {
         self.options.validate()?;
+        let tensor_knots = match self.options.path {
+            SecondOrderPath::Tensor => self.tensors.len(),
+            SecondOrderPath::Contracted => horizon,
+        };
         for (what, expected, got) in [
             ("second-order workspace (state size)", nx, self.hxx.nrows()),
             ("second-order workspace (controls)", nu, self.huu.nrows()),
-            ("second-order workspace (horizon)", horizon, self.horizon),
+            (
+                "second-order workspace (horizon of the tensor path)",
+                horizon,
+                tensor_knots.min(horizon),
+            ),
         ] {
             if expected != got {
                 return Err(ProblemError::Dimension {
