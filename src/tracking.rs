@@ -2,10 +2,11 @@
 //! following a circle, solved by iLQR or DDP in an MPC loop at the control rate.
 
 use crate::harness::{DdpTuning, SolverKind};
+use crate::problems::torque_bounds;
 use crate::problems::ReachSpec;
 use crate::Error;
 use ddpkit_ad::{Discretized, Dynamics};
-use ddpkit_ocp::{ControlBounds, Mpc, Problem, Settings};
+use ddpkit_ocp::{Mpc, Problem, Settings};
 use ddpkit_rbd::ocp::{ArmDynamics, ReachCost, ReachWeights};
 use ddpkit_rbd::{forward_kinematics, frame_placement, gravity_torque};
 use serde::Serialize;
@@ -198,7 +199,7 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
     let mut problem = Problem::new(dynamics, running, terminal, x0.clone(), n)?;
     let limits = r.torque_limits.clone();
     if let Some(lim) = &limits {
-        problem = problem.with_control_bounds(ControlBounds::symmetric(lim, n)?)?;
+        problem = problem.with_control_bounds(torque_bounds(lim, nq, n)?)?;
     }
     let settings = spec
         .settings

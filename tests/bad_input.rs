@@ -247,8 +247,8 @@ fn steps_into_non_finite_territory_are_rejected() {
     assert!(r.status.converged(), "{:?}", r.status);
 }
 
-/// A second-order workspace made for another system, or whose tensors do not cover the
-/// horizon, is a dimension error from `Solver::new` (not an index panic in the first exact
+/// A second-order workspace made for another system, or whose tensors are not one per knot,
+/// is a dimension error from `Solver::new` (not an index panic in the first exact
 /// backward pass), and its options are validated there too (not only by `ddp()`). On the
 /// contracted path another horizon is accepted: it only moves the bitwise-keyed last-knot
 /// cache (tests/last_knot_cache.rs relies on that).
@@ -284,13 +284,9 @@ fn second_order_workspace_must_fit_the_problem() {
         SecondOrder::new(p.dynamics(), 1, contracted)
     )
     .is_ok());
-    // Tensors for more knots than the problem has are enough.
-    assert!(Solver::new(
-        &p,
-        Settings::default(),
-        SecondOrder::new(p.dynamics(), 301, exact)
-    )
-    .is_ok());
+    // One tensor per knot: more is an error too (the tensors are formed at every knot).
+    let (_, expected, got) = dims(SecondOrder::new(p.dynamics(), 301, exact));
+    assert_eq!((expected, got), (300, 301));
     // Another arm: a workspace for the fixture arm's 8 states against the Panda's 14.
     let panda = ddpkit::problems::ReachSpec::panda().build().unwrap();
     let path = concat!(

@@ -97,3 +97,26 @@ fn settings_reach_the_window_solver() {
         last(&one)
     );
 }
+
+/// Torque limits get the checks `ReachSpec::build` makes (one shared function): a limit of 0
+/// would make the report's torque ratio |u|/0, a wrong count a bare bounds error.
+#[test]
+fn torque_limits_are_checked_as_for_a_reach_problem() {
+    for (limits, needle) in [
+        (vec![0.0; 7], "limit 0 = 0 must be > 0"),
+        (vec![-5.0; 7], "limit 0 = -5 must be > 0"),
+        (vec![10.0; 6], "expected 7 limits (one per joint), got 6"),
+    ] {
+        let mut spec = CircleTracking::panda();
+        spec.duration = 0.05;
+        spec.reach.torque_limits = Some(limits);
+        let e = tracking::run(&spec).unwrap_err();
+        match &e {
+            ddpkit::Error::Field { field, message } => {
+                assert_eq!(*field, "torque_limits");
+                assert!(message.contains(needle), "{message}");
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+}

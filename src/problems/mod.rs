@@ -4,6 +4,7 @@ mod pendulum;
 mod reach;
 
 pub use pendulum::{Pendulum, PendulumDynamics, PendulumSpec};
+pub(crate) use reach::torque_bounds;
 pub use reach::{ArmDiscrete, InitialGuess, ReachProblem, ReachSpec};
 
 use ddpkit_ocp::Problem;

@@ -169,23 +169,33 @@ impl ReachSpec {
         };
         let mut problem = Problem::new(dynamics, running, terminal, x0, self.horizon)?;
         if let Some(lim) = &self.torque_limits {
-            if lim.len() != nq {
-                return Err(Error::Field {
-                    field: "torque_limits",
-                    message: format!("expected {nq} limits (one per joint), got {}", lim.len()),
-                });
-            }
-            if let Some(i) = lim.iter().position(|l| l.is_nan() || *l <= 0.0) {
-                return Err(Error::Field {
-                    field: "torque_limits",
-                    message: format!("limit {i} = {} must be > 0 (or +inf)", lim[i]),
-                });
-            }
-            problem = problem.with_control_bounds(ControlBounds::symmetric(lim, self.horizon)?)?;
+            problem = problem.with_control_bounds(torque_bounds(lim, nq, self.horizon)?)?;
         }
         Ok(BuiltProblem {
             problem,
             us_init: vec![u0; self.horizon],
         })
     }
+}
+
+/// The box `−limit ≤ τ ≤ limit` at every knot from per-joint torque limits: `nq` of them,
+/// each > 0 (or +∞), else `field 'torque_limits'` errors.
+pub(crate) fn torque_bounds(
+    limits: &[f64],
+    nq: usize,
+    horizon: usize,
+) -> Result<ControlBounds, Error> {
+    if limits.len() != nq {
+        return Err(Error::Field {
+            field: "torque_limits",
+            message: format!("expected {nq} limits (one per joint), got {}", limits.len()),
+        });
+    }
+    if let Some(i) = limits.iter().position(|l| l.is_nan() || *l <= 0.0) {
+        return Err(Error::Field {
+            field: "torque_limits",
+            message: format!("limit {i} = {} must be > 0 (or +inf)", limits[i]),
+        });
+    }
+    Ok(ControlBounds::symmetric(limits, horizon)?)
 }

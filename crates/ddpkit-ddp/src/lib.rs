@@ -62,7 +62,9 @@ pub struct DdpOptions {
 
 impl DdpOptions {
     /// Check the options: τ of [`Strategy::Globalized`] must be finite and ≥ 0
-    /// ([`ProblemError::InvalidSetting`] otherwise). [`ddp`] calls it.
+    /// ([`ProblemError::InvalidSetting`] otherwise). [`Solver::new`] calls it for every
+    /// [`SecondOrder`] (through [`Curvature::check`]), after the
+    /// settings' own check.
     pub fn validate(&self) -> Result<(), ProblemError> {
         if let Strategy::Globalized { tau } = self.strategy {
             if !(tau.is_finite() && tau >= 0.0) {
@@ -139,7 +141,10 @@ impl LastKnot {
 impl<D: Dynamics> SecondOrder<D> {
     /// Workspace for a problem with this dynamics and horizon (the problem's `N`: the last
     /// knot's second-order term is kept between the backward passes at one nominal, see
-    /// `LastKnot`; any other `horizon` only disables that).
+    /// `LastKnot`). [`Solver::new`] checks it against the problem
+    /// ([`Curvature::check`]): the dynamics' sizes, and for the
+    /// [`SecondOrderPath::Tensor`] path the horizon, which sizes its per-knot tensors; on the
+    /// contracted path another horizon only leaves the last-knot cache unused.
     pub fn new(dynamics: &D, horizon: usize, options: DdpOptions) -> Self {
         let (nx, nu) = (dynamics.nx(), dynamics.nu());
         let tensors = match options.path {
@@ -188,7 +193,7 @@ where
     /// The options ([`DdpOptions::validate`]) and the sizes this curvature was made for
     /// ([`SecondOrder::new`]'s dynamics and horizon) against the solver's problem: the state
     /// and control sizes must be the problem's, and the [`SecondOrderPath::Tensor`] path's
-    /// per-knot tensors must cover its horizon. On the contracted path the horizon only places
+    /// per-knot tensors must be one per knot. On the contracted path the horizon only places
     /// the last-knot cache, which is keyed bitwise on the knot's `x`, `u` and `V_x'`, so any
     /// horizon gives the same results (another one only leaves the cache unused).
     fn check(&self, nx: usize, nu: usize, horizon: usize) -> Result<(), ProblemError> {
@@ -203,7 +208,7 @@ where
             (
                 "second-order workspace (horizon of the tensor path)",
                 horizon,
-                tensor_knots.min(horizon),
+                tensor_knots,
             ),
         ] {
             if expected != got {

@@ -22,9 +22,16 @@ pub enum BoxQpStatus {
     /// `H_FF` is not positive definite.
     NotPositiveDefinite,
     /// `q`, `lower`, `upper` or `x0` is not of the workspace's dimension, or a bound pair is
-    /// NaN or has `lower > upper`; nothing was solved ([`BoxQp::solution`] and
+    /// not a [`valid_bound_pair`]; nothing was solved ([`BoxQp::solution`] and
     /// [`BoxQp::free`] still describe the previous solve).
     InvalidInput,
+}
+
+/// Whether `[lower, upper]` is a box a bounded problem can use: no NaN, `lower ≤ upper`, and
+/// not empty at infinity (`lower < +∞`, `upper > −∞`; there a clamped value would be ±∞ and
+/// its difference from the other bound NaN). Infinite bounds on the open side are fine.
+pub fn valid_bound_pair(lower: f64, upper: f64) -> bool {
+    lower <= upper && lower < f64::INFINITY && upper > f64::NEG_INFINITY
 }
 
 /// Workspace for box-QPs of a fixed dimension (allocated once).
@@ -140,7 +147,7 @@ impl BoxQp {
     /// from `x0` (clamped into the box). Afterwards [`solution`](Self::solution),
     /// [`free`](Self::free) and [`solve_free_rows`](Self::solve_free_rows) refer to it.
     ///
-    /// Bounds may be infinite; `lower ≤ upper` and no NaN are required
+    /// Bounds may be infinite on the open side; every pair must be a [`valid_bound_pair`]
     /// ([`BoxQpStatus::InvalidInput`] otherwise, as for slices of the wrong length).
     pub fn solve(
         &mut self,
@@ -155,7 +162,7 @@ impl BoxQp {
             || lower
                 .iter()
                 .zip(upper)
-                .any(|(l, u)| l.is_nan() || u.is_nan() || l > u)
+                .any(|(&l, &u)| !valid_bound_pair(l, u))
         {
             return BoxQpStatus::InvalidInput;
         }
@@ -419,13 +426,20 @@ mod tests {
         let mut qp = BoxQp::new(2);
         let (lo, hi) = ([-1.0; 2], [1.0; 2]);
         type Case<'a> = (&'a [f64], &'a [f64], &'a [f64], &'a [f64]);
-        let cases: [Case; 6] = [
+        let cases: [Case; 8] = [
             (&[1.0], &lo, &hi, &[0.0; 2]),
             (&[1.0; 2], &[-1.0], &hi, &[0.0; 2]),
             (&[1.0; 2], &lo, &[1.0; 3], &[0.0; 2]),
             (&[1.0; 2], &lo, &hi, &[0.0]),
             (&[1.0; 2], &[2.0, -1.0], &hi, &[0.0; 2]),
             (&[1.0; 2], &lo, &[1.0, f64::NAN], &[0.0; 2]),
+            (
+                &[1.0; 2],
+                &[f64::INFINITY; 2],
+                &[f64::INFINITY; 2],
+                &[0.0; 2],
+            ),
+            (&[1.0; 2], &lo, &[1.0, f64::NEG_INFINITY], &[0.0; 2]),
         ];
         for (i, (q, l, u, x0)) in cases.into_iter().enumerate() {
             let st = qp.solve(&|i, j| h[i][j], q, l, u, x0);

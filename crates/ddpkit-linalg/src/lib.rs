@@ -23,7 +23,7 @@
 pub use faer::{Accum, ColMut, Mat, MatMut, MatRef, Par, Scale};
 
 mod boxqp;
-pub use boxqp::{BoxQp, BoxQpStatus};
+pub use boxqp::{valid_bound_pair, BoxQp, BoxQpStatus};
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;

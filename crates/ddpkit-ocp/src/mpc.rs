@@ -92,8 +92,9 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
     /// `Settings::threads > 1` inside [`in_pool`](Self::in_pool) (`tests/allocations.rs`).
     /// Clone it to keep it past the next step.
     pub fn step(&mut self, x: &[f64]) -> Result<&MpcStep, ProblemError> {
-        self.solver.set_initial_state(x)?;
+        // The offset first: a failing call leaves the solver as it was.
         self.solver.set_knot_offset(self.step)?;
+        self.solver.set_initial_state(x)?;
         self.solver
             .solve_into(&self.warm, &mut |_: &IterationRecord| {}, &mut self.result)?;
         let r = &self.result;

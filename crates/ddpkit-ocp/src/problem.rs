@@ -35,6 +35,25 @@ pub struct Problem<D, C, CT> {
     bounds: Option<ControlBounds>,
 }
 
+/// One knot's bounds: as many upper as lower entries, each pair a
+/// [`valid_bound_pair`](ddpkit_linalg::valid_bound_pair).
+fn check_pairs(k: usize, lo: &[f64], hi: &[f64]) -> Result<(), ProblemError> {
+    check_len(format_args!("upper control bound[{k}]"), hi, lo.len())?;
+    match lo
+        .iter()
+        .zip(hi)
+        .position(|(&l, &h)| !ddpkit_linalg::valid_bound_pair(l, h))
+    {
+        Some(i) => Err(ProblemError::InvalidBounds {
+            knot: k,
+            index: i,
+            lower: lo[i],
+            upper: hi[i],
+        }),
+        None => Ok(()),
+    }
+}
+
 /// Box bounds on the controls, `lower_k ≤ u_k ≤ upper_k` at every knot `k`.
 ///
 /// Valid by construction: every constructor checks each pair (no NaN, `lower ≤ upper`,
@@ -48,15 +67,19 @@ pub struct ControlBounds {
 }
 
 impl ControlBounds {
-    /// The same bounds at every knot of a horizon `N`.
+    /// The same bounds at every knot of a horizon `N` (checked once, as knot 0).
     pub fn uniform(lower: Vec<f64>, upper: Vec<f64>, horizon: usize) -> Result<Self, ProblemError> {
-        Self::per_knot(vec![lower; horizon], vec![upper; horizon])
+        check_pairs(0, &lower, &upper)?;
+        Ok(Self {
+            lower: vec![lower; horizon],
+            upper: vec![upper; horizon],
+        })
     }
     /// Symmetric bounds `−limit ≤ u ≤ limit` at every knot (each limit ≥ 0).
     pub fn symmetric(limit: &[f64], horizon: usize) -> Result<Self, ProblemError> {
         Self::uniform(limit.iter().map(|l| -l).collect(), limit.to_vec(), horizon)
     }
-    /// Bounds given per knot (`lower[k]`, `upper[k]` for k = 0 … N−1).
+    /// Bounds given per knot (`lower[k]`, `upper[k]` for k = 0 … N−1), checked knot by knot.
     pub fn per_knot(lower: Vec<Vec<f64>>, upper: Vec<Vec<f64>>) -> Result<Self, ProblemError> {
         if lower.len() != upper.len() {
             return Err(ProblemError::Dimension {
@@ -66,18 +89,7 @@ impl ControlBounds {
             });
         }
         for (k, (lo, hi)) in lower.iter().zip(&upper).enumerate() {
-            check_len(format_args!("upper control bound[{k}]"), hi, lo.len())?;
-            for (i, (&l, &h)) in lo.iter().zip(hi).enumerate() {
-                if l.is_nan() || h.is_nan() || l > h || l == f64::INFINITY || h == f64::NEG_INFINITY
-                {
-                    return Err(ProblemError::InvalidBounds {
-                        knot: k,
-                        index: i,
-                        lower: l,
-                        upper: h,
-                    });
-                }
-            }
+            check_pairs(k, lo, hi)?;
         }
         Ok(Self { lower, upper })
     }

@@ -40,17 +40,14 @@ fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), RbdE
 
 #[inline]
 fn check_data<T: RealField + Copy>(model: &Model, data: &Data<T>) -> Result<(), RbdError> {
+    // A workspace made from this model or a clone of it has its sizes (a model's structure
+    // never changes after loading); any other is foreign, whatever its sizes.
     if data.model_id != model.id() {
         return Err(RbdError::ForeignData {
             model: model.name().to_string(),
         });
     }
-    check_len("data (model nv)", model.nv(), data.nv)?;
-    check_len(
-        "data (model frame count)",
-        model.frames().len(),
-        data.frame_local.len(),
-    )
+    Ok(())
 }
 
 /// Fictitious base acceleration `a₀ = [−g; 0]` (world = root coordinates).
