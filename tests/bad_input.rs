@@ -247,8 +247,8 @@ fn steps_into_non_finite_territory_are_rejected() {
     assert!(r.status.converged(), "{:?}", r.status);
 }
 
-/// A second-order workspace made for another system, or whose tensors are not one per knot,
-/// is a dimension error from `Solver::new` (not an index panic in the first exact
+/// A second-order workspace made for another system (another size, or another arm of the same
+/// size), or whose tensors are not one per knot, is an error from `Solver::new` (not an index panic in the first exact
 /// backward pass), and its options are validated there too (not only by `ddp()`). On the
 /// contracted path another horizon is accepted: it only moves the bitwise-keyed last-knot
 /// cache (tests/last_knot_cache.rs relies on that).
@@ -314,6 +314,32 @@ fn second_order_workspace_must_fit_the_problem() {
         Err(e) => panic!("{e}"),
         Ok(_) => panic!("accepted"),
     }
+    // Another arm of the same size (a second load of the Panda): its workspaces cache that
+    // model's constants, so it is refused too; a clone of the problem's dynamics is fine.
+    let twin = Discretized::new(
+        ddpkit::rbd::ocp::ArmDynamics::new(ddpkit::rbd::Model::panda()),
+        Integrator::SemiImplicitEuler,
+        0.01,
+    )
+    .unwrap();
+    assert!(matches!(
+        Solver::new(
+            &panda.problem,
+            Settings::default(),
+            SecondOrder::new(&twin, n, DdpOptions::default())
+        ),
+        Err(ProblemError::InvalidSetting {
+            name: "second-order workspace",
+            ..
+        })
+    ));
+    let same = panda.problem.dynamics().clone();
+    assert!(Solver::new(
+        &panda.problem,
+        Settings::default(),
+        SecondOrder::new(&same, n, DdpOptions::default())
+    )
+    .is_ok());
     let bad_tau = DdpOptions {
         strategy: Strategy::Globalized { tau: f64::NAN },
         ..Default::default()

@@ -132,6 +132,16 @@ pub struct DynamicsDerivatives<D: Dynamics> {
 }
 
 impl<D: Dynamics> DynamicsDerivatives<D> {
+    /// Whether this engine's workspaces were made by `model` ([`Dynamics::owns_data`]): an
+    /// engine made for another model of the same size would compute with that model's cached
+    /// constants.
+    pub fn belongs_to(&self, model: &D) -> bool {
+        model.owns_data(&self.d0)
+            && model.owns_data(&self.d1)
+            && model.owns_data(&self.d2)
+            && model.owns_data(&self.d3)
+    }
+
     /// Allocate the workspace for `model`.
     pub fn new(model: &D) -> Self {
         let (nx, nu) = (model.nx(), model.nu());

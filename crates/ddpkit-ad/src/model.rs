@@ -61,6 +61,12 @@ pub trait Dynamics: Sync {
     fn nu(&self) -> usize;
     /// Allocate a workspace for scalar `T`.
     fn create_data<T: Scalar>(&self) -> Self::Data<T>;
+    /// Whether `data` was made by this model's [`create_data`](Dynamics::create_data) (or by
+    /// an identical model's): a workspace that caches model constants must not be used with
+    /// another model of the same size. Default `true` (the workspace holds no constants).
+    fn owns_data<T: Scalar>(&self, _data: &Self::Data<T>) -> bool {
+        true
+    }
     /// Evaluate `xnext = f(x, u)`. Slices have lengths `nx`, `nu`, `nx`.
     fn step<T: Scalar>(&self, data: &mut Self::Data<T>, x: &[T], u: &[T], xnext: &mut [T]);
 
@@ -172,6 +178,10 @@ pub trait SecondOrderSystem: Sync {
     fn nu(&self) -> usize;
     /// Allocate a workspace for scalar `T`.
     fn create_data<T: Scalar>(&self) -> Self::Data<T>;
+    /// See [`Dynamics::owns_data`]. Default `true`.
+    fn owns_data<T: Scalar>(&self, _data: &Self::Data<T>) -> bool {
+        true
+    }
     /// `true` when `a(q, v, u)` is affine in `u` (e.g. `M(q)⁻¹(u − h(q, v))`), which makes the
     /// Euler schemes' step affine in `u` ([`Dynamics::control_affine`]). Default `false`.
     fn control_affine(&self) -> bool {
@@ -518,6 +528,10 @@ fn acceleration_hessian_ad<S: SecondOrderSystem>(
 
 impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     type Data<T: Scalar> = DiscretizedData<S::Data<T>, T>;
+
+    fn owns_data<T: Scalar>(&self, data: &Self::Data<T>) -> bool {
+        self.system.owns_data(&data.system)
+    }
 
     fn nx(&self) -> usize {
         2 * self.system.nq()

@@ -190,21 +190,31 @@ impl<D: Dynamics> Curvature<D> for SecondOrder<D>
 where
     DynamicsDerivatives<D>: Send,
 {
-    /// The options ([`DdpOptions::validate`]) and the sizes this curvature was made for
-    /// ([`SecondOrder::new`]'s dynamics and horizon) against the solver's problem: the state
-    /// and control sizes must be the problem's, and the [`SecondOrderPath::Tensor`] path's
-    /// per-knot tensors must be one per knot. On the contracted path the horizon only places
-    /// the last-knot cache, which is keyed bitwise on the knot's `x`, `u` and `V_x'`, so any
-    /// horizon gives the same results (another one only leaves the cache unused).
-    fn check(&self, nx: usize, nu: usize, horizon: usize) -> Result<(), ProblemError> {
+    /// The options ([`DdpOptions::validate`]) and the dynamics and horizon this curvature was
+    /// made for ([`SecondOrder::new`]) against the solver's problem: the state and control
+    /// sizes must be the problem's, its workspaces must belong to the problem's dynamics
+    /// ([`DynamicsDerivatives::belongs_to`]: not another arm of the same size), and the
+    /// [`SecondOrderPath::Tensor`] path's per-knot tensors must be one per knot. On the
+    /// contracted path the horizon only places the last-knot cache, which is keyed bitwise on
+    /// the knot's `x`, `u` and `V_x'`, so any horizon gives the same results (another one only
+    /// leaves the cache unused).
+    fn check(&self, dynamics: &D, horizon: usize) -> Result<(), ProblemError> {
         self.options.validate()?;
         let tensor_knots = match self.options.path {
             SecondOrderPath::Tensor => self.tensors.len(),
             SecondOrderPath::Contracted => horizon,
         };
         for (what, expected, got) in [
-            ("second-order workspace (state size)", nx, self.hxx.nrows()),
-            ("second-order workspace (controls)", nu, self.huu.nrows()),
+            (
+                "second-order workspace (state size)",
+                dynamics.nx(),
+                self.hxx.nrows(),
+            ),
+            (
+                "second-order workspace (controls)",
+                dynamics.nu(),
+                self.huu.nrows(),
+            ),
             (
                 "second-order workspace (horizon of the tensor path)",
                 horizon,
@@ -218,6 +228,13 @@ where
                     got,
                 });
             }
+        }
+        if !self.engine.belongs_to(dynamics) {
+            return Err(ProblemError::InvalidSetting {
+                name: "second-order workspace",
+                value: "made for other dynamics of the same size".into(),
+                expected: "SecondOrder::new(problem.dynamics(), …)",
+            });
         }
         Ok(())
     }

@@ -29,10 +29,9 @@ pub const LOG_CAPACITY: usize = 100_000;
 /// implementation does nothing; DDP's computes these blocks (from contracted AD or from explicit
 /// tensors) in [`add_dynamics_terms`](Curvature::add_dynamics_terms).
 pub trait Curvature<D: Dynamics>: Send {
-    /// Check that this curvature fits a problem of state size `nx`, `nu` controls and
-    /// `horizon` knots, and that its own options are valid; called by [`Solver::new`]
-    /// (default: nothing to check).
-    fn check(&self, _nx: usize, _nu: usize, _horizon: usize) -> Result<(), ProblemError> {
+    /// Check that this curvature fits a problem with these dynamics and `horizon` knots, and
+    /// that its own options are valid; called by [`Solver::new`] (default: nothing to check).
+    fn check(&self, _dynamics: &D, _horizon: usize) -> Result<(), ProblemError> {
         Ok(())
     }
     /// The expansion the next derivatives and backward pass use.
@@ -177,7 +176,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
     ) -> Result<Self, ProblemError> {
         settings.validate()?;
         let (nx, nu, n) = (problem.nx(), problem.nu(), problem.horizon());
-        curvature.check(nx, nu, n)?;
+        curvature.check(problem.dynamics(), n)?;
         let pool = if settings.threads > 1 {
             Some(Arc::new(
                 rayon::ThreadPoolBuilder::new()

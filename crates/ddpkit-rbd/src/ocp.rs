@@ -49,6 +49,10 @@ impl SecondOrderSystem for ArmDynamics {
     fn create_data<T: Scalar>(&self) -> Data<T> {
         self.model.create_data()
     }
+    /// The workspace carries the identity of the model it was made from (`RbdError::ForeignData`).
+    fn owns_data<T: Scalar>(&self, data: &Data<T>) -> bool {
+        data.model_id == self.model.id()
+    }
     /// `a = M(q)⁻¹(τ − h(q, v))`: affine in `τ`.
     fn control_affine(&self) -> bool {
         true
