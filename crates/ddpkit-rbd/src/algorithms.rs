@@ -42,7 +42,7 @@ fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), RbdE
 fn check_data<T: RealField + Copy>(model: &Model, data: &Data<T>) -> Result<(), RbdError> {
     // A workspace made from this model or a clone of it has its sizes (a model's structure
     // never changes after loading); any other is foreign, whatever its sizes.
-    if data.model_id != model.id() {
+    if !data.belongs_to(model) {
         return Err(RbdError::ForeignData {
             model: model.name().to_string(),
         });

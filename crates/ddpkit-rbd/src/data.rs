@@ -169,6 +169,12 @@ impl<A: nalgebra::Scalar + Copy + Zero> Adjoint<A> {
 }
 
 impl<T: RealField + Copy> Data<T> {
+    /// Whether this workspace was made from `model` or a clone of it (it caches that model's
+    /// constants: inertias, joint axes, the tree).
+    pub fn belongs_to(&self, model: &Model) -> bool {
+        self.model_id == model.id()
+    }
+
     /// Allocates every buffer and converts the model constants to `T`.
     pub fn new(model: &Model) -> Self {
         let nv = model.nv();

@@ -49,9 +49,9 @@ impl SecondOrderSystem for ArmDynamics {
     fn create_data<T: Scalar>(&self) -> Data<T> {
         self.model.create_data()
     }
-    /// The workspace carries the identity of the model it was made from (`RbdError::ForeignData`).
+    /// [`Data::belongs_to`] this arm's model (the test behind `RbdError::ForeignData`).
     fn owns_data<T: Scalar>(&self, data: &Data<T>) -> bool {
-        data.model_id == self.model.id()
+        data.belongs_to(&self.model)
     }
     /// `a = M(q)⁻¹(τ − h(q, v))`: affine in `τ`.
     fn control_affine(&self) -> bool {
