@@ -5,7 +5,8 @@
 //! in Cargo.toml): `main` runs the checks one after another on its own thread. Under libtest
 //! the main thread prints each finished test's result while the next test runs, and those
 //! allocations were counted inside the next test's iterations (seen once in CI: 4 allocations
-//! between two MPC steps).
+//! between two MPC steps). Before each check, `main` also waits for the threads of an earlier
+//! check's rayon pool to exit.
 
 use ddpkit::ddp::{self, DdpOptions, SecondOrderPath, Strategy};
 use ddpkit::ilqr;
@@ -192,8 +193,27 @@ fn main() {
     ];
     // A panic fails the binary (exit code 101), which `cargo test` reports.
     for (name, check) in checks {
+        wait_for_other_threads_to_exit();
         check();
         println!("test {name} ... ok");
     }
     println!("test result: ok. {} passed (allocations)", checks.len());
+}
+
+/// Wait (up to 10 s) until this process runs only the main thread again. A dropped rayon pool
+/// does not join its workers: they exit in the background, and an exiting thread may allocate
+/// (seen once in CI: 1 allocation between two MPC steps of the check after the two-thread
+/// one). Reads `Threads:` in /proc/self/status, between checks only; elsewhere, no wait.
+fn wait_for_other_threads_to_exit() {
+    let threads = || -> Option<usize> {
+        let status = std::fs::read_to_string("/proc/self/status").ok()?;
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("Threads:"))
+            .and_then(|n| n.trim().parse().ok())
+    };
+    let start = std::time::Instant::now();
+    while threads().is_some_and(|n| n > 1) && start.elapsed().as_secs() < 10 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
 }
