@@ -31,7 +31,7 @@
 //! reduction_tolerance = 1e-12                  # optional
 //! gradient_tolerance = 1e-9                    # optional
 //! # optional, defaults of ddpkit_ocp::Settings: lambda_init, lambda_min, lambda_max,
-//! # lambda_factor, line_search_steps, armijo, threads
+//! # lambda_factor, line_search_steps, armijo, threads, max_workspace_bytes
 //! tau = 1e-3                                   # optional: ddp's switching threshold
 //! second_order = "contracted"                  # optional, or "tensor" (ddp, ddp-exact)
 //! ```
@@ -157,6 +157,7 @@ struct SolverSpec {
     line_search_steps: Option<usize>,
     armijo: Option<f64>,
     threads: Option<usize>,
+    max_workspace_bytes: Option<u64>,
     tau: Option<f64>,
     second_order: Option<String>,
 }
@@ -323,6 +324,7 @@ impl ProblemFile {
             line_search_steps: sv.line_search_steps.unwrap_or(d.line_search_steps),
             armijo: sv.armijo.unwrap_or(d.armijo),
             threads: sv.threads.unwrap_or(d.threads),
+            max_workspace_bytes: sv.max_workspace_bytes.unwrap_or(d.max_workspace_bytes),
             ..d
         };
         settings

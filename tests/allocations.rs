@@ -1,5 +1,7 @@
 //! No heap allocation inside solver iterations: a counting global allocator, read by an
-//! observer after every iteration, sees the same count from the second iteration on.
+//! observer after every iteration, sees the same count from the second iteration on. The same
+//! allocator's live-byte count checks the solver's workspace estimate
+//! (`ddpkit_ocp::workspace_bytes`, against `Settings::max_workspace_bytes`).
 //!
 //! The counter is process-wide, so this test binary has no libtest harness (`harness = false`
 //! in Cargo.toml): `main` runs the checks one after another on its own thread. Under libtest
@@ -10,25 +12,33 @@
 
 use ddpkit::ddp::{self, DdpOptions, SecondOrderPath, Strategy};
 use ddpkit::ilqr;
-use ddpkit::ocp::{IterationRecord, Observer, Settings};
+use ddpkit::ocp::{Curvature, IterationRecord, Observer, Settings};
 use ddpkit::problems::{ArmDiscrete, BuiltProblem, ReachSpec};
 use ddpkit::rbd::ocp::ReachCost;
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicIsize, AtomicUsize, Ordering};
 
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+/// Bytes requested and not yet freed (the layouts' sizes, without the allocator's headers).
+static LIVE_BYTES: AtomicIsize = AtomicIsize::new(0);
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        LIVE_BYTES.fetch_add(layout.size() as isize, Ordering::Relaxed);
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        LIVE_BYTES.fetch_sub(layout.size() as isize, Ordering::Relaxed);
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        LIVE_BYTES.fetch_add(
+            new_size as isize - layout.size() as isize,
+            Ordering::Relaxed,
+        );
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -176,8 +186,66 @@ fn run_steps<S: ddpkit::ocp::Curvature<ArmDiscrete>>(
     }
 }
 
+/// Live bytes of a solver for `spec` at horizon `n` and of its one-iteration result, while both
+/// are alive (the problem itself is built before the count starts).
+fn live_solver_bytes(spec: &ReachSpec, n: usize, options: Option<DdpOptions>) -> isize {
+    let mut spec = spec.clone();
+    spec.horizon = n;
+    let b = spec.build().unwrap();
+    let s = Settings::default().with_max_iterations(1);
+    let before = LIVE_BYTES.load(Ordering::Relaxed);
+    match options {
+        None => {
+            let mut il = ilqr::ilqr(&b.problem, s).unwrap();
+            let r = il.solve(&b.us_init).unwrap();
+            let live = LIVE_BYTES.load(Ordering::Relaxed) - before;
+            drop((r, il));
+            live
+        }
+        Some(o) => {
+            let mut dd = ddp::ddp(&b.problem, s, o).unwrap();
+            let r = dd.solve(&b.us_init).unwrap();
+            let live = LIVE_BYTES.load(Ordering::Relaxed) - before;
+            drop((r, dd));
+            live
+        }
+    }
+}
+
+/// The workspace estimate that `Settings::max_workspace_bytes` is checked against, per knot,
+/// against the bytes a solver and its result hold per knot (the difference between horizons
+/// 200 and 100, Panda): at least those bytes, and at most 25 % above them (the estimate's
+/// 64 bytes per heap block stand for the allocator's headers, which the count leaves out).
+fn workspace_estimate_covers_the_allocations() {
+    let spec = ReachSpec::panda();
+    let tensor = DdpOptions {
+        strategy: Strategy::Exact,
+        path: SecondOrderPath::Tensor,
+    };
+    // The tensor path's own per-knot bytes, as `ddp::ddp` counts them.
+    let arm = spec.build().unwrap();
+    let tensor_extra =
+        ddp::SecondOrder::new(arm.problem.dynamics(), 1, tensor).workspace_bytes_per_knot();
+    assert!(tensor_extra > 0);
+    for (name, options, extra) in [
+        ("ilqr", None, 0u64),
+        ("ddp-exact, contracted", Some(EXACT), 0),
+        ("ddp-exact, tensor", Some(tensor), tensor_extra),
+    ] {
+        let measured = (live_solver_bytes(&spec, 200, options)
+            - live_solver_bytes(&spec, 100, options)) as f64
+            / 100.0;
+        let estimate = ddpkit::ocp::workspace_bytes(14, 7, 7, 1, extra) as f64;
+        println!("{name}: {measured} bytes per knot allocated, {estimate} estimated");
+        assert!(
+            estimate >= measured && estimate <= 1.25 * measured,
+            "{name}: estimate {estimate} against {measured} bytes per knot"
+        );
+    }
+}
+
 fn main() {
-    let checks: [(&str, fn()); 3] = [
+    let checks: [(&str, fn()); 4] = [
         (
             "no_allocation_in_iterations_after_the_first",
             no_allocation_in_iterations_after_the_first,
@@ -189,6 +257,10 @@ fn main() {
         (
             "no_allocation_in_mpc_steps_after_the_first",
             no_allocation_in_mpc_steps_after_the_first,
+        ),
+        (
+            "workspace_estimate_covers_the_allocations",
+            workspace_estimate_covers_the_allocations,
         ),
     ];
     // A panic fails the binary (exit code 101), which `cargo test` reports.

@@ -182,6 +182,7 @@ fn invalid_settings() {
         Settings::default().with_threads(0),
         Settings::default().with_threads(ddpkit::ocp::MAX_THREADS + 1),
         Settings::default().with_lambda_min(0.0),
+        Settings::default().with_max_workspace_bytes(0),
     ] {
         assert!(matches!(
             ilqr::solve(&built.problem, s, &built.us_init),
@@ -252,6 +253,68 @@ fn steps_into_non_finite_territory_are_rejected() {
 /// backward pass), and its options are validated there too (not only by `ddp()`). On the
 /// contracted path another horizon is accepted: it only moves the bitwise-keyed last-knot
 /// cache (tests/last_knot_cache.rs relies on that).
+/// A horizon whose workspace exceeds `max_workspace_bytes` is refused before anything is
+/// allocated: the Panda's 13,504 bytes per knot (tests/allocations.rs checks the estimate
+/// against the allocator) at the limit's boundary, DDP's tensor path with its tensors, and a
+/// 10⁷-knot pendulum under the default 8 GiB (about 26 GB; before the check, its allocation
+/// ran the machine out of memory).
+#[test]
+fn workspace_beyond_the_memory_limit() {
+    use ddpkit::ddp::{self, DdpOptions, SecondOrderPath, Strategy};
+    let arm = ddpkit::problems::ReachSpec::panda().build().unwrap();
+    let limit = |bytes| Settings::default().with_max_workspace_bytes(bytes);
+    let contracted = 100 * 13_504;
+    assert!(ilqr::ilqr(&arm.problem, limit(contracted)).is_ok());
+    assert!(ddp::ddp(&arm.problem, limit(contracted), DdpOptions::default()).is_ok());
+    let too_large = |e: ProblemError| match e {
+        ProblemError::WorkspaceTooLarge {
+            horizon,
+            nx,
+            nu,
+            bytes,
+            limit,
+        } => (horizon, nx, nu, bytes, limit),
+        e => panic!("{e}"),
+    };
+    let e = ilqr::ilqr(&arm.problem, limit(contracted - 1))
+        .err()
+        .unwrap();
+    assert_eq!(too_large(e), (100, 14, 7, contracted, contracted - 1));
+    // The tensor path adds f_xx, f_ux, f_uu: 8·14·(14² + 14·7 + 7²) bytes and 3 blocks of 64.
+    let tensor = DdpOptions {
+        strategy: Strategy::Exact,
+        path: SecondOrderPath::Tensor,
+    };
+    let with_tensors = contracted + 100 * (8 * 14 * 343 + 3 * 64);
+    assert!(ddp::ddp(&arm.problem, limit(with_tensors), tensor).is_ok());
+    let e = ddp::ddp(&arm.problem, limit(with_tensors - 1), tensor)
+        .err()
+        .unwrap();
+    assert_eq!(too_large(e), (100, 14, 7, with_tensors, with_tensors - 1));
+    let message = ddp::ddp(&arm.problem, limit(1 << 20), tensor)
+        .err()
+        .unwrap()
+        .to_string();
+    assert_eq!(
+        message,
+        "horizon N = 100 (nx = 14, nu = 7): the solver's workspace would take about 4 MiB, \
+         above max_workspace_bytes = 1048576 (1 MiB): expected a shorter horizon or a larger \
+         max_workspace_bytes"
+    );
+    // The default limit against a 10⁷-knot pendulum.
+    let (running, terminal) = costs();
+    let n = ddpkit::ocp::MAX_HORIZON;
+    let p = Problem::new(pendulum_dynamics(), running, terminal, vec![0.5, 0.0], n).unwrap();
+    let (horizon, nx, nu, bytes, limit) =
+        too_large(ilqr::ilqr(&p, Settings::default()).err().unwrap());
+    assert_eq!((horizon, nx, nu, limit), (n, 2, 1, 8 << 30));
+    assert!(bytes > 2 * limit, "{bytes}");
+    let e = ddp::ddp(&p, Settings::default(), DdpOptions::default())
+        .err()
+        .unwrap();
+    assert!(matches!(e, ProblemError::WorkspaceTooLarge { .. }), "{e}");
+}
+
 #[test]
 fn second_order_workspace_must_fit_the_problem() {
     use ddpkit::ddp::{DdpOptions, SecondOrder, SecondOrderPath, Strategy};

@@ -349,6 +349,7 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
         ("armijo = 1.5", "armijo = 1.5"),
         ("threads = 0", "threads = 0"),
         ("threads = 100000", "threads = 100000"),
+        ("max_workspace_bytes = 0", "max_workspace_bytes = 0"),
     ] {
         assert_bad(
             "bad_setting.toml",
@@ -769,6 +770,27 @@ fn oversized_runs_exit_2_before_allocating() {
         &text.replace("horizon = 30", "horizon = 9223372036854775807"),
     );
     one_line(&out, &["horizon", "at most 10,000,000 knots"]);
+    // A horizon whose solver workspace exceeds the default 8 GiB (10⁶ Panda knots, about
+    // 13.5 GB): refused when the solver is made, before its workspace is allocated; and the
+    // same file with a smaller limit of its own.
+    let long = panda_file().replace("horizon = 100", "horizon = 1000000");
+    let p = write_problem("long_horizon.toml", &long);
+    let out = ddpkit(&["solve", p.to_str().unwrap()]);
+    one_line(
+        &out,
+        &[
+            "horizon N = 1000000 (nx = 14, nu = 7)",
+            "about 12878 MiB",
+            "max_workspace_bytes = 8589934592",
+        ],
+    );
+    let small = panda_file().replace(
+        "max_iterations = 500",
+        "max_iterations = 500\nmax_workspace_bytes = 1000000",
+    );
+    let p = write_problem("small_workspace_limit.toml", &small);
+    let out = ddpkit(&["solve", p.to_str().unwrap()]);
+    one_line(&out, &["horizon N = 100", "max_workspace_bytes = 1000000"]);
     // A frequency whose angle overflows: the circle's targets are not finite.
     let out = mpc_file(
         "mpc_frequency.toml",

@@ -18,7 +18,9 @@
 
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives, SecondOrderTensors};
 use ddpkit_linalg::{Mat, MatMut, MatRef};
-use ddpkit_ocp::{Curvature, Phase, Problem, ProblemError, Settings, SolveResult, Solver};
+use ddpkit_ocp::{
+    check_workspace, Curvature, Phase, Problem, ProblemError, Settings, SolveResult, Solver,
+};
 
 /// When to use the exact second-order expansion.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -138,6 +140,28 @@ impl LastKnot {
     }
 }
 
+/// Bytes per knot of the [`SecondOrderPath::Tensor`] path's tensors `f_xx`, `f_ux`, `f_uu`
+/// (`8·n_x(n_x² + n_x n_u + n_u²)` and 64 bytes for each of the three heap blocks); 0 on the
+/// contracted path, which keeps no per-knot storage.
+fn tensor_bytes_per_knot(nx: usize, nu: usize, path: SecondOrderPath) -> u64 {
+    match path {
+        SecondOrderPath::Contracted => 0,
+        SecondOrderPath::Tensor => {
+            let (nx, nu) = (nx as u64, nu as u64);
+            let per_output = [
+                nx.saturating_mul(nx),
+                nx.saturating_mul(nu),
+                nu.saturating_mul(nu),
+            ]
+            .into_iter()
+            .fold(0u64, u64::saturating_add);
+            nx.saturating_mul(per_output)
+                .saturating_mul(8)
+                .saturating_add(3 * 64)
+        }
+    }
+}
+
 impl<D: Dynamics> SecondOrder<D> {
     /// Workspace for a problem with this dynamics and horizon (the problem's `N`: the last
     /// knot's second-order term is kept between the backward passes at one nominal, see
@@ -190,6 +214,12 @@ impl<D: Dynamics> Curvature<D> for SecondOrder<D>
 where
     DynamicsDerivatives<D>: Send,
 {
+    /// The tensor path's per-knot tensors (`8·n_x(n_x² + n_x n_u + n_u²)` bytes and three heap
+    /// blocks per knot); 0 on the contracted path.
+    fn workspace_bytes_per_knot(&self) -> u64 {
+        tensor_bytes_per_knot(self.hxx.nrows(), self.huu.nrows(), self.options.path)
+    }
+
     /// The options ([`DdpOptions::validate`]) and the dynamics and horizon this curvature was
     /// made for ([`SecondOrder::new`]) against the solver's problem: the state and control
     /// sizes must be the problem's, its workspaces must belong to the problem's dynamics
@@ -327,7 +357,9 @@ where
 /// A DDP solver for `problem`.
 pub type Ddp<'p, D, C, CT> = Solver<'p, D, C, CT, SecondOrder<D>>;
 
-/// Create a DDP solver (workspaces allocated here, once).
+/// Create a DDP solver (workspaces allocated here, once). The workspace, with the tensor
+/// path's per-knot tensors, is checked against [`Settings::max_workspace_bytes`] before any
+/// of it is allocated ([`check_workspace`]).
 pub fn ddp<'p, D: Dynamics, C: Cost, CT: Cost>(
     problem: &'p Problem<D, C, CT>,
     settings: Settings,
@@ -336,6 +368,12 @@ pub fn ddp<'p, D: Dynamics, C: Cost, CT: Cost>(
 where
     DynamicsDerivatives<D>: Send,
 {
+    settings.validate()?;
+    check_workspace(
+        problem,
+        &settings,
+        tensor_bytes_per_knot(problem.nx(), problem.nu(), options.path),
+    )?;
     let curvature = SecondOrder::new(problem.dynamics(), problem.horizon(), options);
     Solver::new(problem, settings, curvature)
 }

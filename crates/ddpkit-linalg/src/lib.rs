@@ -170,6 +170,13 @@ impl RegularizedCholesky {
     }
 }
 
+/// The rows an owned `Mat<f64>` of `rows` rows stores per column: faer starts every column on
+/// a 64-byte boundary, so a column of `r` rows takes `⌈r/8⌉·8` values (`col_stride()`; tested
+/// against faer). For memory estimates (`ddpkit_ocp::workspace_bytes`).
+pub fn stored_rows(rows: usize) -> usize {
+    rows.div_ceil(8).saturating_mul(8)
+}
+
 /// Products with at most this many multiply-adds (`m·n·k`) use the small fixed-loop kernel
 /// [`gemm_small`]; larger ones go to faer. Chosen from `benches/linalg.rs` (see
 /// `docs/benchmarks.md`): below it faer's dispatch overhead dominates.
@@ -418,6 +425,18 @@ pub fn copy_transpose(mut dst: MatMut<'_, f64>, src: MatRef<'_, f64>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `stored_rows` is faer's column stride of an owned matrix, for sizes around the padding's
+    /// steps.
+    #[test]
+    fn stored_rows_is_faers_column_stride() {
+        for rows in [1, 2, 7, 8, 9, 14, 15, 16, 17, 21, 24, 25, 33, 64, 100] {
+            for cols in [1, 3, 14] {
+                let m = Mat::<f64>::zeros(rows, cols);
+                assert_eq!(m.col_stride(), stored_rows(rows) as isize, "{rows}×{cols}");
+            }
+        }
+    }
 
     /// `copy` and `copy_transpose` equal faer's element-wise copies bitwise, on owned
     /// (column-major) matrices and on strided and transposed views.

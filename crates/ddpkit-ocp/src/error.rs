@@ -49,6 +49,21 @@ pub enum ProblemError {
     /// The horizon has no knots.
     #[error("horizon N = 0: a problem needs at least one control knot")]
     EmptyHorizon,
+    /// The solver's per-knot storage for this horizon ([`workspace_bytes`](crate::workspace_bytes))
+    /// would exceed [`Settings::max_workspace_bytes`](crate::Settings).
+    #[error("horizon N = {horizon} (nx = {nx}, nu = {nu}): the solver's workspace would take about {mib} MiB, above max_workspace_bytes = {limit} ({limit_mib} MiB): expected a shorter horizon or a larger max_workspace_bytes", mib = .bytes >> 20, limit_mib = .limit >> 20)]
+    WorkspaceTooLarge {
+        /// The horizon `N`.
+        horizon: usize,
+        /// State dimension.
+        nx: usize,
+        /// Control dimension.
+        nu: usize,
+        /// The estimate, in bytes (saturated at `u64::MAX`).
+        bytes: u64,
+        /// [`Settings::max_workspace_bytes`](crate::Settings).
+        limit: u64,
+    },
     /// A solver setting is outside its valid range.
     #[error("invalid setting {name} = {value}: expected {expected}")]
     InvalidSetting {

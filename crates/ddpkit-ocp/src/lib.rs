@@ -25,5 +25,5 @@ pub use error::{check_finite, check_len, check_weights, ProblemError};
 pub use mpc::{Mpc, MpcStep};
 pub use problem::{check_horizon, ControlBounds, Problem, MAX_HORIZON};
 pub use result::{ConvergenceTest, IterationRecord, Observer, Phase, SolveResult, Status};
-pub use settings::{Settings, MAX_THREADS};
-pub use solver::{Curvature, Solver, LOG_CAPACITY};
+pub use settings::{Settings, DEFAULT_MAX_WORKSPACE_BYTES, MAX_THREADS};
+pub use solver::{check_workspace, workspace_bytes, Curvature, Solver, LOG_CAPACITY};

@@ -6,6 +6,9 @@ use crate::error::ProblemError;
 /// more threads than cores or knots gain nothing.
 pub const MAX_THREADS: usize = 1024;
 
+/// The default [`Settings::max_workspace_bytes`]: 8 GiB (about 640,000 knots of the Panda).
+pub const DEFAULT_MAX_WORKSPACE_BYTES: u64 = 8 << 30;
+
 /// Settings of the shared iLQR/DDP outer loop. Build with [`Settings::default`] and the `with_*`
 /// builder methods; [`Settings::validate`] is called by every solver.
 #[derive(Debug, Clone, PartialEq)]
@@ -42,6 +45,14 @@ pub struct Settings {
     /// [`SolveResult::gradient_norm`](crate::SolveResult) is the gradient at the returned
     /// trajectory (default true). Benchmarks of single iterations turn it off.
     pub final_gradient: bool,
+    /// The most memory, in bytes, that a solver's per-knot storage may take
+    /// ([`workspace_bytes`](crate::workspace_bytes): the solver's matrices and trajectories,
+    /// a solve's result, and a curvature's own per-knot storage). A larger problem is refused
+    /// by [`Solver::new`](crate::Solver::new) with
+    /// [`ProblemError::WorkspaceTooLarge`](crate::ProblemError) before anything is allocated,
+    /// instead of running the machine out of memory (default
+    /// [`DEFAULT_MAX_WORKSPACE_BYTES`], 8 GiB; at least 1).
+    pub max_workspace_bytes: u64,
 }
 
 impl Default for Settings {
@@ -58,6 +69,7 @@ impl Default for Settings {
             armijo: 1e-4,
             threads: 1,
             final_gradient: true,
+            max_workspace_bytes: DEFAULT_MAX_WORKSPACE_BYTES,
         }
     }
 }
@@ -99,6 +111,8 @@ builder! {
     with_threads: threads: usize;
     /// Set [`Settings::final_gradient`].
     with_final_gradient: final_gradient: bool;
+    /// Set [`Settings::max_workspace_bytes`].
+    with_max_workspace_bytes: max_workspace_bytes: u64;
 }
 
 impl Settings {
@@ -173,6 +187,9 @@ impl Settings {
                 self.threads.to_string(),
                 "between 1 and 1024 (MAX_THREADS)",
             );
+        }
+        if self.max_workspace_bytes == 0 {
+            return bad("max_workspace_bytes", "0".into(), "at least 1");
         }
         Ok(())
     }

@@ -22,6 +22,81 @@ use std::time::Instant;
 /// Most iterations a [`SolveResult::log`](crate::SolveResult) keeps (the first ones).
 pub const LOG_CAPACITY: usize = 100_000;
 
+/// Bytes charged per heap block in [`workspace_bytes`]: the allocator's header and the
+/// structs that hold the blocks.
+const BLOCK_OVERHEAD: u64 = 64;
+
+/// An estimate, in bytes, of the per-knot storage of a [`Solver`] and of a solve's
+/// [`SolveResult`](crate::SolveResult) for `horizon` knots, `nx` states, `nu` controls and
+/// rollout records of `record_len` values, plus `extra_per_knot` bytes per knot (a
+/// [`Curvature`]'s own, [`Curvature::workspace_bytes_per_knot`]). With `p(r) = ⌈r/8⌉·8` the
+/// rows faer stores per column ([`ddpkit_linalg::stored_rows`]):
+///
+/// `B = N·(8·(3p(n_x)n_x + 2p(n_x)n_u + 4p(n_u)n_x + p(n_u)n_u + 4n_x + 6n_u + 2r) + 22·64 + e)`,
+///
+/// from the knot's `f_x`, `f_u`, their transposes, the cost expansion, `k`, `K` and `Kᵀ`, the
+/// nominal and trial trajectories and records, and the result's `x`, `u`, `k`, `K` (22 heap
+/// blocks, 64 bytes each for the allocator and the structs that hold them). The Panda
+/// (`n_x = 14`, `n_u = 7`, `r = 7`) takes 13.5 KB per knot (tests/allocations.rs: 4 % above
+/// the bytes allocated). Saturates at `u64::MAX` instead of overflowing.
+pub fn workspace_bytes(
+    nx: usize,
+    nu: usize,
+    record_len: usize,
+    horizon: usize,
+    extra_per_knot: u64,
+) -> u64 {
+    let p = |r: usize| ddpkit_linalg::stored_rows(r) as u64;
+    let (px, pu) = (p(nx), p(nu));
+    let (nx, nu, r) = (nx as u64, nu as u64, record_len as u64);
+    let values = [
+        px.saturating_mul(nx).saturating_mul(3),
+        px.saturating_mul(nu).saturating_mul(2),
+        pu.saturating_mul(nx).saturating_mul(4),
+        pu.saturating_mul(nu),
+        nx.saturating_mul(4),
+        nu.saturating_mul(6),
+        r.saturating_mul(2),
+    ]
+    .into_iter()
+    .fold(0u64, u64::saturating_add);
+    values
+        .saturating_mul(8)
+        .saturating_add(22 * BLOCK_OVERHEAD)
+        .saturating_add(extra_per_knot)
+        .saturating_mul(horizon as u64)
+}
+
+/// Refuse `problem` when its solver workspace ([`workspace_bytes`], with a curvature's
+/// `extra_per_knot` bytes per knot) exceeds [`Settings::max_workspace_bytes`]:
+/// [`ProblemError::WorkspaceTooLarge`]. [`Solver::new`] calls it before allocating; a
+/// curvature that allocates per-knot storage of its own (DDP's tensor path) calls it before
+/// that, too.
+pub fn check_workspace<D: Dynamics, C: Cost, CT: Cost>(
+    problem: &Problem<D, C, CT>,
+    settings: &Settings,
+    extra_per_knot: u64,
+) -> Result<(), ProblemError> {
+    let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
+    let bytes = workspace_bytes(
+        nx,
+        nu,
+        problem.dynamics().record_len(),
+        horizon,
+        extra_per_knot,
+    );
+    if bytes > settings.max_workspace_bytes {
+        return Err(ProblemError::WorkspaceTooLarge {
+            horizon,
+            nx,
+            nu,
+            bytes,
+            limit: settings.max_workspace_bytes,
+        });
+    }
+    Ok(())
+}
+
 /// The method-specific part of the Q-function expansion.
 ///
 /// With `λ = V_{x,k+1}` the full second-order expansion of section 7 of the lesson adds
@@ -33,6 +108,11 @@ pub trait Curvature<D: Dynamics>: Send {
     /// that its own options are valid; called by [`Solver::new`] (default: nothing to check).
     fn check(&self, _dynamics: &D, _horizon: usize) -> Result<(), ProblemError> {
         Ok(())
+    }
+    /// Bytes of this curvature's own storage per knot, counted by [`Solver::new`] against
+    /// [`Settings::max_workspace_bytes`] ([`check_workspace`]; default 0).
+    fn workspace_bytes_per_knot(&self) -> u64 {
+        0
     }
     /// The expansion the next derivatives and backward pass use.
     fn phase(&self) -> Phase;
@@ -177,6 +257,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         settings.validate()?;
         let (nx, nu, n) = (problem.nx(), problem.nu(), problem.horizon());
         curvature.check(problem.dynamics(), n)?;
+        check_workspace(problem, &settings, curvature.workspace_bytes_per_knot())?;
         let pool = if settings.threads > 1 {
             Some(Arc::new(
                 rayon::ThreadPoolBuilder::new()
