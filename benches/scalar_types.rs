@@ -5,8 +5,7 @@
 //! This is the measurement behind the choice of `DenseDual` for the derivative engines
 //! (docs/algorithms.md §2.4): num-dual's vector duals keep their derivative part in an
 //! `Option`, checked at every operation. Every type is one more monomorphization of the whole
-//! of ABA and RNEA, so this is a bench of its own (only `cargo bench --bench scalar_types`
-//! builds it):
+//! of ABA and RNEA, so this is a bench (`cargo test` does not build it) of its own:
 //!
 //! `cargo bench --bench scalar_types -- --warm-up-time 1 --measurement-time 2`
 use criterion::{criterion_group, criterion_main, Criterion};

@@ -120,6 +120,21 @@ fn time_solver<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
 /// timings until the medians are taken.
 pub const MAX_TRIALS: usize = 1_000_000;
 
+/// Check the trial counts of [`run`]: each at most [`MAX_TRIALS`] (`Error::Field` naming
+/// `--trials` or `--solve-trials`). `ddpkit bench` calls it before it builds the problem;
+/// [`run`] calls it too.
+pub fn check_trials(trials: usize, solve_trials: usize) -> Result<(), Error> {
+    for (field, n) in [("--trials", trials), ("--solve-trials", solve_trials)] {
+        if n > MAX_TRIALS {
+            return Err(Error::Field {
+                field,
+                message: format!("{n} trials: expected at most {MAX_TRIALS}"),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Benchmark `kind` on `problem` from `us_init` with `trials` one-iteration trials and
 /// `solve_trials` full solves (0 counts as 1; at most [`MAX_TRIALS`] each), using `threads`
 /// threads for the derivatives; DDP with `tuning`.
@@ -138,16 +153,11 @@ pub fn run<D: Dynamics, C: Cost, CT: Cost>(
 where
     DynamicsDerivatives<D>: Send,
 {
-    for (field, n) in [("--trials", trials), ("--solve-trials", solve_trials)] {
-        if n > MAX_TRIALS {
-            return Err(Error::Field {
-                field,
-                message: format!("{n} trials: expected at most {MAX_TRIALS}"),
-            });
-        }
-    }
+    check_trials(trials, solve_trials)?;
     let trials = trials.max(1);
     let solve_trials = solve_trials.max(1);
+    // The one-iteration and the full-solve solver are alive together.
+    crate::harness::check_workspaces(problem, &[kind], base, tuning, 2)?;
     let full_s = base.clone().with_threads(threads);
     let one_s = full_s
         .clone()

@@ -5,7 +5,9 @@ use crate::problems::{PendulumSpec, ReachSpec};
 use crate::Error;
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
 use ddpkit_ddp::{DdpOptions, SecondOrderPath, Strategy};
-use ddpkit_ocp::{IterationRecord, Problem, Settings, SolveResult};
+use ddpkit_ocp::{
+    check_workspace, workspace_bytes, IterationRecord, Problem, Settings, SolveResult,
+};
 use ddpkit_rbd::ocp::ReachCost;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -173,6 +175,32 @@ where
     run_solver_with(problem, us_init, kind, settings, DdpTuning::default())
 }
 
+/// Check, before any of them runs, that `copies` solvers of each kind in `solvers` fit
+/// [`Settings::max_workspace_bytes`] on `problem` together (`ddpkit_ocp::check_workspace`,
+/// with DDP's per-knot tensors on the tensor path, `ddpkit_ddp::workspace_bytes_per_knot`),
+/// so that a run of several solvers is not refused half-way. `ddpkit solve` and `compare`
+/// run one solver at a time (`copies = 1`); `ddpkit bench` keeps two alive (2).
+pub fn check_workspaces<D: Dynamics, C: Cost, CT: Cost>(
+    problem: &Problem<D, C, CT>,
+    solvers: &[SolverKind],
+    settings: &Settings,
+    tuning: DdpTuning,
+    copies: u64,
+) -> Result<(), Error> {
+    let (nx, nu) = (problem.nx(), problem.nu());
+    let record = problem.dynamics().record_len();
+    for &kind in solvers {
+        let own = kind
+            .ddp_options_with(tuning)
+            .map_or(0, |o| ddpkit_ddp::workspace_bytes_per_knot(nx, nu, o.path));
+        // `copies` solvers per knot: one counted by `check_workspace` itself, the rest here.
+        let others =
+            workspace_bytes(nx, nu, record, 1, own).saturating_mul(copies.saturating_sub(1));
+        check_workspace(problem, settings, own.saturating_add(others))?;
+    }
+    Ok(())
+}
+
 /// Run one solver, DDP with `tuning`.
 pub fn run_solver_with<D: Dynamics, C: Cost, CT: Cost>(
     problem: &Problem<D, C, CT>,
@@ -246,6 +274,7 @@ pub fn compare_reach_with(
     mut progress: impl FnMut(&str, SolverKind),
 ) -> Result<Comparison, Error> {
     let built = spec.build()?;
+    check_workspaces(&built.problem, solvers, settings, tuning, 1)?;
     let mut runs = Vec::new();
     for &kind in solvers {
         progress(name, kind);

@@ -194,6 +194,7 @@ fn run(cli: Cli) -> Result<u8, Error> {
             json,
         } => {
             let kind = SolverKind::parse(&solver)?;
+            bench::check_trials(trials, solve_trials)?;
             let settings = Settings::default();
             let r = match problem.as_str() {
                 "pendulum" | "swingup" => {

@@ -215,7 +215,8 @@ fn live_solver_bytes(spec: &ReachSpec, n: usize, options: Option<DdpOptions>) ->
 /// The workspace estimate that `Settings::max_workspace_bytes` is checked against, per knot,
 /// against the bytes a solver and its result hold per knot (the difference between horizons
 /// 200 and 100, Panda): at least those bytes, and at most 25 % above them (the estimate's
-/// 64 bytes per heap block stand for the allocator's headers, which the count leaves out).
+/// 64 bytes per heap block cover the structs that hold the blocks, which the count includes,
+/// and the allocator's headers, which it leaves out). A refused solver allocates nothing.
 fn workspace_estimate_covers_the_allocations() {
     let spec = ReachSpec::panda();
     let tensor = DdpOptions {
@@ -242,6 +243,17 @@ fn workspace_estimate_covers_the_allocations() {
             "{name}: estimate {estimate} against {measured} bytes per knot"
         );
     }
+    // Refused (1 kB allowed): not one allocation, the tensor path's tensors included.
+    let small = Settings::default().with_max_workspace_bytes(1000);
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    assert!(ilqr::ilqr(&arm.problem, small.clone()).is_err());
+    assert!(ddp::ddp(&arm.problem, small.clone(), tensor).is_err());
+    assert!(ddp::ddp(&arm.problem, small, EXACT).is_err());
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::Relaxed),
+        before,
+        "a refused solver allocated"
+    );
 }
 
 fn main() {

@@ -248,11 +248,6 @@ fn steps_into_non_finite_territory_are_rejected() {
     assert!(r.status.converged(), "{:?}", r.status);
 }
 
-/// A second-order workspace made for another system (another size, or another arm of the same
-/// size), or whose tensors are not one per knot, is an error from `Solver::new` (not an index panic in the first exact
-/// backward pass), and its options are validated there too (not only by `ddp()`). On the
-/// contracted path another horizon is accepted: it only moves the bitwise-keyed last-knot
-/// cache (tests/last_knot_cache.rs relies on that).
 /// A horizon whose workspace exceeds `max_workspace_bytes` is refused before anything is
 /// allocated: the Panda's 13,504 bytes per knot (tests/allocations.rs checks the estimate
 /// against the allocator) at the limit's boundary, DDP's tensor path with its tensors, and a
@@ -297,8 +292,8 @@ fn workspace_beyond_the_memory_limit() {
         .to_string();
     assert_eq!(
         message,
-        "horizon N = 100 (nx = 14, nu = 7): the solver's workspace would take about 4 MiB, \
-         above max_workspace_bytes = 1048576 (1 MiB): expected a shorter horizon or a larger \
+        "horizon N = 100 (nx = 14, nu = 7): the solver's workspace would take about 5.0 MiB, \
+         above max_workspace_bytes = 1048576 (1.0 MiB): expected a shorter horizon or a larger \
          max_workspace_bytes"
     );
     // The default limit against a 10⁷-knot pendulum.
@@ -315,6 +310,48 @@ fn workspace_beyond_the_memory_limit() {
     assert!(matches!(e, ProblemError::WorkspaceTooLarge { .. }), "{e}");
 }
 
+/// A run of several solvers checks all of them before the first one runs: iLQR fits a 2 MB
+/// limit on the Panda (1.35 MB), DDP's tensor path does not (5.2 MB), and no solver starts.
+#[test]
+fn every_solver_of_a_run_is_checked_before_the_first_runs() {
+    use ddpkit::ddp::SecondOrderPath;
+    use ddpkit::harness::{compare_reach_with, DdpTuning, SolverKind};
+    let spec = ddpkit::problems::ReachSpec::panda();
+    let tuning = DdpTuning {
+        path: SecondOrderPath::Tensor,
+        ..DdpTuning::default()
+    };
+    let settings = Settings::default().with_max_workspace_bytes(2_000_000);
+    let mut started = Vec::new();
+    let e = compare_reach_with(
+        "panda-reach",
+        &spec,
+        &[SolverKind::Ilqr, SolverKind::Ddp],
+        &settings,
+        tuning,
+        |_, kind| started.push(kind),
+    )
+    .err()
+    .unwrap();
+    assert!(e.to_string().contains("about 5.0 MiB"), "{e}");
+    assert!(started.is_empty(), "{started:?} ran");
+    // iLQR alone runs.
+    let r = compare_reach_with(
+        "panda-reach",
+        &spec,
+        &[SolverKind::Ilqr],
+        &settings,
+        tuning,
+        |_, _| {},
+    );
+    assert!(r.is_ok());
+}
+
+/// A second-order workspace made for another system (another size, or another arm of the same
+/// size), or whose tensors are not one per knot, is an error from `Solver::new` (not an index panic in the first exact
+/// backward pass), and its options are validated there too (not only by `ddp()`). On the
+/// contracted path another horizon is accepted: it only moves the bitwise-keyed last-knot
+/// cache (tests/last_knot_cache.rs relies on that).
 #[test]
 fn second_order_workspace_must_fit_the_problem() {
     use ddpkit::ddp::{DdpOptions, SecondOrder, SecondOrderPath, Strategy};

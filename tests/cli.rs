@@ -780,8 +780,8 @@ fn oversized_runs_exit_2_before_allocating() {
         &out,
         &[
             "horizon N = 1000000 (nx = 14, nu = 7)",
-            "about 12878 MiB",
-            "max_workspace_bytes = 8589934592",
+            "about 12878.4 MiB",
+            "max_workspace_bytes = 8589934592 (8192.0 MiB)",
         ],
     );
     let small = panda_file().replace(
@@ -791,6 +791,28 @@ fn oversized_runs_exit_2_before_allocating() {
     let p = write_problem("small_workspace_limit.toml", &small);
     let out = ddpkit(&["solve", p.to_str().unwrap()]);
     one_line(&out, &["horizon N = 100", "max_workspace_bytes = 1000000"]);
+    // `bench` holds two solvers: one iLQR solver (1.35 MB) fits 2 MB, its two do not.
+    let two = panda_file().replace(
+        "max_iterations = 500",
+        "max_iterations = 500\nmax_workspace_bytes = 2000000",
+    );
+    let p = write_problem("two_solvers_limit.toml", &two);
+    let out = ddpkit(&[
+        "bench",
+        p.to_str().unwrap(),
+        "--solver",
+        "ilqr",
+        "--trials",
+        "1",
+    ]);
+    one_line(
+        &out,
+        &[
+            "horizon N = 100",
+            "about 2.6 MiB",
+            "max_workspace_bytes = 2000000",
+        ],
+    );
     // A frequency whose angle overflows: the circle's targets are not finite.
     let out = mpc_file(
         "mpc_frequency.toml",
@@ -803,4 +825,16 @@ fn oversized_runs_exit_2_before_allocating() {
         let out = ddpkit(&["bench", "pendulum", "--solver", "ilqr", flag, &max]);
         one_line(&out, &[flag, "expected at most 1000000"]);
     }
+    // The counts are checked before the problem is built: not the horizon's error here.
+    let out = ddpkit(&[
+        "bench",
+        "pendulum",
+        "--solver",
+        "ilqr",
+        "--horizon",
+        "0",
+        "--trials",
+        &max,
+    ]);
+    one_line(&out, &["--trials", "expected at most 1000000"]);
 }

@@ -140,10 +140,11 @@ impl LastKnot {
     }
 }
 
-/// Bytes per knot of the [`SecondOrderPath::Tensor`] path's tensors `f_xx`, `f_ux`, `f_uu`
-/// (`8·n_x(n_x² + n_x n_u + n_u²)` and 64 bytes for each of the three heap blocks); 0 on the
-/// contracted path, which keeps no per-knot storage.
-fn tensor_bytes_per_knot(nx: usize, nu: usize, path: SecondOrderPath) -> u64 {
+/// Bytes per knot that a [`SecondOrder`] on `path` keeps on top of the solver's own workspace
+/// (the `extra_per_knot` of [`check_workspace`]): the [`SecondOrderPath::Tensor`] path's
+/// tensors `f_xx`, `f_ux`, `f_uu`, `8·n_x(n_x² + n_x n_u + n_u²)` bytes and 64 for each of
+/// their three heap blocks; 0 on the contracted path, which keeps no per-knot storage.
+pub fn workspace_bytes_per_knot(nx: usize, nu: usize, path: SecondOrderPath) -> u64 {
     match path {
         SecondOrderPath::Contracted => 0,
         SecondOrderPath::Tensor => {
@@ -169,6 +170,10 @@ impl<D: Dynamics> SecondOrder<D> {
     /// ([`Curvature::check`]): the dynamics' sizes, and for the
     /// [`SecondOrderPath::Tensor`] path the horizon, which sizes its per-knot tensors; on the
     /// contracted path another horizon only leaves the last-knot cache unused.
+    ///
+    /// It does not check its memory against [`Settings::max_workspace_bytes`]: [`ddp()`]
+    /// does, before calling it ([`workspace_bytes_per_knot`]); [`Solver::new`] checks again
+    /// once the tensors exist.
     pub fn new(dynamics: &D, horizon: usize, options: DdpOptions) -> Self {
         let (nx, nu) = (dynamics.nx(), dynamics.nu());
         let tensors = match options.path {
@@ -217,7 +222,7 @@ where
     /// The tensor path's per-knot tensors (`8·n_x(n_x² + n_x n_u + n_u²)` bytes and three heap
     /// blocks per knot); 0 on the contracted path.
     fn workspace_bytes_per_knot(&self) -> u64 {
-        tensor_bytes_per_knot(self.hxx.nrows(), self.huu.nrows(), self.options.path)
+        workspace_bytes_per_knot(self.hxx.nrows(), self.huu.nrows(), self.options.path)
     }
 
     /// The options ([`DdpOptions::validate`]) and the dynamics and horizon this curvature was
@@ -369,10 +374,11 @@ where
     DynamicsDerivatives<D>: Send,
 {
     settings.validate()?;
+    options.validate()?;
     check_workspace(
         problem,
         &settings,
-        tensor_bytes_per_knot(problem.nx(), problem.nu(), options.path),
+        workspace_bytes_per_knot(problem.nx(), problem.nu(), options.path),
     )?;
     let curvature = SecondOrder::new(problem.dynamics(), problem.horizon(), options);
     Solver::new(problem, settings, curvature)

@@ -51,7 +51,7 @@ pub enum ProblemError {
     EmptyHorizon,
     /// The solver's per-knot storage for this horizon ([`workspace_bytes`](crate::workspace_bytes))
     /// would exceed [`Settings::max_workspace_bytes`](crate::Settings).
-    #[error("horizon N = {horizon} (nx = {nx}, nu = {nu}): the solver's workspace would take about {mib} MiB, above max_workspace_bytes = {limit} ({limit_mib} MiB): expected a shorter horizon or a larger max_workspace_bytes", mib = .bytes >> 20, limit_mib = .limit >> 20)]
+    #[error("horizon N = {horizon} (nx = {nx}, nu = {nu}): the solver's workspace would take about {mib:.1} MiB, above max_workspace_bytes = {limit} ({limit_mib:.1} MiB): expected a shorter horizon or a larger max_workspace_bytes", mib = *.bytes as f64 / 1048576.0, limit_mib = *.limit as f64 / 1048576.0)]
     WorkspaceTooLarge {
         /// The horizon `N`.
         horizon: usize,

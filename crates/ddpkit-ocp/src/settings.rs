@@ -49,8 +49,8 @@ pub struct Settings {
     /// ([`workspace_bytes`](crate::workspace_bytes): the solver's matrices and trajectories,
     /// a solve's result, and a curvature's own per-knot storage). A larger problem is refused
     /// by [`Solver::new`](crate::Solver::new) with
-    /// [`ProblemError::WorkspaceTooLarge`](crate::ProblemError) before anything is allocated,
-    /// instead of running the machine out of memory (default
+    /// [`ProblemError::WorkspaceTooLarge`](crate::ProblemError) before that storage is
+    /// allocated, instead of running the machine out of memory (default
     /// [`DEFAULT_MAX_WORKSPACE_BYTES`], 8 GiB; at least 1).
     pub max_workspace_bytes: u64,
 }

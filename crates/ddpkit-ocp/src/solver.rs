@@ -22,8 +22,8 @@ use std::time::Instant;
 /// Most iterations a [`SolveResult::log`](crate::SolveResult) keeps (the first ones).
 pub const LOG_CAPACITY: usize = 100_000;
 
-/// Bytes charged per heap block in [`workspace_bytes`]: the allocator's header and the
-/// structs that hold the blocks.
+/// Bytes charged per heap block in [`workspace_bytes`]: the structs and headers that hold the
+/// blocks (`Knot`, `Vec`, `Mat`) and the allocator's own headers.
 const BLOCK_OVERHEAD: u64 = 64;
 
 /// An estimate, in bytes, of the per-knot storage of a [`Solver`] and of a solve's
@@ -69,9 +69,9 @@ pub fn workspace_bytes(
 
 /// Refuse `problem` when its solver workspace ([`workspace_bytes`], with a curvature's
 /// `extra_per_knot` bytes per knot) exceeds [`Settings::max_workspace_bytes`]:
-/// [`ProblemError::WorkspaceTooLarge`]. [`Solver::new`] calls it before allocating; a
-/// curvature that allocates per-knot storage of its own (DDP's tensor path) calls it before
-/// that, too.
+/// [`ProblemError::WorkspaceTooLarge`]. [`Solver::new`] calls it before allocating the
+/// workspace; a constructor that makes a curvature with per-knot storage of its own
+/// (`ddpkit_ddp::ddp`, for DDP's tensor path) calls it before that, too.
 pub fn check_workspace<D: Dynamics, C: Cost, CT: Cost>(
     problem: &Problem<D, C, CT>,
     settings: &Settings,
@@ -247,8 +247,9 @@ pub struct Solver<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
 }
 
 impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S> {
-    /// Validate the settings and the curvature against `problem` ([`Curvature::check`]), and
-    /// allocate every buffer for `problem`.
+    /// Validate the settings and the curvature against `problem` ([`Curvature::check`]), check
+    /// the workspace's memory against [`Settings::max_workspace_bytes`] ([`check_workspace`],
+    /// [`ProblemError::WorkspaceTooLarge`]), and then allocate every buffer for `problem`.
     pub fn new(
         problem: &'p Problem<D, C, CT>,
         settings: Settings,
