@@ -157,7 +157,14 @@ where
     let trials = trials.max(1);
     let solve_trials = solve_trials.max(1);
     // The one-iteration and the full-solve solver are alive together.
-    crate::harness::check_workspaces(problem, &[kind], base, tuning, 2)?;
+    crate::harness::check_workspaces(
+        problem.dynamics(),
+        problem.horizon(),
+        &[kind],
+        base,
+        tuning,
+        2,
+    )?;
     let full_s = base.clone().with_threads(threads);
     let one_s = full_s
         .clone()

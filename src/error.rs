@@ -1,6 +1,6 @@
 //! The top-level error type, composing the member crates' errors.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Everything that can go wrong in ddpkit's top level (problem files, built-in problems, CLI).
 #[derive(Debug, thiserror::Error)]
@@ -56,4 +56,24 @@ pub enum Error {
         /// The accepted names.
         expected: String,
     },
+}
+
+impl Error {
+    /// This error, raised while building or solving the problem of the file `path`, naming
+    /// that file: a problem, model or field error ([`Problem`](Self::Problem),
+    /// [`Rbd`](Self::Rbd), [`Ad`](Self::Ad), [`Field`](Self::Field)) becomes
+    /// [`ProblemFile`](Self::ProblemFile) with the same message; the others name their file
+    /// already (or none applies) and are returned as they are. The CLI applies it to `solve`,
+    /// `bench FILE.toml` and `mpc FILE.toml`.
+    pub fn in_file(self, path: &Path) -> Self {
+        match self {
+            Error::Problem(_) | Error::Rbd(_) | Error::Ad(_) | Error::Field { .. } => {
+                Error::ProblemFile {
+                    path: path.to_path_buf(),
+                    message: self.to_string(),
+                }
+            }
+            other => other,
+        }
+    }
 }

@@ -6,7 +6,7 @@ use crate::Error;
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
 use ddpkit_ddp::{DdpOptions, SecondOrderPath, Strategy};
 use ddpkit_ocp::{
-    check_workspace, workspace_bytes, IterationRecord, Problem, Settings, SolveResult,
+    check_workspace_for, workspace_bytes, IterationRecord, Problem, Settings, SolveResult,
 };
 use ddpkit_rbd::ocp::ReachCost;
 use serde::Serialize;
@@ -176,29 +176,47 @@ where
 }
 
 /// Check, before any of them runs, that `copies` solvers of each kind in `solvers` fit
-/// [`Settings::max_workspace_bytes`] on `problem` together (`ddpkit_ocp::check_workspace`,
-/// with DDP's per-knot tensors on the tensor path, `ddpkit_ddp::workspace_bytes_per_knot`),
-/// so that a run of several solvers is not refused half-way. `ddpkit solve` and `compare`
-/// run one solver at a time (`copies = 1`); `ddpkit bench` keeps two alive (2).
-pub fn check_workspaces<D: Dynamics, C: Cost, CT: Cost>(
-    problem: &Problem<D, C, CT>,
+/// [`Settings::max_workspace_bytes`] together on a problem with these `dynamics` and `horizon`
+/// knots (`ddpkit_ocp::check_workspace_for`, with DDP's per-knot tensors on the tensor path,
+/// `ddpkit_ddp::workspace_bytes_per_knot`), so that a run of several solvers is not refused
+/// half-way. `ddpkit solve` and `compare` run one solver at a time (`copies = 1`); `ddpkit
+/// bench` keeps two alive (2).
+pub fn check_workspaces<D: Dynamics>(
+    dynamics: &D,
+    horizon: usize,
     solvers: &[SolverKind],
     settings: &Settings,
     tuning: DdpTuning,
     copies: u64,
 ) -> Result<(), Error> {
-    let (nx, nu) = (problem.nx(), problem.nu());
-    let record = problem.dynamics().record_len();
+    let (nx, nu) = (dynamics.nx(), dynamics.nu());
+    let record = dynamics.record_len();
     for &kind in solvers {
         let own = kind
             .ddp_options_with(tuning)
             .map_or(0, |o| ddpkit_ddp::workspace_bytes_per_knot(nx, nu, o.path));
-        // `copies` solvers per knot: one counted by `check_workspace` itself, the rest here.
+        // `copies` solvers per knot: one counted by `check_workspace_for` itself, the rest here.
         let others =
             workspace_bytes(nx, nu, record, 1, own).saturating_mul(copies.saturating_sub(1));
-        check_workspace(problem, settings, own.saturating_add(others))?;
+        check_workspace_for(dynamics, horizon, settings, own.saturating_add(others))?;
     }
     Ok(())
+}
+
+/// [`check_workspaces`] for a reaching problem before it is built: its horizon against
+/// `ddpkit_ocp::MAX_HORIZON` first, then the solvers' workspaces, so that a horizon that is
+/// too long is refused before [`ReachSpec::build`] fills horizon-sized control guesses and
+/// bounds (about 1 s and 0.9 GB for 10⁷ Panda knots).
+pub fn check_reach_workspaces(
+    spec: &ReachSpec,
+    solvers: &[SolverKind],
+    settings: &Settings,
+    tuning: DdpTuning,
+    copies: u64,
+) -> Result<(), Error> {
+    ddpkit_ocp::check_horizon(spec.horizon)?;
+    let dynamics = spec.dynamics()?;
+    check_workspaces(&dynamics, spec.horizon, solvers, settings, tuning, copies)
 }
 
 /// Run one solver, DDP with `tuning`.
@@ -273,8 +291,8 @@ pub fn compare_reach_with(
     tuning: DdpTuning,
     mut progress: impl FnMut(&str, SolverKind),
 ) -> Result<Comparison, Error> {
+    check_reach_workspaces(spec, solvers, settings, tuning, 1)?;
     let built = spec.build()?;
-    check_workspaces(&built.problem, solvers, settings, tuning, 1)?;
     let mut runs = Vec::new();
     for &kind in solvers {
         progress(name, kind);

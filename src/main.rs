@@ -14,7 +14,7 @@ use ddpkit::Error;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -223,16 +223,11 @@ fn run(cli: Cli) -> Result<u8, Error> {
                     )?
                 }
                 _ => {
-                    let (name, mut spec, settings, tuning) = if problem == "panda-reach" {
-                        (
-                            problem.clone(),
-                            ReachSpec::panda(),
-                            settings,
-                            DdpTuning::default(),
-                        )
+                    let (mut spec, settings, tuning) = if problem == "panda-reach" {
+                        (ReachSpec::panda(), settings, DdpTuning::default())
                     } else if problem.ends_with(".toml") {
                         let pf = ProblemFile::load(&problem)?;
-                        (problem.clone(), pf.spec, pf.settings, pf.ddp)
+                        (pf.spec, pf.settings, pf.ddp)
                     } else {
                         return Err(bench::unknown_problem(&problem));
                     };
@@ -242,18 +237,27 @@ fn run(cli: Cli) -> Result<u8, Error> {
                     if let Some(dt) = dt {
                         spec.dt = dt;
                     }
-                    let b = spec.build()?;
-                    bench::run(
-                        &name,
-                        &b.problem,
-                        &b.us_init,
-                        kind,
-                        trials,
-                        solve_trials,
-                        threads,
-                        &settings,
-                        tuning,
-                    )?
+                    let run = || -> Result<_, Error> {
+                        // Two solvers alive (bench::run), checked before the build.
+                        harness::check_reach_workspaces(&spec, &[kind], &settings, tuning, 2)?;
+                        let b = spec.build()?;
+                        bench::run(
+                            &problem,
+                            &b.problem,
+                            &b.us_init,
+                            kind,
+                            trials,
+                            solve_trials,
+                            threads,
+                            &settings,
+                            tuning,
+                        )
+                    };
+                    if problem.ends_with(".toml") {
+                        run().map_err(|e| e.in_file(Path::new(&problem)))?
+                    } else {
+                        run()?
+                    }
                 }
             };
             if json {
@@ -296,7 +300,10 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 }
                 spec.duration = d;
             }
-            let r = tracking::run(&spec)?;
+            let r = match &file {
+                Some(f) => tracking::run(&spec).map_err(|e| e.in_file(f))?,
+                None => tracking::run(&spec)?,
+            };
             let plot = plots::tracking_svg(&out, &format!("mpc_{}.svg", r.solver), &r)?;
             if json {
                 outln!("{}", to_json(&r)?);
@@ -341,7 +348,8 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 &pf.settings,
                 pf.ddp,
                 |_, _| {},
-            )?;
+            )
+            .map_err(|e| e.in_file(&file))?;
             if json {
                 outln!("{}", to_json(&c)?);
             } else {

@@ -5,9 +5,9 @@ use crate::harness::{DdpTuning, SolverKind};
 use crate::problems::torque_bounds;
 use crate::problems::ReachSpec;
 use crate::Error;
-use ddpkit_ad::{Discretized, Dynamics};
+use ddpkit_ad::Dynamics;
 use ddpkit_ocp::{Mpc, Problem, Settings};
-use ddpkit_rbd::ocp::{ArmDynamics, ReachCost, ReachWeights};
+use ddpkit_rbd::ocp::{ReachCost, ReachWeights};
 use ddpkit_rbd::{forward_kinematics, frame_placement, gravity_torque};
 use serde::Serialize;
 
@@ -123,9 +123,11 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
     let nq = model.nq();
     let dt = r.dt;
     // The time step and the horizon first: both size what follows.
-    let dynamics = Discretized::new(ArmDynamics::new(model.clone()), r.integrator, dt)?;
+    let dynamics = r.dynamics()?;
     let n = r.horizon;
     ddpkit_ocp::check_horizon(n)?;
+    // The solver's workspace before the horizon-sized targets and bounds below.
+    crate::harness::check_workspaces(&dynamics, n, &[spec.solver], &spec.settings, spec.ddp, 1)?;
     let ratio = (spec.duration / dt).round();
     if ratio.is_nan() || ratio > MAX_STEPS as f64 {
         return Err(Error::Field {

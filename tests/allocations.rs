@@ -256,8 +256,54 @@ fn workspace_estimate_covers_the_allocations() {
     );
 }
 
+/// A horizon whose workspace is over the limit is refused before anything horizon-sized is
+/// built: 10⁷ Panda knots (about 126 GiB of workspace) through `ddpkit solve`'s and `ddpkit
+/// mpc`'s paths. Building first made at least one allocation per knot (the control guess and
+/// the bounds: about 1 s and 0.9 GB for `solve`, 6.6 s and 3.3 GB for `mpc`).
+fn long_horizons_are_refused_before_building() {
+    use ddpkit::harness::{self, DdpTuning, SolverKind};
+    use ddpkit::ocp::ProblemError;
+    use ddpkit::tracking::{self, CircleTracking};
+    let too_large = |e: &ddpkit::Error| {
+        matches!(
+            e,
+            ddpkit::Error::Problem(ProblemError::WorkspaceTooLarge {
+                horizon: 10_000_000,
+                ..
+            })
+        )
+    };
+    let mut spec = ReachSpec::panda();
+    spec.horizon = 10_000_000;
+    let solvers = [SolverKind::Ilqr, SolverKind::DdpExact];
+    let settings = Settings::default();
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let e = harness::compare_reach_with(
+        "long",
+        &spec,
+        &solvers,
+        &settings,
+        DdpTuning::default(),
+        |_, _| {},
+    )
+    .unwrap_err();
+    let solve = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    assert!(too_large(&e), "{e}");
+    let mut mpc = CircleTracking::panda();
+    mpc.reach.horizon = 10_000_000;
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let e = tracking::run(&mpc).unwrap_err();
+    let track = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    assert!(too_large(&e), "{e}");
+    println!("refused at 10^7 knots after {solve} (solve) and {track} (mpc) allocations");
+    assert!(
+        solve < 10_000 && track < 10_000,
+        "{solve}, {track} allocations"
+    );
+}
+
 fn main() {
-    let checks: [(&str, fn()); 4] = [
+    let checks: [(&str, fn()); 5] = [
         (
             "no_allocation_in_iterations_after_the_first",
             no_allocation_in_iterations_after_the_first,
@@ -273,6 +319,10 @@ fn main() {
         (
             "workspace_estimate_covers_the_allocations",
             workspace_estimate_covers_the_allocations,
+        ),
+        (
+            "long_horizons_are_refused_before_building",
+            long_horizons_are_refused_before_building,
         ),
     ];
     // A panic fails the binary (exit code 101), which `cargo test` reports.

@@ -98,6 +98,17 @@ impl ReachSpec {
         }
     }
 
+    /// The discretized arm dynamics of the problem (the model, `integrator` and `dt`; errors:
+    /// `dt` not finite and positive). [`build`](Self::build) uses them; they size the solver's
+    /// workspace without the horizon-sized parts ([`crate::harness::check_reach_workspaces`]).
+    pub fn dynamics(&self) -> Result<ArmDiscrete, Error> {
+        Ok(Discretized::new(
+            ArmDynamics::new(self.model.clone()),
+            self.integrator,
+            self.dt,
+        )?)
+    }
+
     /// Build the problem and its initial controls.
     pub fn build(&self) -> Result<BuiltProblem<ArmDiscrete, ReachCost, ReachCost>, Error> {
         let nq = self.model.nq();
@@ -120,11 +131,7 @@ impl ReachSpec {
         check("v0", &self.v0)?;
         let mut x0 = self.q0.clone();
         x0.extend_from_slice(&self.v0);
-        let dynamics = Discretized::new(
-            ArmDynamics::new(self.model.clone()),
-            self.integrator,
-            self.dt,
-        )?;
+        let dynamics = self.dynamics()?;
         let scale = if self.scale_running_by_dt {
             self.dt
         } else {

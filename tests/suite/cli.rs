@@ -764,26 +764,54 @@ fn oversized_runs_exit_2_before_allocating() {
         &text.replace("dt = 0.01", "dt = 1e-300"),
     );
     one_line(&out, &["mpc.duration", "expected at most 1000000"]);
-    // A horizon beyond MAX_HORIZON: rejected before the window's targets are collected.
+    // A horizon beyond MAX_HORIZON: rejected before the window's targets are collected. The
+    // errors of a file's problem name the file.
     let out = mpc_file(
         "mpc_long_horizon.toml",
         &text.replace("horizon = 30", "horizon = 9223372036854775807"),
     );
-    one_line(&out, &["horizon", "at most 10,000,000 knots"]);
-    // A horizon whose solver workspace exceeds the default 8 GiB (10⁶ Panda knots, about
-    // 13.5 GB): refused when the solver is made, before its workspace is allocated; and the
-    // same file with a smaller limit of its own.
-    let long = panda_file().replace("horizon = 100", "horizon = 1000000");
-    let p = write_problem("long_horizon.toml", &long);
-    let out = ddpkit(&["solve", p.to_str().unwrap()]);
     one_line(
         &out,
         &[
-            "horizon N = 1000000 (nx = 14, nu = 7)",
-            "about 12878.4 MiB",
+            "mpc_long_horizon.toml: ",
+            "horizon",
+            "at most 10,000,000 knots",
+        ],
+    );
+    // A horizon whose solver workspace exceeds the default 8 GiB (10⁶ Panda knots, about
+    // 13.5 GB): refused before the problem is built (tests/allocations.rs counts that); and
+    // the same file with a smaller limit of its own.
+    let out = mpc_file(
+        "mpc_workspace.toml",
+        &text.replace("horizon = 30", "horizon = 1000000"),
+    );
+    one_line(
+        &out,
+        &[
+            "mpc_workspace.toml: horizon N = 1000000 (nx = 14, nu = 7)",
             "max_workspace_bytes = 8589934592 (8192.0 MiB)",
         ],
     );
+    let long = panda_file().replace("horizon = 100", "horizon = 1000000");
+    let p = write_problem("long_horizon.toml", &long);
+    for args in [vec!["solve"], vec!["bench", "--solver", "ilqr"]] {
+        let mut args = args;
+        args.insert(1, p.to_str().unwrap());
+        let out = ddpkit(&args);
+        one_line(
+            &out,
+            &[
+                "long_horizon.toml: horizon N = 1000000 (nx = 14, nu = 7)",
+                // bench's two solvers: twice the 12878.4 MiB of one.
+                if args[0] == "solve" {
+                    "about 12878.4 MiB"
+                } else {
+                    "about 25756.8 MiB"
+                },
+                "max_workspace_bytes = 8589934592 (8192.0 MiB)",
+            ],
+        );
+    }
     let small = panda_file().replace(
         "max_iterations = 500",
         "max_iterations = 500\nmax_workspace_bytes = 1000000",

@@ -26,4 +26,6 @@ pub use mpc::{Mpc, MpcStep};
 pub use problem::{check_horizon, ControlBounds, Problem, MAX_HORIZON};
 pub use result::{ConvergenceTest, IterationRecord, Observer, Phase, SolveResult, Status};
 pub use settings::{Settings, DEFAULT_MAX_WORKSPACE_BYTES, MAX_THREADS};
-pub use solver::{check_workspace, workspace_bytes, Curvature, Solver, LOG_CAPACITY};
+pub use solver::{
+    check_workspace, check_workspace_for, workspace_bytes, Curvature, Solver, LOG_CAPACITY,
+};

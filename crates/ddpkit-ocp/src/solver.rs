@@ -77,14 +77,25 @@ pub fn check_workspace<D: Dynamics, C: Cost, CT: Cost>(
     settings: &Settings,
     extra_per_knot: u64,
 ) -> Result<(), ProblemError> {
-    let (nx, nu, horizon) = (problem.nx(), problem.nu(), problem.horizon());
-    let bytes = workspace_bytes(
-        nx,
-        nu,
-        problem.dynamics().record_len(),
-        horizon,
+    check_workspace_for(
+        problem.dynamics(),
+        problem.horizon(),
+        settings,
         extra_per_knot,
-    );
+    )
+}
+
+/// [`check_workspace`] from the dynamics and the horizon alone, before a problem is built:
+/// a caller that would fill horizon-sized storage of its own first (control guesses, bounds,
+/// target schedules) can refuse a horizon at once.
+pub fn check_workspace_for<D: Dynamics>(
+    dynamics: &D,
+    horizon: usize,
+    settings: &Settings,
+    extra_per_knot: u64,
+) -> Result<(), ProblemError> {
+    let (nx, nu) = (dynamics.nx(), dynamics.nu());
+    let bytes = workspace_bytes(nx, nu, dynamics.record_len(), horizon, extra_per_knot);
     if bytes > settings.max_workspace_bytes {
         return Err(ProblemError::WorkspaceTooLarge {
             horizon,
