@@ -1,7 +1,7 @@
 //! The comparison harness: run iLQR, DDP and exact DDP on a problem, collect the numbers, print
 //! tables or JSON.
 
-use crate::problems::{PendulumSpec, ReachSpec};
+use crate::problems::{ArmDiscrete, PendulumSpec, ReachSpec};
 use crate::Error;
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
 use ddpkit_ddp::{DdpOptions, SecondOrderPath, Strategy};
@@ -204,19 +204,21 @@ pub fn check_workspaces<D: Dynamics>(
 }
 
 /// [`check_workspaces`] for a reaching problem before it is built: its horizon against
-/// `ddpkit_ocp::MAX_HORIZON` first, then the solvers' workspaces, so that a horizon that is
-/// too long is refused before [`ReachSpec::build`] fills horizon-sized control guesses and
-/// bounds (about 1 s and 0.9 GB for 10⁷ Panda knots).
+/// `ddpkit_ocp::MAX_HORIZON` first, then its time step ([`ReachSpec::dynamics`]), then the
+/// solvers' workspaces, so that a horizon that is too long is refused before
+/// [`ReachSpec::build`] fills horizon-sized control guesses and bounds (about 1 s and 0.9 GB
+/// for 10⁷ Panda knots). Returns the dynamics it checked.
 pub fn check_reach_workspaces(
     spec: &ReachSpec,
     solvers: &[SolverKind],
     settings: &Settings,
     tuning: DdpTuning,
     copies: u64,
-) -> Result<(), Error> {
+) -> Result<ArmDiscrete, Error> {
     ddpkit_ocp::check_horizon(spec.horizon)?;
     let dynamics = spec.dynamics()?;
-    check_workspaces(&dynamics, spec.horizon, solvers, settings, tuning, copies)
+    check_workspaces(&dynamics, spec.horizon, solvers, settings, tuning, copies)?;
+    Ok(dynamics)
 }
 
 /// Run one solver, DDP with `tuning`.

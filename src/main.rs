@@ -237,7 +237,9 @@ fn run(cli: Cli) -> Result<u8, Error> {
                     if let Some(dt) = dt {
                         spec.dt = dt;
                     }
-                    let run = || -> Result<_, Error> {
+                    // `--threads` is the flag's own error, not the file's.
+                    settings.clone().with_threads(threads).validate()?;
+                    let bench_it = || -> Result<_, Error> {
                         // Two solvers alive (bench::run), checked before the build.
                         harness::check_reach_workspaces(&spec, &[kind], &settings, tuning, 2)?;
                         let b = spec.build()?;
@@ -253,11 +255,10 @@ fn run(cli: Cli) -> Result<u8, Error> {
                             tuning,
                         )
                     };
-                    if problem.ends_with(".toml") {
-                        run().map_err(|e| e.in_file(Path::new(&problem)))?
-                    } else {
-                        run()?
-                    }
+                    // The file is named when the problem is the file's as written.
+                    let file = (problem.ends_with(".toml") && horizon.is_none() && dt.is_none())
+                        .then(|| Path::new(&problem));
+                    in_file(bench_it(), file)?
                 }
             };
             if json {
@@ -300,10 +301,9 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 }
                 spec.duration = d;
             }
-            let r = match &file {
-                Some(f) => tracking::run(&spec).map_err(|e| e.in_file(f))?,
-                None => tracking::run(&spec)?,
-            };
+            // The file is named when the run is the file's as written.
+            let named = file.as_deref().filter(|_| duration.is_none());
+            let r = in_file(tracking::run(&spec), named)?;
             let plot = plots::tracking_svg(&out, &format!("mpc_{}.svg", r.solver), &r)?;
             if json {
                 outln!("{}", to_json(&r)?);
@@ -348,8 +348,8 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 &pf.settings,
                 pf.ddp,
                 |_, _| {},
-            )
-            .map_err(|e| e.in_file(&file))?;
+            );
+            let c = in_file(c, Some(&file))?;
             if json {
                 outln!("{}", to_json(&c)?);
             } else {
@@ -361,6 +361,14 @@ fn run(cli: Cli) -> Result<u8, Error> {
             Ok(harness::exit_code(&[c]) as u8)
         }
     }
+}
+
+/// `r`, its error naming `file` when there is one ([`Error::in_file`]).
+fn in_file<T>(r: Result<T, Error>, file: Option<&Path>) -> Result<T, Error> {
+    r.map_err(|e| match file {
+        Some(f) => e.in_file(f),
+        None => e,
+    })
 }
 
 fn to_json<T: Serialize>(v: &T) -> Result<String, Error> {

@@ -114,20 +114,21 @@ pub const MAX_STEPS: usize = 1_000_000;
 
 /// Run the MPC loop: plant = the same discrete arm dynamics, state measured exactly.
 ///
-/// Errors name the field: a time step that is not a finite positive number (`dt`, from the
-/// integrator's check), a horizon outside [`ddpkit_ocp::check_horizon`]'s range, a `duration / dt` of
-/// zero or more than [`MAX_STEPS`] steps, a circle whose targets are not finite.
+/// Errors name the field, in this order: a horizon outside [`ddpkit_ocp::check_horizon`]'s
+/// range, a time step that is not a finite positive number (`dt`, from the integrator's
+/// check), a window solver whose workspace exceeds `Settings::max_workspace_bytes`
+/// (`ProblemError::WorkspaceTooLarge`; [`crate::harness::check_reach_workspaces`]), a
+/// `duration / dt` of zero or more than [`MAX_STEPS`] steps, a circle whose targets are not
+/// finite.
 pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
     let r = &spec.reach;
     let model = &r.model;
     let nq = model.nq();
     let dt = r.dt;
-    // The time step and the horizon first: both size what follows.
-    let dynamics = r.dynamics()?;
+    // The horizon, the time step and the solver's workspace first: they size what follows.
+    let dynamics =
+        crate::harness::check_reach_workspaces(r, &[spec.solver], &spec.settings, spec.ddp, 1)?;
     let n = r.horizon;
-    ddpkit_ocp::check_horizon(n)?;
-    // The solver's workspace before the horizon-sized targets and bounds below.
-    crate::harness::check_workspaces(&dynamics, n, &[spec.solver], &spec.settings, spec.ddp, 1)?;
     let ratio = (spec.duration / dt).round();
     if ratio.is_nan() || ratio > MAX_STEPS as f64 {
         return Err(Error::Field {
