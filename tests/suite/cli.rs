@@ -814,28 +814,21 @@ fn oversized_runs_exit_2_before_allocating() {
     }
     // A flag's error is not the file's: `--horizon` and `--threads` on bench, `--duration` on
     // mpc give their messages without the file's name.
-    let short = write_problem("short_horizon.toml", &panda_file());
+    let plain = write_problem("bench_flags.toml", &panda_file());
     let file_named = |out: &Output| String::from_utf8_lossy(&out.stderr).contains(".toml");
-    let out = ddpkit(&[
-        "bench",
-        short.to_str().unwrap(),
-        "--solver",
-        "ilqr",
-        "--horizon",
-        "1000000",
-    ]);
-    one_line(&out, &["horizon N = 1000000", "max_workspace_bytes"]);
-    assert!(!file_named(&out));
-    let out = ddpkit(&[
-        "bench",
-        short.to_str().unwrap(),
-        "--solver",
-        "ilqr",
-        "--threads",
-        "0",
-    ]);
-    one_line(&out, &["threads = 0", "between 1 and 1024"]);
-    assert!(!file_named(&out));
+    for (flag, value, needles) in [
+        (
+            "--horizon",
+            "1000000",
+            ["horizon N = 1000000", "max_workspace_bytes"],
+        ),
+        ("--threads", "0", ["threads = 0", "between 1 and 1024"]),
+    ] {
+        let file = plain.to_str().unwrap();
+        let out = ddpkit(&["bench", file, "--solver", "ilqr", flag, value]);
+        one_line(&out, &needles);
+        assert!(!file_named(&out), "{flag}");
+    }
     let p = write_problem("mpc_flag_duration.toml", &text);
     let out = ddpkit(&["mpc", p.to_str().unwrap(), "--duration", "1e9"]);
     one_line(&out, &["mpc.duration", "expected at most 1000000"]);
