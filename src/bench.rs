@@ -6,11 +6,14 @@
 //! line search (a solve capped at one iteration, without the final gradient evaluation). The
 //! solver and its workspaces are created once, outside the timed region.
 
-use crate::harness::{DdpTuning, SolverKind};
+use crate::harness::{check_reach_workspaces, check_workspaces, DdpTuning, SolverKind};
+use crate::problem_file::ProblemFile;
+use crate::problems::{PendulumSpec, ReachSpec};
 use crate::Error;
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
 use ddpkit_ocp::{Curvature, Problem, Settings, SolveResult, Solver};
 use serde::Serialize;
+use std::path::Path;
 
 /// What `ddpkit bench --json` prints.
 #[derive(Debug, Clone, Serialize)]
@@ -157,7 +160,7 @@ where
     let trials = trials.max(1);
     let solve_trials = solve_trials.max(1);
     // The one-iteration and the full-solve solver are alive together.
-    crate::harness::check_workspaces(
+    check_workspaces(
         problem.dynamics(),
         problem.horizon(),
         &[kind],
@@ -234,6 +237,138 @@ impl BenchResult {
             self.one_pass_iterations
         )
     }
+}
+
+/// What `ddpkit bench` is asked for: a problem by name, a solver, the trial counts, the thread
+/// count, and the command line's overrides of the problem's horizon and time step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchRequest {
+    /// A built-in problem (`pendulum`, `swingup`, `panda-reach`) or a problem file `FILE.toml`.
+    pub problem: String,
+    /// The solver to time.
+    pub solver: SolverKind,
+    /// One-iteration trials (0 counts as 1; at most [`MAX_TRIALS`]).
+    pub trials: usize,
+    /// Full solves (0 counts as 1; at most [`MAX_TRIALS`]).
+    pub solve_trials: usize,
+    /// Threads for the derivatives (≥ 1).
+    pub threads: usize,
+    /// Horizon N instead of the problem's (`--horizon`).
+    pub horizon: Option<usize>,
+    /// Time step instead of the problem's (`--dt`).
+    pub dt: Option<f64>,
+}
+
+impl BenchRequest {
+    /// A request for `problem` and `solver` with the command line's defaults: 50 trials, 5
+    /// full solves, one thread, the problem's own horizon and time step.
+    pub fn new(problem: impl Into<String>, solver: SolverKind) -> Self {
+        Self {
+            problem: problem.into(),
+            solver,
+            trials: 50,
+            solve_trials: 5,
+            threads: 1,
+            horizon: None,
+            dt: None,
+        }
+    }
+}
+
+/// `ddpkit bench`: find the problem of `req`, apply its overrides, check everything that can be
+/// checked before the problem is built, build it and [`run`] it.
+///
+/// The checks come in this order, each before anything horizon-sized is allocated: the trial
+/// counts ([`check_trials`]), `--threads` (`Settings::validate`), the horizon against
+/// `ddpkit_ocp::MAX_HORIZON`, the time step, then the two solvers' workspaces against
+/// `Settings::max_workspace_bytes` (`harness::check_workspaces` with `copies = 2`), so that a
+/// horizon of 10⁷ knots is refused in microseconds instead of after a build of about a second
+/// and half a gigabyte. The pendulums run with `Settings::default()` and the default
+/// [`DdpTuning`]; a problem file with its own `[settings]` and `[ddp]`.
+///
+/// Errors: [`unknown_problem`] for a name that is neither built in nor `*.toml`; a file's own
+/// errors from `ProblemFile::load`; and the errors of building and running a problem file's
+/// problem **name the file** (`Error::in_file`) when the problem is the file's as written, that
+/// is without `horizon` or `dt` overrides (an override's error is the override's, not the
+/// file's). A `threads` of 0 is the flag's error in every case.
+pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
+    check_trials(req.trials, req.solve_trials)?;
+    let kind = req.solver;
+    let name = req.problem.as_str();
+    match name {
+        "pendulum" | "swingup" => {
+            let mut spec = if name == "pendulum" {
+                PendulumSpec::lesson()
+            } else {
+                PendulumSpec::swingup()
+            };
+            spec.horizon = req.horizon.unwrap_or(spec.horizon);
+            spec.dt = req.dt.unwrap_or(spec.dt);
+            let settings = Settings::default();
+            settings.clone().with_threads(req.threads).validate()?;
+            ddpkit_ocp::check_horizon(spec.horizon)?;
+            let dynamics = spec.dynamics()?;
+            let tuning = DdpTuning::default();
+            check_workspaces(&dynamics, spec.horizon, &[kind], &settings, tuning, 2)?;
+            let b = spec.built()?;
+            run_built(req, &b.problem, &b.us_init, &settings, tuning)
+        }
+        _ => {
+            let (mut spec, settings, tuning) = if name == "panda-reach" {
+                (
+                    ReachSpec::panda(),
+                    Settings::default(),
+                    DdpTuning::default(),
+                )
+            } else if name.ends_with(".toml") {
+                let pf = ProblemFile::load(name)?;
+                (pf.spec, pf.settings, pf.ddp)
+            } else {
+                return Err(unknown_problem(name));
+            };
+            spec.horizon = req.horizon.unwrap_or(spec.horizon);
+            spec.dt = req.dt.unwrap_or(spec.dt);
+            // `threads` is the flag's own error, not the file's.
+            settings.clone().with_threads(req.threads).validate()?;
+            let bench_it = || -> Result<BenchResult, Error> {
+                check_reach_workspaces(&spec, &[kind], &settings, tuning, 2)?;
+                let b = spec.build()?;
+                run_built(req, &b.problem, &b.us_init, &settings, tuning)
+            };
+            let as_written = name.ends_with(".toml") && req.horizon.is_none() && req.dt.is_none();
+            bench_it().map_err(|e| {
+                if as_written {
+                    e.in_file(Path::new(name))
+                } else {
+                    e
+                }
+            })
+        }
+    }
+}
+
+/// [`run`] with the trial and thread counts of `req`.
+fn run_built<D: Dynamics, C: Cost, CT: Cost>(
+    req: &BenchRequest,
+    problem: &Problem<D, C, CT>,
+    us_init: &[Vec<f64>],
+    settings: &Settings,
+    tuning: DdpTuning,
+) -> Result<BenchResult, Error>
+where
+    DynamicsDerivatives<D>: Send,
+{
+    run(
+        &req.problem,
+        problem,
+        us_init,
+        req.solver,
+        req.trials,
+        req.solve_trials,
+        req.threads,
+        settings,
+        tuning,
+    )
 }
 
 /// Check that a name is a built-in problem or an existing file, for a clear error.

@@ -4,11 +4,10 @@
 
 use clap::{Parser, Subcommand};
 use ddpkit::bench;
-use ddpkit::harness::{self, Comparison, DdpTuning, SolverKind, BUILTIN_PROBLEMS};
+use ddpkit::harness::{self, Comparison, SolverKind, BUILTIN_PROBLEMS};
 use ddpkit::ocp::Settings;
 use ddpkit::plots;
 use ddpkit::problem_file::ProblemFile;
-use ddpkit::problems::{PendulumSpec, ReachSpec};
 use ddpkit::tracking::{self, CircleTracking};
 use ddpkit::Error;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -193,74 +192,15 @@ fn run(cli: Cli) -> Result<u8, Error> {
             dt,
             json,
         } => {
-            let kind = SolverKind::parse(&solver)?;
-            bench::check_trials(trials, solve_trials)?;
-            let settings = Settings::default();
-            let r = match problem.as_str() {
-                "pendulum" | "swingup" => {
-                    let mut spec = if problem == "pendulum" {
-                        PendulumSpec::lesson()
-                    } else {
-                        PendulumSpec::swingup()
-                    };
-                    if let Some(n) = horizon {
-                        spec.horizon = n;
-                    }
-                    if let Some(dt) = dt {
-                        spec.dt = dt;
-                    }
-                    let b = spec.built()?;
-                    bench::run(
-                        &problem,
-                        &b.problem,
-                        &b.us_init,
-                        kind,
-                        trials,
-                        solve_trials,
-                        threads,
-                        &settings,
-                        DdpTuning::default(),
-                    )?
-                }
-                _ => {
-                    let (mut spec, settings, tuning) = if problem == "panda-reach" {
-                        (ReachSpec::panda(), settings, DdpTuning::default())
-                    } else if problem.ends_with(".toml") {
-                        let pf = ProblemFile::load(&problem)?;
-                        (pf.spec, pf.settings, pf.ddp)
-                    } else {
-                        return Err(bench::unknown_problem(&problem));
-                    };
-                    if let Some(n) = horizon {
-                        spec.horizon = n;
-                    }
-                    if let Some(dt) = dt {
-                        spec.dt = dt;
-                    }
-                    // `--threads` is the flag's own error, not the file's.
-                    settings.clone().with_threads(threads).validate()?;
-                    let bench_it = || -> Result<_, Error> {
-                        // Two solvers alive (bench::run), checked before the build.
-                        harness::check_reach_workspaces(&spec, &[kind], &settings, tuning, 2)?;
-                        let b = spec.build()?;
-                        bench::run(
-                            &problem,
-                            &b.problem,
-                            &b.us_init,
-                            kind,
-                            trials,
-                            solve_trials,
-                            threads,
-                            &settings,
-                            tuning,
-                        )
-                    };
-                    // The file is named when the problem is the file's as written.
-                    let file = (problem.ends_with(".toml") && horizon.is_none() && dt.is_none())
-                        .then(|| Path::new(&problem));
-                    in_file(bench_it(), file)?
-                }
-            };
+            let r = bench::run_request(&bench::BenchRequest {
+                problem,
+                solver: SolverKind::parse(&solver)?,
+                trials,
+                solve_trials,
+                threads,
+                horizon,
+                dt,
+            })?;
             if json {
                 outln!("{}", to_json(&r)?);
             } else {

@@ -261,6 +261,7 @@ fn workspace_estimate_covers_the_allocations() {
 /// mpc`'s paths. Building first made at least one allocation per knot (the control guess and
 /// the bounds: about 1 s and 0.9 GB for `solve`, 6.6 s and 3.3 GB for `mpc`).
 fn long_horizons_are_refused_before_building() {
+    use ddpkit::bench;
     use ddpkit::harness::{self, DdpTuning, SolverKind};
     use ddpkit::ocp::ProblemError;
     use ddpkit::tracking::{self, CircleTracking};
@@ -300,6 +301,19 @@ fn long_horizons_are_refused_before_building() {
         solve < 10_000 && track < 10_000,
         "{solve}, {track} allocations"
     );
+    // `ddpkit bench --horizon 10000000` on each built-in problem (two solvers alive).
+    for problem in ["pendulum", "swingup", "panda-reach"] {
+        let mut req = bench::BenchRequest::new(problem, SolverKind::DdpExact);
+        req.horizon = Some(10_000_000);
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let e = bench::run_request(&req).unwrap_err();
+        let n = ALLOCATIONS.load(Ordering::Relaxed) - before;
+        assert!(too_large(&e), "{problem}: {e}");
+        println!("bench {problem} refused at 10^7 knots after {n} allocations");
+        // The Panda's URDF parse is about 6,500 of them; building first would be over 10^7
+        // (one control vector per knot).
+        assert!(n < 100_000, "bench {problem}: {n} allocations");
+    }
 }
 
 fn main() {

@@ -98,18 +98,24 @@ impl PendulumSpec {
         }
     }
 
+    /// The discretized dynamics alone (explicit Euler at `dt`), without the horizon-sized
+    /// parts of the problem: what `ddpkit bench` checks a horizon's workspace against before it
+    /// builds the problem. Errors: a `dt` that is not a finite time step > 0.
+    pub fn dynamics(&self) -> Result<PendulumDynamics, ProblemError> {
+        Discretized::new(Pendulum::default(), Integrator::Euler, self.dt).map_err(|_| {
+            ProblemError::InvalidSetting {
+                name: "dt",
+                value: self.dt.to_string(),
+                expected: "a finite time step > 0",
+            }
+        })
+    }
+
     /// Build the problem.
     pub fn build(
         &self,
     ) -> Result<Problem<PendulumDynamics, QuadraticCost, QuadraticCost>, ProblemError> {
-        let dynamics =
-            Discretized::new(Pendulum::default(), Integrator::Euler, self.dt).map_err(|e| {
-                ProblemError::InvalidSetting {
-                    name: "dt",
-                    value: format!("{} ({e})", self.dt),
-                    expected: "a finite time step > 0",
-                }
-            })?;
+        let dynamics = self.dynamics()?;
         let running = QuadraticCost::new(
             self.q.to_vec(),
             vec![self.r],

@@ -886,4 +886,26 @@ fn oversized_runs_exit_2_before_allocating() {
         &max,
     ]);
     one_line(&out, &["--trials", "expected at most 1000000"]);
+    // The pendulums' horizon and time step, checked before their build: the workspace of 10⁷
+    // knots (two ddp-exact solvers), MAX_HORIZON, and a dt that is not a time step.
+    let bench = |problem: &str, flag: &str, value: &str| {
+        ddpkit(&["bench", problem, "--solver", "ddp-exact", flag, value])
+    };
+    one_line(
+        &bench("pendulum", "--horizon", "10000000"),
+        &[
+            "horizon N = 10000000 (nx = 2, nu = 1)",
+            "about 50048.8 MiB",
+            "max_workspace_bytes = 8589934592",
+        ],
+    );
+    one_line(
+        &bench("swingup", "--horizon", "10000001"),
+        &["invalid setting horizon = 10000001: expected at most 10,000,000 knots"],
+    );
+    for dt in ["0", "-0.01", "NaN", "inf"] {
+        let out = ddpkit(&["bench", "swingup", &format!("--dt={dt}")]);
+        let expected = format!("invalid setting dt = {dt}: expected a finite time step > 0");
+        one_line(&out, &[&expected]);
+    }
 }
