@@ -6,7 +6,8 @@ use crate::Error;
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
 use ddpkit_ddp::{DdpOptions, SecondOrderPath, Strategy};
 use ddpkit_ocp::{
-    check_workspace_for, workspace_bytes, IterationRecord, Problem, Settings, SolveResult,
+    check_workspace_for, result_bytes, workspace_bytes, IterationRecord, Problem, Settings,
+    SolveResult,
 };
 use ddpkit_rbd::ocp::ReachCost;
 use serde::Serialize;
@@ -175,12 +176,22 @@ where
     run_solver_with(problem, us_init, kind, settings, DdpTuning::default())
 }
 
+/// Bytes per knot of a [`SolverRun`]'s end-effector path (`ee_path`, three `f64` per state).
+const EE_PATH_BYTES_PER_KNOT: u64 = 24;
+
 /// Check, before any of them runs, that `copies` solvers of each kind in `solvers` fit
 /// [`Settings::max_workspace_bytes`] together on a problem with these `dynamics` and `horizon`
 /// knots (`ddpkit_ocp::check_workspace_for`, with DDP's per-knot tensors on the tensor path,
 /// `ddpkit_ddp::workspace_bytes_per_knot`), so that a run of several solvers is not refused
 /// half-way. `ddpkit solve` and `compare` run one solver at a time (`copies = 1`); `ddpkit
 /// bench` keeps two alive (2).
+///
+/// The solvers run in the order given, and the results of the earlier ones are kept while a
+/// later one runs ([`compare_reach_with`] returns them together): the i-th solver (from 0) is
+/// checked with `i` results on top of its own storage, `i·N·(R + 24)` bytes
+/// (`ddpkit_ocp::result_bytes` and the 24-byte end-effector position per knot of
+/// [`SolverRun::ee_path`]). For the Panda's three solvers that is 13.5, 14.9 and 16.3 KB per
+/// knot; the error reports the figure of the first solver that does not fit.
 pub fn check_workspaces<D: Dynamics>(
     dynamics: &D,
     horizon: usize,
@@ -191,14 +202,17 @@ pub fn check_workspaces<D: Dynamics>(
 ) -> Result<(), Error> {
     let (nx, nu) = (dynamics.nx(), dynamics.nu());
     let record = dynamics.record_len();
-    for &kind in solvers {
+    let kept_per_run = result_bytes(nx, nu, 1).saturating_add(EE_PATH_BYTES_PER_KNOT);
+    for (i, &kind) in solvers.iter().enumerate() {
         let own = kind
             .ddp_options_with(tuning)
             .map_or(0, |o| ddpkit_ddp::workspace_bytes_per_knot(nx, nu, o.path));
         // `copies` solvers per knot: one counted by `check_workspace_for` itself, the rest here.
         let others =
             workspace_bytes(nx, nu, record, 1, own).saturating_mul(copies.saturating_sub(1));
-        check_workspace_for(dynamics, horizon, settings, own.saturating_add(others))?;
+        let kept = kept_per_run.saturating_mul(i as u64);
+        let extra = own.saturating_add(others).saturating_add(kept);
+        check_workspace_for(dynamics, horizon, settings, extra)?;
     }
     Ok(())
 }

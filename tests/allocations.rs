@@ -22,11 +22,15 @@ struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 /// Bytes requested and not yet freed (the layouts' sizes, without the allocator's headers).
 static LIVE_BYTES: AtomicIsize = AtomicIsize::new(0);
+/// The largest `LIVE_BYTES` since a check last reset it.
+static PEAK_BYTES: AtomicIsize = AtomicIsize::new(0);
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        LIVE_BYTES.fetch_add(layout.size() as isize, Ordering::Relaxed);
+        let size = layout.size() as isize;
+        let live = LIVE_BYTES.fetch_add(size, Ordering::Relaxed) + size;
+        PEAK_BYTES.fetch_max(live, Ordering::Relaxed);
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -35,10 +39,9 @@ unsafe impl GlobalAlloc for Counting {
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        LIVE_BYTES.fetch_add(
-            new_size as isize - layout.size() as isize,
-            Ordering::Relaxed,
-        );
+        let change = new_size as isize - layout.size() as isize;
+        let live = LIVE_BYTES.fetch_add(change, Ordering::Relaxed) + change;
+        PEAK_BYTES.fetch_max(live, Ordering::Relaxed);
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -256,6 +259,54 @@ fn workspace_estimate_covers_the_allocations() {
     );
 }
 
+/// `ddpkit solve` with three solvers keeps the first two results while the third runs
+/// (`harness::compare_reach_with`). The peak of the live bytes per knot of such a run (Panda,
+/// horizons 200 against 100, less the problem's own bytes, which exist before any solver) is
+/// covered by the figure its last solver is checked against (`harness::check_workspaces`:
+/// `workspace_bytes` and two `result_bytes` with their end-effector paths), and the figure is
+/// at most 25 % above it.
+fn kept_results_are_in_the_estimate() {
+    use ddpkit::harness::{self, DdpTuning, SolverKind};
+    let solvers = [SolverKind::Ilqr, SolverKind::Ddp, SolverKind::DdpExact];
+    let settings = Settings::default().with_max_iterations(2);
+    let peak_and_problem = |n: usize| -> (isize, isize) {
+        let mut spec = ReachSpec::panda();
+        spec.horizon = n;
+        let before = LIVE_BYTES.load(Ordering::Relaxed);
+        let built = spec.build().unwrap();
+        let problem = LIVE_BYTES.load(Ordering::Relaxed) - before;
+        drop(built);
+        let before = LIVE_BYTES.load(Ordering::Relaxed);
+        PEAK_BYTES.store(before, Ordering::Relaxed);
+        let c = harness::compare_reach_with(
+            "kept",
+            &spec,
+            &solvers,
+            &settings,
+            DdpTuning::default(),
+            |_, _| {},
+        )
+        .unwrap();
+        let peak = PEAK_BYTES.load(Ordering::Relaxed) - before;
+        assert_eq!(c.solvers.len(), 3);
+        drop(c);
+        (peak, problem)
+    };
+    let (peak_100, problem_100) = peak_and_problem(100);
+    let (peak_200, problem_200) = peak_and_problem(200);
+    let measured = ((peak_200 - problem_200) - (peak_100 - problem_100)) as f64 / 100.0;
+    let kept = ddpkit::ocp::result_bytes(14, 7, 1) + 24;
+    let estimate = (ddpkit::ocp::workspace_bytes(14, 7, 7, 1, 0) + 2 * kept) as f64;
+    let problem = (problem_200 - problem_100) as f64 / 100.0;
+    println!(
+        "three solvers: peak {measured} bytes per knot besides the problem's {problem}, {estimate} estimated"
+    );
+    assert!(
+        estimate >= measured && estimate <= 1.25 * measured,
+        "estimate {estimate} against {measured} bytes per knot"
+    );
+}
+
 /// A horizon whose workspace is over the limit is refused before anything horizon-sized is
 /// built: 10⁷ Panda knots (about 126 GiB of workspace) through `ddpkit solve`'s and `ddpkit
 /// mpc`'s paths. Building first made at least one allocation per knot (the control guess and
@@ -317,7 +368,7 @@ fn long_horizons_are_refused_before_building() {
 }
 
 fn main() {
-    let checks: [(&str, fn()); 5] = [
+    let checks: [(&str, fn()); 6] = [
         (
             "no_allocation_in_iterations_after_the_first",
             no_allocation_in_iterations_after_the_first,
@@ -333,6 +384,10 @@ fn main() {
         (
             "workspace_estimate_covers_the_allocations",
             workspace_estimate_covers_the_allocations,
+        ),
+        (
+            "kept_results_are_in_the_estimate",
+            kept_results_are_in_the_estimate,
         ),
         (
             "long_horizons_are_refused_before_building",

@@ -840,6 +840,24 @@ fn oversized_runs_exit_2_before_allocating() {
     let p = write_problem("small_workspace_limit.toml", &small);
     let out = ddpkit(&["solve", p.to_str().unwrap()]);
     one_line(&out, &["horizon N = 100", "max_workspace_bytes = 1000000"]);
+    // `solve` keeps the iLQR result while DDP runs: iLQR's 1.35 MB fits 1.4 MB, DDP with the
+    // result kept (1.49 MB) does not, and the run is refused before iLQR starts.
+    let kept = panda_file().replace(
+        "max_iterations = 500",
+        "max_iterations = 500\nmax_workspace_bytes = 1400000",
+    );
+    assert!(kept.contains(r#"solvers = ["ilqr", "ddp"]"#));
+    let p = write_problem("kept_result_limit.toml", &kept);
+    let out = ddpkit(&["solve", p.to_str().unwrap()]);
+    one_line(
+        &out,
+        &[
+            "horizon N = 100",
+            "about 1.4 MiB",
+            "max_workspace_bytes = 1400000",
+        ],
+    );
+    assert!(out.stdout.is_empty(), "a solver ran before the refusal");
     // `bench` holds two solvers: one iLQR solver (1.35 MB) fits 2 MB, its two do not.
     let two = panda_file().replace(
         "max_iterations = 500",

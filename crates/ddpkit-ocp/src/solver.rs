@@ -67,6 +67,27 @@ pub fn workspace_bytes(
         .saturating_mul(horizon as u64)
 }
 
+/// An estimate, in bytes, of the per-knot storage a finished solve's
+/// [`SolveResult`](crate::SolveResult) keeps for `horizon` knots: its `x`, `u`, `k` and `K`
+/// (four heap blocks per knot, charged 64 bytes each as in [`workspace_bytes`]),
+///
+/// `R = N·(8·(n_x + 2n_u + p(n_u)n_x) + 4·64)`.
+///
+/// [`workspace_bytes`] includes it once, for the solve in progress; a caller that keeps the
+/// results of earlier solves while the next one runs adds one `R` per result kept. The Panda
+/// (`n_x = 14`, `n_u = 7`) takes 1.38 KB per knot. Saturates at `u64::MAX`.
+pub fn result_bytes(nx: usize, nu: usize, horizon: usize) -> u64 {
+    let pu = ddpkit_linalg::stored_rows(nu) as u64;
+    let (nx, nu) = (nx as u64, nu as u64);
+    let values = nx
+        .saturating_add(nu.saturating_mul(2))
+        .saturating_add(pu.saturating_mul(nx));
+    values
+        .saturating_mul(8)
+        .saturating_add(4 * BLOCK_OVERHEAD)
+        .saturating_mul(horizon as u64)
+}
+
 /// Refuse `problem` when its solver workspace ([`workspace_bytes`], with a curvature's
 /// `extra_per_knot` bytes per knot) exceeds [`Settings::max_workspace_bytes`]:
 /// [`ProblemError::WorkspaceTooLarge`]. [`Solver::new`] calls it before allocating the
