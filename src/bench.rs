@@ -214,26 +214,44 @@ where
 }
 
 impl BenchResult {
-    /// A human-readable block.
+    /// A human-readable block. A median over no samples (the solve stopped before its first
+    /// iteration, or no iteration of the full solves ran a single backward pass) reads `n/a`,
+    /// as it is `null` in the JSON.
     pub fn describe(&self) -> String {
+        let ms = |x: f64, digits: usize| {
+            if x.is_finite() {
+                format!("{x:.digits$} ms")
+            } else {
+                "n/a".to_string()
+            }
+        };
+        let stopped = if self.backward_passes == 0 {
+            format!(
+                " (the solve stopped before its first iteration: {})",
+                self.status
+            )
+        } else {
+            String::new()
+        };
         format!(
-            "{} / {} (N = {}, threads = {}, {} trials)\n  one iteration: median {:.3} ms, min {:.3} ms, {} backward pass(es)\n    derivatives {:.3} ms, backward {:.3} ms, forward {:.3} ms (medians)\n  full solve: median {:.1} ms, {} iterations, cost {:.10} ({})\n    iterations with one backward pass: median {:.3} ms ({} of them)",
+            "{} / {} (N = {}, threads = {}, {} trials)\n  one iteration: median {}, min {}, {} backward pass(es){}\n    derivatives {}, backward {}, forward {} (medians)\n  full solve: median {}, {} iterations, cost {:.10} ({})\n    iterations with one backward pass: median {} ({} of them)",
             self.problem,
             self.solver,
             self.horizon,
             self.threads,
             self.trials,
-            self.iter_ms_median,
-            self.iter_ms_min,
+            ms(self.iter_ms_median, 3),
+            ms(self.iter_ms_min, 3),
             self.backward_passes,
-            self.derivatives_ms_median,
-            self.backward_ms_median,
-            self.forward_ms_median,
-            self.solve_ms_median,
+            stopped,
+            ms(self.derivatives_ms_median, 3),
+            ms(self.backward_ms_median, 3),
+            ms(self.forward_ms_median, 3),
+            ms(self.solve_ms_median, 1),
             self.iterations,
             self.cost,
             self.status,
-            self.one_pass_iter_ms_median,
+            ms(self.one_pass_iter_ms_median, 3),
             self.one_pass_iterations
         )
     }

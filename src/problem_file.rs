@@ -69,18 +69,54 @@ struct RobotSpec {
     limits: Option<LimitsSpec>,
 }
 
-#[derive(Debug, Deserialize)]
-#[serde(untagged)]
+#[derive(Debug)]
 enum LimitsSpec {
     Named(String),
     Values(Vec<f64>),
+}
+
+impl<'de> Deserialize<'de> for LimitsSpec {
+    /// `"urdf"` (any string here; its value is checked later) or an array of numbers, with
+    /// an error that says so instead of naming this type.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visitor;
+        impl<'de> serde::de::Visitor<'de> for Visitor {
+            type Value = LimitsSpec;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("\"urdf\" or an array of torque limits, one number per joint")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<LimitsSpec, E> {
+                Ok(LimitsSpec::Named(v.to_string()))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<LimitsSpec, A::Error> {
+                let mut v = Vec::new();
+                while let Some(x) = seq.next_element::<f64>()? {
+                    v.push(x);
+                }
+                Ok(LimitsSpec::Values(v))
+            }
+        }
+        d.deserialize_any(Visitor)
+    }
+}
+
+/// Exactly three numbers (TOML's deserializer fills a `[f64; 3]` from the first three entries
+/// of a longer array and ignores the rest).
+fn three<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 3], D::Error> {
+    let v = Vec::<f64>::deserialize(d)?;
+    <[f64; 3]>::try_from(v.as_slice())
+        .map_err(|_| serde::de::Error::invalid_length(v.len(), &"3 numbers (x, y, z)"))
 }
 
 /// The `[mpc]` table: a circle for the end effector to follow in a receding-horizon loop.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MpcSpec {
-    /// Circle centre.
+    /// Circle centre (exactly 3 numbers).
+    #[serde(deserialize_with = "three")]
     pub center: [f64; 3],
     /// Radius (m).
     pub radius: f64,

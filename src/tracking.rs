@@ -130,20 +130,20 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
         crate::harness::check_reach_workspaces(r, &[spec.solver], &spec.settings, spec.ddp, 1)?;
     let n = r.horizon;
     let ratio = (spec.duration / dt).round();
-    if ratio.is_nan() || ratio > MAX_STEPS as f64 {
+    if !(1.0..=MAX_STEPS as f64).contains(&ratio) {
         return Err(Error::Field {
             field: "mpc.duration",
             message: format!(
-                "duration {:?} s at dt = {dt:?} s is {ratio:?} steps: expected at most {MAX_STEPS}",
+                "duration {:?} s at dt = {dt:?} s is {ratio:?} steps: expected 1 to {MAX_STEPS}",
                 spec.duration
             ),
         });
     }
     let steps = ratio as usize;
-    if steps == 0 || spec.iterations_per_step == 0 {
+    if spec.iterations_per_step == 0 {
         return Err(Error::Field {
-            field: "mpc",
-            message: "duration and iterations per step must be positive".into(),
+            field: "mpc.iterations_per_step",
+            message: "0: expected at least 1".into(),
         });
     }
     let targets: Vec<[f64; 3]> = (0..=steps + n)

@@ -99,9 +99,10 @@ impl ReachSpec {
     }
 
     /// The discretized arm dynamics of the problem (the model, `integrator` and `dt`; errors:
-    /// `dt` not finite and positive). [`build`](Self::build) uses them; they size the solver's
+    /// a model without a movable joint, `dt` not finite and positive). [`build`](Self::build) uses them; they size the solver's
     /// workspace without the horizon-sized parts ([`crate::harness::check_reach_workspaces`]).
     pub fn dynamics(&self) -> Result<ArmDiscrete, Error> {
+        self.check_movable()?;
         Ok(Discretized::new(
             ArmDynamics::new(self.model.clone()),
             self.integrator,
@@ -109,8 +110,25 @@ impl ReachSpec {
         )?)
     }
 
-    /// Build the problem and its initial controls.
+    /// A model without a movable joint (one link, or fixed joints only) has nothing to
+    /// control: `Error::Field` on `robot`.
+    fn check_movable(&self) -> Result<(), Error> {
+        if self.model.nq() == 0 {
+            return Err(Error::Field {
+                field: "robot",
+                message: "the model has no movable joint (a single link, or fixed joints only): \
+                          expected at least one revolute, continuous or prismatic joint"
+                    .into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Build the problem and its initial controls. Errors: a model without a movable joint,
+    /// `q0` or `v0` of the wrong length or not finite, a bad `dt`, a frame the model does not
+    /// have, and the errors of the problem's costs and bounds.
     pub fn build(&self) -> Result<BuiltProblem<ArmDiscrete, ReachCost, ReachCost>, Error> {
+        self.check_movable()?;
         let nq = self.model.nq();
         let check = |field: &'static str, v: &[f64]| -> Result<(), Error> {
             if v.len() != nq {

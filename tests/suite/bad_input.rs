@@ -311,7 +311,8 @@ fn workspace_beyond_the_memory_limit() {
 }
 
 /// A run of several solvers checks all of them before the first one runs: iLQR fits a 2 MB
-/// limit on the Panda (1.35 MB), DDP's tensor path does not (5.2 MB), and no solver starts.
+/// limit on the Panda (1.35 MB), DDP's tensor path does not (5.2 MB, and 0.14 MB for the
+/// iLQR result kept while it runs), and no solver starts.
 #[test]
 fn every_solver_of_a_run_is_checked_before_the_first_runs() {
     use ddpkit::ddp::SecondOrderPath;
@@ -333,7 +334,8 @@ fn every_solver_of_a_run_is_checked_before_the_first_runs() {
     )
     .err()
     .unwrap();
-    assert!(e.to_string().contains("about 5.0 MiB"), "{e}");
+    // DDP's 5.2 MB and the iLQR result it would run beside (0.14 MB): 5.1 MiB.
+    assert!(e.to_string().contains("about 5.1 MiB"), "{e}");
     assert!(started.is_empty(), "{started:?} ran");
     // iLQR alone runs.
     let r = compare_reach_with(

@@ -344,7 +344,19 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
     for (setting, needle) in [
         ("lambda_factor = 1.0", "lambda_factor = 1"),
         ("lambda_min = 0.0", "lambda_min = 0"),
-        ("lambda_init = 1e12", "lambda_init = 1000000000000"),
+        (
+            "lambda_init = 1e12",
+            "lambda_init = 1000000000000 (lambda_max = 10000000000)",
+        ),
+        (
+            "lambda_max = nan",
+            "lambda_max = NaN: expected a finite number",
+        ),
+        ("lambda_max = -1", "lambda_max = -1 (lambda_min = 0.000001)"),
+        (
+            "lambda_min = 1e308",
+            "lambda_max = 10000000000 (lambda_min = 100000000000000000000",
+        ),
         ("line_search_steps = 61", "line_search_steps = 61"),
         ("armijo = 1.5", "armijo = 1.5"),
         ("threads = 0", "threads = 0"),
@@ -383,6 +395,54 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
             "'elbow'",
             "lower=\"1.2\"",
             "lower <= upper",
+        ],
+    );
+    // A robot without a movable joint (one fixed joint): nothing to control.
+    let fixed = write_problem(
+        "fixed_only.urdf",
+        r#"<robot name="r"><link name="base"/><link name="arm"><inertial><mass value="1"/>
+        <origin xyz="0.2 0 0"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/>
+        </inertial></link><joint name="weld" type="fixed"><parent link="base"/>
+        <child link="arm"/></joint></robot>"#,
+    );
+    let fixed_text = format!(
+        "[robot]\nurdf = \"{}\"\nframe = \"arm\"\n[initial]\nq0 = []\n[task]\n\
+         target = [0.1, 0.0, 0.1]\nhorizon = 20\ndt = 0.01\n[weights]\ngoal = 1.0\n\
+         state = 0.1\ncontrol = 0.1\nterminal = 100.0\n",
+        fixed.display()
+    );
+    assert_bad(
+        "fixed_only.toml",
+        &fixed_text,
+        &[
+            "fixed_only.toml: field 'robot'",
+            "no movable joint",
+            "expected at least one revolute, continuous or prismatic joint",
+        ],
+    );
+    // `robot.limits` of another type, and an `[mpc]` centre of 4 entries.
+    assert_bad(
+        "limits_type.toml",
+        &base.replace(
+            "frame = \"panda_hand_tcp\"",
+            "frame = \"panda_hand_tcp\"\nlimits = 3",
+        ),
+        &[
+            "limits_type.toml",
+            "\"urdf\" or an array of torque limits, one number per joint",
+        ],
+    );
+    let mpc = example_file("panda_mpc.toml");
+    assert!(mpc.contains("center = [0.45, 0.0, 0.45]"));
+    assert_bad(
+        "center_4.toml",
+        &mpc.replace(
+            "center = [0.45, 0.0, 0.45]",
+            "center = [0.45, 0.0, 0.45, 1.0]",
+        ),
+        &[
+            "center_4.toml",
+            "invalid length 4, expected 3 numbers (x, y, z)",
         ],
     );
     // A limit penalty on a URDF joint without lower/upper limits (read as [0, 0]).
@@ -751,7 +811,7 @@ fn oversized_runs_exit_2_before_allocating() {
     // 1e302 steps of 10 ms; and 10⁹ s, 10¹¹ steps (about 2.4 TB of targets before the fix).
     for d in ["1e300", "1e9"] {
         let out = ddpkit(&["mpc", "--duration", d]);
-        one_line(&out, &["mpc.duration", "expected at most 1000000"]);
+        one_line(&out, &["mpc.duration", "expected 1 to 1000000"]);
     }
     let text = example_file("panda_mpc.toml");
     let mpc_file = |name: &str, text: &str| {
@@ -763,7 +823,7 @@ fn oversized_runs_exit_2_before_allocating() {
         "mpc_tiny_dt.toml",
         &text.replace("dt = 0.01", "dt = 1e-300"),
     );
-    one_line(&out, &["mpc.duration", "expected at most 1000000"]);
+    one_line(&out, &["mpc.duration", "expected 1 to 1000000"]);
     // A horizon beyond MAX_HORIZON: rejected before the window's targets are collected. The
     // errors of a file's problem name the file.
     let out = mpc_file(
@@ -831,8 +891,14 @@ fn oversized_runs_exit_2_before_allocating() {
     }
     let p = write_problem("mpc_flag_duration.toml", &text);
     let out = ddpkit(&["mpc", p.to_str().unwrap(), "--duration", "1e9"]);
-    one_line(&out, &["mpc.duration", "expected at most 1000000"]);
+    one_line(&out, &["mpc.duration", "expected 1 to 1000000"]);
     assert!(!file_named(&out));
+    // A duration shorter than half a step: zero steps, with the figures.
+    let out = ddpkit(&["mpc", "--duration", "1e-9"]);
+    one_line(
+        &out,
+        &["field 'mpc.duration': duration 1e-9 s at dt = 0.01 s is 0.0 steps: expected 1 to 1000000"],
+    );
     let small = panda_file().replace(
         "max_iterations = 500",
         "max_iterations = 500\nmax_workspace_bytes = 1000000",

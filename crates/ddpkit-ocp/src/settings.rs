@@ -150,19 +150,23 @@ impl Settings {
                 "a finite number > 0",
             );
         }
-        if !(nonneg(self.lambda_init) && self.lambda_init <= self.lambda_max) {
-            return bad(
-                "lambda_init",
-                self.lambda_init.to_string(),
-                "a finite number in [0, lambda_max]",
-            );
-        }
+        // λ_max before λ_init, so that a bad λ_max is reported as itself; each pair's error
+        // names the value it was compared with.
         if !(self.lambda_max.is_finite() && self.lambda_max >= self.lambda_min) {
-            return bad(
-                "lambda_max",
-                self.lambda_max.to_string(),
-                "a finite number ≥ lambda_min",
-            );
+            let value = if self.lambda_max.is_finite() {
+                format!("{} (lambda_min = {})", self.lambda_max, self.lambda_min)
+            } else {
+                self.lambda_max.to_string()
+            };
+            return bad("lambda_max", value, "a finite number ≥ lambda_min");
+        }
+        if !(nonneg(self.lambda_init) && self.lambda_init <= self.lambda_max) {
+            let value = if nonneg(self.lambda_init) {
+                format!("{} (lambda_max = {})", self.lambda_init, self.lambda_max)
+            } else {
+                self.lambda_init.to_string()
+            };
+            return bad("lambda_init", value, "a finite number in [0, lambda_max]");
         }
         if !(self.lambda_factor.is_finite() && self.lambda_factor > 1.0) {
             return bad(
