@@ -35,3 +35,26 @@ fn one_and_two_threads_agree() {
         }
     }
 }
+
+/// More threads than knots: one worker per knot (a pool of N threads, not 1024 engines), and
+/// the same iterates as one thread (1e-12), on a 3-knot Panda reach.
+#[test]
+fn threads_beyond_the_horizon_are_capped_at_one_per_knot() {
+    let mut spec = ReachSpec::panda();
+    spec.horizon = 3;
+    let b = spec.build().unwrap();
+    let many = Settings::default().with_threads(ddpkit::ocp::MAX_THREADS);
+    let solver = ilqr::ilqr(&b.problem, many.clone()).unwrap();
+    assert_eq!(solver.workers(), 3);
+    let two = ilqr::ilqr(&b.problem, Settings::default().with_threads(2)).unwrap();
+    assert_eq!(two.workers(), 2);
+    let one = ilqr::solve(&b.problem, Settings::default(), &b.us_init).unwrap();
+    let capped = ilqr::solve(&b.problem, many, &b.us_init).unwrap();
+    assert_eq!(one.iterations, capped.iterations);
+    assert!((one.cost - capped.cost).abs() <= 1e-12 * one.cost.abs());
+    for (xa, xc) in one.xs.iter().zip(&capped.xs) {
+        for (p, q) in xa.iter().zip(xc) {
+            assert!((p - q).abs() <= 1e-12, "{p} vs {q}");
+        }
+    }
+}

@@ -291,10 +291,14 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         let (nx, nu, n) = (problem.nx(), problem.nu(), problem.horizon());
         curvature.check(problem.dynamics(), n)?;
         check_workspace(problem, &settings, curvature.workspace_bytes_per_knot())?;
-        let pool = if settings.threads > 1 {
+        // One derivative engine per worker, and no more workers than knots: the knots are
+        // split into contiguous chunks, one per engine, so further engines would idle (and a
+        // thousand of them take a gigabyte on the Panda).
+        let workers = settings.threads.min(n).max(1);
+        let pool = if workers > 1 {
             Some(Arc::new(
                 rayon::ThreadPoolBuilder::new()
-                    .num_threads(settings.threads)
+                    .num_threads(workers)
                     .build()
                     .map_err(|e| ProblemError::InvalidSetting {
                         name: "threads",
@@ -321,7 +325,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         // The log keeps at most the first LOG_CAPACITY iterations (a huge iteration cap must not
         // reserve memory up front).
         let log_capacity = settings.max_iterations.min(LOG_CAPACITY);
-        let engines = (0..settings.threads)
+        let engines = (0..workers)
             .map(|_| Engine {
                 dyn_ad: DynamicsDerivatives::new(problem.dynamics()),
                 cost_ad: CostDerivatives::new(problem.running()),
@@ -425,6 +429,12 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         let mut out = SolveResult::empty();
         self.solve_into(us_init, observer, &mut out)?;
         Ok(out)
+    }
+
+    /// The number of derivative workers: [`Settings::threads`], at most the horizon N (a
+    /// thread pool of that size when it is above 1).
+    pub fn workers(&self) -> usize {
+        self.engines.len()
     }
 
     /// The solver's pool (`threads > 1`).
