@@ -469,6 +469,30 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
             "[0, 0]",
         ],
     );
+    // A speed-limit penalty on a joint whose URDF velocity limit is 0: the hint is the velocity.
+    let still = write_problem(
+        "still.urdf",
+        r#"<robot name="r"><link name="base"/><link name="arm"><inertial><mass value="1"/>
+        <origin xyz="0.2 0 0"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/>
+        </inertial></link><joint name="elbow" type="revolute"><parent link="base"/>
+        <child link="arm"/><axis xyz="0 1 0"/>
+        <limit lower="-1" upper="1" effort="5" velocity="0"/></joint></robot>"#,
+    );
+    assert_bad(
+        "still.toml",
+        &text
+            .replace(
+                &unlimited.display().to_string(),
+                &still.display().to_string(),
+            )
+            .replace("position_limits = 10.0", "velocity_limits = 10.0"),
+        &[
+            "still.toml",
+            "weights.velocity_limits",
+            "velocity limits [-0, 0]",
+            "(the URDF's <limit velocity> is 0)",
+        ],
+    );
     // The same file without the penalty solves.
     let p = write_problem(
         "unlimited_ok.toml",

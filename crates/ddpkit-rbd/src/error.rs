@@ -164,7 +164,8 @@ pub enum RbdError {
 
     /// A joint-limit penalty over limits that cannot be a range.
     #[error(
-        "joint '{joint}': {which} limits [{lower}, {upper}] are empty or reversed; the {which} limit penalty needs lower < upper (a URDF <limit> without lower and upper gives [0, 0])"
+        "joint '{joint}': {which} limits [{lower}, {upper}] are empty or reversed; the {which} limit penalty needs lower < upper{}",
+        limits_hint(.which)
     )]
     InvalidLimits {
         /// Joint name.
@@ -213,4 +214,14 @@ pub enum RbdError {
         /// Real part of the pivot value.
         value: f64,
     },
+}
+
+/// The cause [`RbdError::InvalidLimits`] points to: a `<limit>` without `lower` and `upper`
+/// for positions, a `velocity` of 0 for speeds.
+fn limits_hint(which: &str) -> &'static str {
+    if which == "position" {
+        " (a URDF <limit> without lower and upper gives [0, 0])"
+    } else {
+        " (the URDF's <limit velocity> is 0)"
+    }
 }
