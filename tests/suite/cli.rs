@@ -217,6 +217,31 @@ fn agreed_cost(doc: &Value) -> f64 {
 
 /// Run `solve` on a bad file: exit code 2, one line on stderr containing each of `needles`,
 /// no panic.
+/// A URDF of a base and one 1 kg link `arm` joined by the joint `elbow`, whose opening tag
+/// continues with `joint` (its type, then its child elements).
+fn one_joint_urdf(name: &str, joint: &str) -> PathBuf {
+    write_problem(
+        name,
+        &format!(
+            r#"<robot name="r"><link name="base"/><link name="arm"><inertial><mass value="1"/>
+        <origin xyz="0.2 0 0"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/>
+        </inertial></link><joint name="elbow" {joint}<parent link="base"/>
+        <child link="arm"/></joint></robot>"#
+        ),
+    )
+}
+
+/// A reaching problem on the arm of `urdf` (frame `arm`) from `q0`, with `weights_extra`
+/// appended to its `[weights]` table.
+fn one_joint_file(urdf: &Path, q0: &str, weights_extra: &str) -> String {
+    format!(
+        "[robot]\nurdf = \"{}\"\nframe = \"arm\"\n[initial]\nq0 = {q0}\n[task]\n\
+         target = [0.1, 0.0, 0.1]\nhorizon = 20\ndt = 0.01\n[weights]\ngoal = 1.0\n\
+         state = 0.1\ncontrol = 0.1\nterminal = 100.0\n{weights_extra}",
+        urdf.display()
+    )
+}
+
 fn assert_bad(name: &str, text: &str, needles: &[&str]) {
     let p = write_problem(name, text);
     let out = ddpkit(&["solve", p.to_str().unwrap()]);
@@ -372,54 +397,56 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
             &["bad_setting.toml", "field 'solver'", needle],
         );
     }
-    // A URDF joint whose limits are reversed.
-    let reversed = write_problem(
-        "reversed.urdf",
-        r#"<robot name="r"><link name="base"/><link name="arm"><inertial><mass value="1"/>
-        <origin xyz="0.2 0 0"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/>
-        </inertial></link><joint name="elbow" type="revolute"><parent link="base"/>
-        <child link="arm"/><axis xyz="0 1 0"/>
-        <limit lower="1.2" upper="-1.2" effort="5" velocity="2"/></joint></robot>"#,
-    );
-    assert_bad(
-        "reversed.toml",
-        &format!(
-            "[robot]\nurdf = \"{}\"\nframe = \"arm\"\n[initial]\nq0 = [0.0]\n[task]\n\
-             target = [0.1, 0.0, 0.1]\nhorizon = 20\ndt = 0.01\n[weights]\ngoal = 1.0\n\
-             state = 0.1\ncontrol = 0.1\nterminal = 100.0\n",
-            reversed.display()
+    // One-joint arms (`one_joint_urdf`, `one_joint_file`): (name, the joint's type and
+    // elements, q0, extra weights, what the message must say).
+    let one_joint_cases: [(&str, &str, &str, &str, &[&str]); 3] = [
+        // Limits reversed.
+        (
+            "reversed",
+            r#"type="revolute"><axis xyz="0 1 0"/>
+            <limit lower="1.2" upper="-1.2" effort="5" velocity="2"/>"#,
+            "[0.0]",
+            "",
+            &[
+                "field 'robot.urdf'",
+                "'elbow'",
+                "lower=\"1.2\"",
+                "lower <= upper",
+            ],
         ),
-        &[
-            "reversed.toml",
-            "field 'robot.urdf'",
-            "'elbow'",
-            "lower=\"1.2\"",
-            "lower <= upper",
-        ],
-    );
-    // A robot without a movable joint (one fixed joint): nothing to control.
-    let fixed = write_problem(
-        "fixed_only.urdf",
-        r#"<robot name="r"><link name="base"/><link name="arm"><inertial><mass value="1"/>
-        <origin xyz="0.2 0 0"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/>
-        </inertial></link><joint name="weld" type="fixed"><parent link="base"/>
-        <child link="arm"/></joint></robot>"#,
-    );
-    let fixed_text = format!(
-        "[robot]\nurdf = \"{}\"\nframe = \"arm\"\n[initial]\nq0 = []\n[task]\n\
-         target = [0.1, 0.0, 0.1]\nhorizon = 20\ndt = 0.01\n[weights]\ngoal = 1.0\n\
-         state = 0.1\ncontrol = 0.1\nterminal = 100.0\n",
-        fixed.display()
-    );
-    assert_bad(
-        "fixed_only.toml",
-        &fixed_text,
-        &[
-            "fixed_only.toml: field 'robot'",
-            "no movable joint",
-            "expected at least one revolute, continuous or prismatic joint",
-        ],
-    );
+        // No movable joint (one fixed joint): nothing to control.
+        (
+            "fixed_only",
+            r#"type="fixed">"#,
+            "[]",
+            "",
+            &[
+                "fixed_only.toml: field 'robot'",
+                "no movable joint",
+                "expected at least one revolute, continuous or prismatic joint",
+            ],
+        ),
+        // A speed-limit penalty on a joint whose URDF velocity limit is 0: the velocity hint.
+        (
+            "still",
+            r#"type="revolute"><axis xyz="0 1 0"/>
+            <limit lower="-1" upper="1" effort="5" velocity="0"/>"#,
+            "[0.0]",
+            "velocity_limits = 10.0\n",
+            &[
+                "weights.velocity_limits",
+                "velocity limits [-0, 0]",
+                "(the URDF's <limit velocity> is 0)",
+            ],
+        ),
+    ];
+    for (name, joint, q0, extra, needles) in one_joint_cases {
+        let urdf = one_joint_urdf(&format!("{name}.urdf"), joint);
+        let file = format!("{name}.toml");
+        let mut all = vec![file.as_str()];
+        all.extend_from_slice(needles);
+        assert_bad(&file, &one_joint_file(&urdf, q0, extra), &all);
+    }
     // `robot.limits` of another type, and an `[mpc]` centre of 4 entries.
     assert_bad(
         "limits_type.toml",
@@ -446,19 +473,11 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
         ],
     );
     // A limit penalty on a URDF joint without lower/upper limits (read as [0, 0]).
-    let unlimited = write_problem(
+    let unlimited = one_joint_urdf(
         "unlimited.urdf",
-        r#"<robot name="r"><link name="base"/><link name="arm"><inertial><mass value="1"/>
-        <origin xyz="0.2 0 0"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/>
-        </inertial></link><joint name="elbow" type="revolute"><parent link="base"/>
-        <child link="arm"/><axis xyz="0 1 0"/><limit effort="5" velocity="2"/></joint></robot>"#,
+        r#"type="revolute"><axis xyz="0 1 0"/><limit effort="5" velocity="2"/>"#,
     );
-    let text = format!(
-        "[robot]\nurdf = \"{}\"\nframe = \"arm\"\n[initial]\nq0 = [0.0]\n[task]\n\
-         target = [0.1, 0.0, 0.1]\nhorizon = 20\ndt = 0.01\n[weights]\ngoal = 1.0\n\
-         state = 0.1\ncontrol = 0.1\nterminal = 100.0\nposition_limits = 10.0\n",
-        unlimited.display()
-    );
+    let text = one_joint_file(&unlimited, "[0.0]", "position_limits = 10.0\n");
     assert_bad(
         "unlimited.toml",
         &text,
@@ -467,30 +486,6 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
             "weights.position_limits",
             "'elbow'",
             "[0, 0]",
-        ],
-    );
-    // A speed-limit penalty on a joint whose URDF velocity limit is 0: the hint is the velocity.
-    let still = write_problem(
-        "still.urdf",
-        r#"<robot name="r"><link name="base"/><link name="arm"><inertial><mass value="1"/>
-        <origin xyz="0.2 0 0"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/>
-        </inertial></link><joint name="elbow" type="revolute"><parent link="base"/>
-        <child link="arm"/><axis xyz="0 1 0"/>
-        <limit lower="-1" upper="1" effort="5" velocity="0"/></joint></robot>"#,
-    );
-    assert_bad(
-        "still.toml",
-        &text
-            .replace(
-                &unlimited.display().to_string(),
-                &still.display().to_string(),
-            )
-            .replace("position_limits = 10.0", "velocity_limits = 10.0"),
-        &[
-            "still.toml",
-            "weights.velocity_limits",
-            "velocity limits [-0, 0]",
-            "(the URDF's <limit velocity> is 0)",
         ],
     );
     // The same file without the penalty solves.
