@@ -22,8 +22,11 @@ pub struct BenchResult {
     pub problem: String,
     /// Solver name.
     pub solver: &'static str,
-    /// Threads used for the derivatives.
+    /// Threads asked for (`--threads`).
     pub threads: usize,
+    /// Derivative workers the solver ran: `ddpkit_ocp::workers(threads, N)`, at most one per
+    /// knot and none idle.
+    pub workers: usize,
     /// Horizon N.
     #[serde(rename = "N")]
     pub horizon: usize,
@@ -196,6 +199,7 @@ where
         problem: name.to_string(),
         solver: kind.name(),
         threads,
+        workers: ddpkit_ocp::workers(threads, problem.horizon()),
         horizon: problem.horizon(),
         trials,
         iter_ms_median: median(&mut iter),
@@ -354,13 +358,8 @@ pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
                 run_built(req, &b.problem, &b.us_init, &settings, tuning)
             };
             let as_written = name.ends_with(".toml") && req.horizon.is_none() && req.dt.is_none();
-            bench_it().map_err(|e| {
-                if as_written {
-                    e.in_file(Path::new(name))
-                } else {
-                    e
-                }
-            })
+            let file = as_written.then(|| Path::new(name));
+            bench_it().map_err(|e| e.in_optional_file(file))
         }
     }
 }

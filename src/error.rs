@@ -63,8 +63,8 @@ impl Error {
     /// that file: a problem, model or field error ([`Problem`](Self::Problem),
     /// [`Rbd`](Self::Rbd), [`Ad`](Self::Ad), [`Field`](Self::Field)) becomes
     /// [`ProblemFile`](Self::ProblemFile) with the same message; the others name their file
-    /// already (or none applies) and are returned as they are. The CLI applies it to `solve`,
-    /// `bench FILE.toml` and `mpc FILE.toml`.
+    /// already (or none applies) and are returned as they are. The CLI applies it to `solve` and
+    /// `mpc FILE.toml`, and [`crate::bench::run_request`] to `bench FILE.toml`.
     pub fn in_file(self, path: &Path) -> Self {
         match self {
             Error::Problem(_) | Error::Rbd(_) | Error::Ad(_) | Error::Field { .. } => {
@@ -74,6 +74,15 @@ impl Error {
                 }
             }
             other => other,
+        }
+    }
+
+    /// [`in_file`](Self::in_file) when `file` is `Some`, this error unchanged otherwise (a
+    /// command whose problem is not the file's as written: an override changed it).
+    pub fn in_optional_file(self, file: Option<&Path>) -> Self {
+        match file {
+            Some(f) => self.in_file(f),
+            None => self,
         }
     }
 }

@@ -13,7 +13,7 @@ use ddpkit::Error;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::io::IsTerminal;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -243,7 +243,7 @@ fn run(cli: Cli) -> Result<u8, Error> {
             }
             // The file is named when the run is the file's as written.
             let named = file.as_deref().filter(|_| duration.is_none());
-            let r = in_file(tracking::run(&spec), named)?;
+            let r = tracking::run(&spec).map_err(|e| e.in_optional_file(named))?;
             let plot = plots::tracking_svg(&out, &format!("mpc_{}.svg", r.solver), &r)?;
             if json {
                 outln!("{}", to_json(&r)?);
@@ -289,7 +289,7 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 pf.ddp,
                 |_, _| {},
             );
-            let c = in_file(c, Some(&file))?;
+            let c = c.map_err(|e| e.in_file(&file))?;
             if json {
                 outln!("{}", to_json(&c)?);
             } else {
@@ -301,14 +301,6 @@ fn run(cli: Cli) -> Result<u8, Error> {
             Ok(harness::exit_code(&[c]) as u8)
         }
     }
-}
-
-/// `r`, its error naming `file` when there is one ([`Error::in_file`]).
-fn in_file<T>(r: Result<T, Error>, file: Option<&Path>) -> Result<T, Error> {
-    r.map_err(|e| match file {
-        Some(f) => e.in_file(f),
-        None => e,
-    })
 }
 
 fn to_json<T: Serialize>(v: &T) -> Result<String, Error> {

@@ -361,9 +361,13 @@ fn long_horizons_are_refused_before_building() {
         let n = ALLOCATIONS.load(Ordering::Relaxed) - before;
         assert!(too_large(&e), "{problem}: {e}");
         println!("bench {problem} refused at 10^7 knots after {n} allocations");
-        // The Panda's URDF parse is about 6,500 of them; building first would be over 10^7
-        // (one control vector per knot).
-        assert!(n < 100_000, "bench {problem}: {n} allocations");
+        // The Panda's URDF parse is about 6,500 of them, the pendulums make none; building
+        // first would be over 10^7 (one control vector per knot).
+        if problem == "panda-reach" {
+            assert!(n < 100_000, "bench {problem}: {n} allocations");
+        } else {
+            assert_eq!(n, 0, "bench {problem}");
+        }
     }
 }
 

@@ -215,8 +215,6 @@ fn agreed_cost(doc: &Value) -> f64 {
     ja
 }
 
-/// Run `solve` on a bad file: exit code 2, one line on stderr containing each of `needles`,
-/// no panic.
 /// A URDF of a base and one 1 kg link `arm` joined by the joint `elbow`, whose opening tag
 /// continues with `joint` (its type, then its child elements).
 fn one_joint_urdf(name: &str, joint: &str) -> PathBuf {
@@ -242,6 +240,8 @@ fn one_joint_file(urdf: &Path, q0: &str, weights_extra: &str) -> String {
     )
 }
 
+/// Run `solve` on a bad file: exit code 2, one line on stderr containing each of `needles`,
+/// no panic.
 fn assert_bad(name: &str, text: &str, needles: &[&str]) {
     let p = write_problem(name, text);
     let out = ddpkit(&["solve", p.to_str().unwrap()]);
@@ -435,8 +435,8 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
             "velocity_limits = 10.0\n",
             &[
                 "weights.velocity_limits",
-                "velocity limits [-0, 0]",
-                "(the URDF's <limit velocity> is 0)",
+                "velocity limits [0, 0]",
+                "(the URDF's <limit velocity> is not > 0)",
             ],
         ),
     ];

@@ -36,25 +36,40 @@ fn one_and_two_threads_agree() {
     }
 }
 
-/// More threads than knots: one worker per knot (a pool of N threads, not 1024 engines), and
-/// the same iterates as one thread (1e-12), on a 3-knot Panda reach.
+/// More threads than knots, or than chunks: `workers(threads, N)` engines and pool threads,
+/// none idle (1024 on 3 knots gives 3; 4 on 5 knots gives chunks of 2, so 3; 64 on 100 gives
+/// chunks of 2, so 50), and the same iterates as one thread (1e-12), on short Panda reaches.
 #[test]
-fn threads_beyond_the_horizon_are_capped_at_one_per_knot() {
-    let mut spec = ReachSpec::panda();
-    spec.horizon = 3;
-    let b = spec.build().unwrap();
-    let many = Settings::default().with_threads(ddpkit::ocp::MAX_THREADS);
-    let solver = ilqr::ilqr(&b.problem, many.clone()).unwrap();
-    assert_eq!(solver.workers(), 3);
-    let two = ilqr::ilqr(&b.problem, Settings::default().with_threads(2)).unwrap();
-    assert_eq!(two.workers(), 2);
-    let one = ilqr::solve(&b.problem, Settings::default(), &b.us_init).unwrap();
-    let capped = ilqr::solve(&b.problem, many, &b.us_init).unwrap();
-    assert_eq!(one.iterations, capped.iterations);
-    assert!((one.cost - capped.cost).abs() <= 1e-12 * one.cost.abs());
-    for (xa, xc) in one.xs.iter().zip(&capped.xs) {
-        for (p, q) in xa.iter().zip(xc) {
-            assert!((p - q).abs() <= 1e-12, "{p} vs {q}");
+fn workers_are_capped_so_that_none_idles() {
+    use ddpkit::ocp::workers;
+    assert_eq!(
+        [
+            workers(1024, 3),
+            workers(4, 5),
+            workers(64, 100),
+            workers(3, 100)
+        ],
+        [3, 3, 50, 3]
+    );
+    assert_eq!([workers(1, 100), workers(2, 100), workers(7, 1)], [1, 2, 1]);
+    for (horizon, threads, expected) in [(3, ddpkit::ocp::MAX_THREADS, 3), (5, 4, 3)] {
+        let mut spec = ReachSpec::panda();
+        spec.horizon = horizon;
+        let b = spec.build().unwrap();
+        let many = Settings::default().with_threads(threads);
+        assert_eq!(
+            ilqr::ilqr(&b.problem, many.clone()).unwrap().workers(),
+            expected
+        );
+        let one = ilqr::solve(&b.problem, Settings::default(), &b.us_init).unwrap();
+        let capped = ilqr::solve(&b.problem, many, &b.us_init).unwrap();
+        assert_eq!(one.iterations, capped.iterations);
+        assert!((one.cost - capped.cost).abs() <= 1e-12 * one.cost.abs());
+        assert_eq!(one.xs.len(), capped.xs.len());
+        for (xa, xc) in one.xs.iter().zip(&capped.xs) {
+            for (p, q) in xa.iter().zip(xc) {
+                assert!((p - q).abs() <= 1e-12, "{p} vs {q}");
+            }
         }
     }
 }

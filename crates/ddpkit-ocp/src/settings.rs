@@ -39,8 +39,8 @@ pub struct Settings {
     /// Accept a step when the actual reduction is at least `armijo · ΔJ_exp(α)` (default 1e-4).
     pub armijo: f64,
     /// Threads for the derivative evaluation over knots (default 1 = sequential, no pool);
-    /// at most [`MAX_THREADS`]. A solver uses at most one per knot
-    /// ([`Solver::workers`](crate::Solver::workers)); results are the same for any count.
+    /// at most [`MAX_THREADS`]. A solver uses [`workers`](crate::workers)`(threads, N)` of
+    /// them, at most one per knot and none idle; results are the same for any count.
     pub threads: usize,
     /// After the last accepted step, evaluate the derivatives once more so that
     /// [`SolveResult::gradient_norm`](crate::SolveResult) is the gradient at the returned

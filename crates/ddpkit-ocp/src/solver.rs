@@ -67,6 +67,16 @@ pub fn workspace_bytes(
         .saturating_mul(horizon as u64)
 }
 
+/// The number of derivative workers (engines, and pool threads when above 1) a [`Solver`]
+/// uses for `threads` requested on `horizon` knots: with chunks of `c = ⌈N/threads⌉`
+/// contiguous knots, one per worker, `⌈N/c⌉` of them (at least 1), so that none idles (1024
+/// requested on 3 knots gave 1024 engines, about 1.9 GB for the Panda). Results are the same
+/// for any count.
+pub fn workers(threads: usize, horizon: usize) -> usize {
+    let chunk = horizon.div_ceil(threads.max(1)).max(1);
+    horizon.div_ceil(chunk).max(1)
+}
+
 /// An estimate, in bytes, of the per-knot storage a finished solve's
 /// [`SolveResult`](crate::SolveResult) keeps for `horizon` knots: its `x`, `u`, `k` and `K`
 /// (four heap blocks per knot, charged 64 bytes each as in [`workspace_bytes`]),
@@ -291,10 +301,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         let (nx, nu, n) = (problem.nx(), problem.nu(), problem.horizon());
         curvature.check(problem.dynamics(), n)?;
         check_workspace(problem, &settings, curvature.workspace_bytes_per_knot())?;
-        // One derivative engine per worker, and no more workers than knots: the knots are
-        // split into contiguous chunks, one per engine, so further engines would idle (and a
-        // thousand of them take a gigabyte on the Panda).
-        let workers = settings.threads.min(n).max(1);
+        let workers = workers(settings.threads, n);
         let pool = if workers > 1 {
             Some(Arc::new(
                 rayon::ThreadPoolBuilder::new()
@@ -431,8 +438,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         Ok(out)
     }
 
-    /// The number of derivative workers: [`Settings::threads`], at most the horizon N (a
-    /// thread pool of that size when it is above 1).
+    /// The number of derivative workers, [`workers`]`(threads, N)` (a thread pool of that size
+    /// when it is above 1).
     pub fn workers(&self) -> usize {
         self.engines.len()
     }

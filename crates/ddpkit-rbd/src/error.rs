@@ -217,11 +217,11 @@ pub enum RbdError {
 }
 
 /// The cause [`RbdError::InvalidLimits`] points to: a `<limit>` without `lower` and `upper`
-/// for positions, a `velocity` of 0 for speeds.
+/// for positions, a `velocity` that is not > 0 for speeds.
 fn limits_hint(which: &str) -> &'static str {
     if which == "position" {
         " (a URDF <limit> without lower and upper gives [0, 0])"
     } else {
-        " (the URDF's <limit velocity> is 0)"
+        " (the URDF's <limit velocity> is not > 0)"
     }
 }

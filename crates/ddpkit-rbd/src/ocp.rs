@@ -734,7 +734,8 @@ pub fn state_limit_bounds(
                 return Err(RbdError::InvalidLimits {
                     joint: names[i].clone(),
                     which: "velocity",
-                    lower: -vmax,
+                    // `0.0 - vmax`, not `-vmax`: a zero limit prints as [0, 0], not [-0, 0].
+                    lower: 0.0 - vmax,
                     upper: vmax,
                 });
             }
