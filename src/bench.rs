@@ -61,6 +61,9 @@ pub struct BenchResult {
     pub cost: f64,
     /// Status of the full solve.
     pub status: &'static str,
+    /// Whether the full solve converged (`ddpkit bench` exits with 1 when it did not, as
+    /// `solve` and `compare` do).
+    pub converged: bool,
 }
 
 /// Median of a non-empty sample (sorts it).
@@ -162,16 +165,18 @@ where
     check_trials(trials, solve_trials)?;
     let trials = trials.max(1);
     let solve_trials = solve_trials.max(1);
+    let full_s = base.clone().with_threads(threads);
     // The one-iteration and the full-solve solver are alive together.
+    let workers = ddpkit_ocp::workers(threads, problem.horizon());
     check_workspaces(
         problem.dynamics(),
         problem.horizon(),
         &[kind],
-        base,
+        &full_s,
         tuning,
         2,
+        ddpkit_ocp::cost_engine_bytes(problem.running(), problem.terminal(), workers),
     )?;
-    let full_s = base.clone().with_threads(threads);
     let one_s = full_s
         .clone()
         .with_max_iterations(1)
@@ -214,6 +219,7 @@ where
         iterations: last.iterations,
         cost: last.cost,
         status: last.status.name(),
+        converged: last.status.converged(),
     })
 }
 
@@ -327,11 +333,14 @@ pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
             spec.horizon = req.horizon.unwrap_or(spec.horizon);
             spec.dt = req.dt.unwrap_or(spec.dt);
             let settings = Settings::default();
-            settings.clone().with_threads(req.threads).validate()?;
+            let threaded = settings.clone().with_threads(req.threads);
+            threaded.validate()?;
             ddpkit_ocp::check_horizon(spec.horizon)?;
             let dynamics = spec.dynamics()?;
             let tuning = DdpTuning::default();
-            check_workspaces(&dynamics, spec.horizon, &[kind], &settings, tuning, 2)?;
+            // The pendulums' quadratic costs keep a few hundred bytes per engine (`run`
+            // counts them exactly once the problem is built).
+            check_workspaces(&dynamics, spec.horizon, &[kind], &threaded, tuning, 2, 0)?;
             let b = spec.built()?;
             run_built(req, &b.problem, &b.us_init, &settings, tuning)
         }
@@ -351,9 +360,10 @@ pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
             spec.horizon = req.horizon.unwrap_or(spec.horizon);
             spec.dt = req.dt.unwrap_or(spec.dt);
             // `threads` is the flag's own error, not the file's.
-            settings.clone().with_threads(req.threads).validate()?;
+            let threaded = settings.clone().with_threads(req.threads);
+            threaded.validate()?;
             let bench_it = || -> Result<BenchResult, Error> {
-                check_reach_workspaces(&spec, &[kind], &settings, tuning, 2)?;
+                check_reach_workspaces(&spec, &[kind], &threaded, tuning, 2)?;
                 let b = spec.build()?;
                 run_built(req, &b.problem, &b.us_init, &settings, tuning)
             };

@@ -6,8 +6,8 @@ use crate::Error;
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
 use ddpkit_ddp::{DdpOptions, SecondOrderPath, Strategy};
 use ddpkit_ocp::{
-    check_workspace_for, result_bytes, workspace_bytes, IterationRecord, Problem, Settings,
-    SolveResult,
+    check_workspace_for, cost_engine_bytes, result_bytes, workers, workspace_bytes,
+    IterationRecord, Problem, Settings, SolveResult,
 };
 use ddpkit_rbd::ocp::ReachCost;
 use serde::Serialize;
@@ -186,6 +186,13 @@ const EE_PATH_BYTES_PER_KNOT: u64 = 24;
 /// half-way. `ddpkit solve` and `compare` run one solver at a time (`copies = 1`); `ddpkit
 /// bench` keeps two alive (2).
 ///
+/// Each copy also has its derivative engines, which do not scale with the horizon but with
+/// the model (an arm's grow with the square of its joint count): the dynamics' engines of its
+/// `ddpkit_ocp::workers(settings.threads, horizon)` workers (counted by `check_workspace_for`),
+/// `cost_engines` bytes for the costs' (`ddpkit_ocp::cost_engine_bytes` at that worker count;
+/// the caller's, since only it has the costs) and, for DDP, the curvature's own
+/// (`ddpkit_ddp::workspace_bytes_fixed`).
+///
 /// The solvers run in the order given, and the results of the earlier ones are kept while a
 /// later one runs ([`compare_reach_with`] returns them together): the i-th solver (from 0) is
 /// checked with `i` results on top of its own storage, `i·N·(R + 24)` bytes
@@ -199,29 +206,41 @@ pub fn check_workspaces<D: Dynamics>(
     settings: &Settings,
     tuning: DdpTuning,
     copies: u64,
+    cost_engines: u64,
 ) -> Result<(), Error> {
     let (nx, nu) = (dynamics.nx(), dynamics.nu());
     let record = dynamics.record_len();
     let kept_per_run = result_bytes(nx, nu, 1).saturating_add(EE_PATH_BYTES_PER_KNOT);
+    let dynamics_engines =
+        DynamicsDerivatives::workspace_bytes(dynamics)
+            .saturating_mul(workers(settings.threads, horizon) as u64);
     for (i, &kind) in solvers.iter().enumerate() {
-        let own = kind
-            .ddp_options_with(tuning)
-            .map_or(0, |o| ddpkit_ddp::workspace_bytes_per_knot(nx, nu, o.path));
+        let options = kind.ddp_options_with(tuning);
+        let own = options.map_or(0, |o| ddpkit_ddp::workspace_bytes_per_knot(nx, nu, o.path));
         // `copies` solvers per knot: one counted by `check_workspace_for` itself, the rest here.
         let others =
             workspace_bytes(nx, nu, record, 1, own).saturating_mul(copies.saturating_sub(1));
         let kept = kept_per_run.saturating_mul(i as u64);
         let extra = own.saturating_add(others).saturating_add(kept);
-        check_workspace_for(dynamics, horizon, settings, extra)?;
+        // The same for the engines: `check_workspace_for` counts one copy's dynamics engines.
+        let per_copy = options
+            .map_or(0, |_| ddpkit_ddp::workspace_bytes_fixed(dynamics))
+            .saturating_add(cost_engines);
+        let fixed = per_copy
+            .saturating_mul(copies)
+            .saturating_add(dynamics_engines.saturating_mul(copies.saturating_sub(1)));
+        check_workspace_for(dynamics, horizon, settings, extra, fixed)?;
     }
     Ok(())
 }
 
 /// [`check_workspaces`] for a reaching problem before it is built: its horizon against
-/// `ddpkit_ocp::MAX_HORIZON` first, then its time step ([`ReachSpec::dynamics`]), then the
-/// solvers' workspaces, so that a horizon that is too long is refused before
+/// `ddpkit_ocp::MAX_HORIZON` first, then its time step ([`ReachSpec::dynamics`]), then its
+/// costs ([`ReachSpec::costs`]: the initial state, the frame, the weights), then the solvers'
+/// workspaces with the costs' engines, so that a horizon that is too long is refused before
 /// [`ReachSpec::build`] fills horizon-sized control guesses and bounds (about 1 s and 0.9 GB
-/// for 10⁷ Panda knots). Returns the dynamics it checked.
+/// for 10⁷ Panda knots), and a model too large for the solvers' derivative workspaces before
+/// any of them is made. Returns the dynamics it checked.
 pub fn check_reach_workspaces(
     spec: &ReachSpec,
     solvers: &[SolverKind],
@@ -231,7 +250,17 @@ pub fn check_reach_workspaces(
 ) -> Result<ArmDiscrete, Error> {
     ddpkit_ocp::check_horizon(spec.horizon)?;
     let dynamics = spec.dynamics()?;
-    check_workspaces(&dynamics, spec.horizon, solvers, settings, tuning, copies)?;
+    let (running, terminal) = spec.costs()?;
+    let costs = cost_engine_bytes(&running, &terminal, workers(settings.threads, spec.horizon));
+    check_workspaces(
+        &dynamics,
+        spec.horizon,
+        solvers,
+        settings,
+        tuning,
+        copies,
+        costs,
+    )?;
     Ok(dynamics)
 }
 

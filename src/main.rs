@@ -108,6 +108,21 @@ enum Command {
     },
 }
 
+/// A length in metres printed in millimetres with two decimals, or in metres when the
+/// millimetres would overflow (a target circle of radius 1e308 m).
+struct Millimetres(f64);
+
+impl std::fmt::Display for Millimetres {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mm = 1e3 * self.0;
+        if mm.is_finite() || !self.0.is_finite() {
+            write!(f, "{mm:.2} mm")
+        } else {
+            write!(f, "{:.3e} m", self.0)
+        }
+    }
+}
+
 /// Write to stdout, ignoring a closed pipe (`ddpkit compare | head` must not panic).
 fn emit(text: &str) {
     use std::io::Write;
@@ -206,7 +221,7 @@ fn run(cli: Cli) -> Result<u8, Error> {
             } else {
                 outln!("{}", r.describe());
             }
-            Ok(0)
+            Ok(u8::from(!r.converged))
         }
         Command::Mpc {
             file,
@@ -249,15 +264,15 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 outln!("{}", to_json(&r)?);
             } else {
                 outln!(
-                    "{}: {} steps at {:.0} ms; solve per step median {:.2} ms, worst {:.2} ms; tracking error RMS {:.2} mm (after 1 s: RMS {:.2} mm, max {:.2} mm); max |u|/limit {:.3}; outside the URDF limits by at most {:.2e} (position), {:.2e} (speed)\nplot: {}",
+                    "{}: {} steps at {:.0} ms; solve per step median {:.2} ms, worst {:.2} ms; tracking error RMS {} (after 1 s: RMS {}, max {}); max |u|/limit {:.3}; outside the URDF limits by at most {:.2e} (position), {:.2e} (speed)\nplot: {}",
                     r.solver,
                     r.steps,
                     r.period_ms,
                     r.solve_ms_median,
                     r.solve_ms_max,
-                    1e3 * r.error_rms,
-                    1e3 * r.error_rms_after_1s,
-                    1e3 * r.error_max_after_1s,
+                    Millimetres(r.error_rms),
+                    Millimetres(r.error_rms_after_1s),
+                    Millimetres(r.error_max_after_1s),
                     r.max_torque_ratio,
                     r.max_position_excess,
                     r.max_speed_excess,

@@ -267,14 +267,21 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
         None => run_loop!(Mpc::new(ddpkit_ilqr::ilqr(&problem, settings)?, us0)),
         Some(opts) => run_loop!(Mpc::new(ddpkit_ddp::ddp(&problem, settings, opts)?, us0)),
     }
+    // Distances and their RMS without overflowing squares (a target circle of radius 1e308
+    // gave an RMS of inf): `hypot`, and the RMS scaled by the largest error.
     let errors: Vec<f64> = path
         .iter()
         .zip(&targets)
-        .map(|(p, t)| {
-            ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt()
-        })
+        .map(|(p, t)| (p[0] - t[0]).hypot(p[1] - t[1]).hypot(p[2] - t[2]))
         .collect();
-    let rms = |e: &[f64]| (e.iter().map(|v| v * v).sum::<f64>() / e.len().max(1) as f64).sqrt();
+    let rms = |e: &[f64]| {
+        let scale = e.iter().copied().fold(0.0, f64::max);
+        if scale == 0.0 || !scale.is_finite() {
+            return scale;
+        }
+        let mean = e.iter().map(|v| (v / scale).powi(2)).sum::<f64>() / e.len().max(1) as f64;
+        scale * mean.sqrt()
+    };
     let after = ((1.0 / dt).round() as usize).min(errors.len() - 1);
     let mut sorted = solve_ms.clone();
     let median = crate::bench::median(&mut sorted);

@@ -259,6 +259,186 @@ fn workspace_estimate_covers_the_allocations() {
     );
 }
 
+/// The live bytes `make` leaves allocated while its value is held.
+fn held_bytes<R>(make: impl FnOnce() -> R) -> (u64, R) {
+    let before = LIVE_BYTES.load(Ordering::Relaxed);
+    let value = make();
+    ((LIVE_BYTES.load(Ordering::Relaxed) - before) as u64, value)
+}
+
+/// A serial chain of `n` movable joints for the engine checks: revolute joints about three
+/// axes, every fourth one prismatic, and a fixed joint with a tool frame at the end, so that
+/// the joints, the frames and the velocity coordinates are counted separately.
+fn chain_model(n: usize) -> ddpkit::rbd::Model {
+    let inertial = r#"<inertial><origin xyz="0.01 0.02 0.05"/><mass value="1.5"/><inertia ixx="0.02" ixy="0.001" ixz="0" iyy="0.025" iyz="0" izz="0.015"/></inertial>"#;
+    let mut urdf = format!(r#"<robot name="chain"><link name="l0">{inertial}</link>"#);
+    for i in 1..=n {
+        let (kind, axis) = match i % 4 {
+            0 => ("prismatic", "0 0 1"),
+            1 => ("revolute", "0 0 1"),
+            2 => ("revolute", "0 1 0"),
+            _ => ("revolute", "1 0 0"),
+        };
+        urdf += &format!(
+            r#"<link name="l{i}">{inertial}</link><joint name="j{i}" type="{kind}"><origin xyz="0 0.01 0.1"/><parent link="l{}"/><child link="l{i}"/><axis xyz="{axis}"/><limit lower="-2" upper="2" effort="50" velocity="2"/></joint>"#,
+            i - 1
+        );
+    }
+    urdf += &format!(
+        r#"<link name="tool"/><joint name="tool_joint" type="fixed"><origin xyz="0 0 0.05"/><parent link="l{n}"/><child link="tool"/></joint></robot>"#
+    );
+    ddpkit::rbd::Model::from_urdf_str(&urdf).unwrap()
+}
+
+/// The derivative engines' estimates, which `Settings::max_workspace_bytes` is checked
+/// against with the per-knot workspace, are the bytes the engines allocate, exactly: the arm
+/// workspace on each scalar type (`Model::data_bytes`), the dynamics and cost engines
+/// (`DynamicsDerivatives::workspace_bytes`, `CostDerivatives::workspace_bytes`) and DDP's own
+/// (`ddpkit_ddp::workspace_bytes_fixed`), for the Panda and for a 40-joint chain. Then whole
+/// solvers on the chain against the figure their check uses: covered, and at most 10 % above
+/// it (the per-knot part's 64 bytes per heap block, as in
+/// `workspace_estimate_covers_the_allocations`): with one thread and its result after one
+/// iteration, and with two threads (two workers) as built. Refused one byte below the
+/// figure, without allocating.
+///
+/// Not counted: faer's matrix products above the small kernels' size (`n_x = 80` here, not
+/// the Panda's 14) go through the `gemm` crate, which keeps a 4 MiB packing buffer per thread
+/// that runs one, made at its first product and kept until the thread exits, whatever solver
+/// or problem it serves. A warm-up solve makes this thread's before the measurement (a
+/// two-thread solver runs its backward pass on a thread of its own pool, which would make
+/// another).
+fn engine_estimates_are_the_allocations() {
+    use ddpkit::ad::num_dual::{Dual64, HyperDual64};
+    use ddpkit::ad::{CostDerivatives, DenseDualWs, Dynamics as _, DynamicsDerivatives};
+    fn data<T: ddpkit::ad::Scalar>(name: &str, model: &ddpkit::rbd::Model) {
+        let (bytes, _data) = held_bytes(|| model.create_data::<T>());
+        println!("  {name}: {bytes} bytes");
+        assert_eq!(bytes, model.data_bytes::<T>(), "{name}");
+    }
+    let mut chain = ReachSpec::panda();
+    chain.model = chain_model(40);
+    chain.frame = "tool".into();
+    chain.q0 = vec![0.1; 40];
+    chain.v0 = vec![0.0; 40];
+    chain.horizon = 20;
+    for (name, spec) in [
+        ("panda", ReachSpec::panda()),
+        ("40-joint chain", chain.clone()),
+    ] {
+        println!("{name}:");
+        data::<f64>("Data<f64>", &spec.model);
+        data::<Dual64>("Data<Dual64>", &spec.model);
+        data::<HyperDual64>("Data<HyperDual64>", &spec.model);
+        data::<DenseDualWs>("Data<DenseDualWs>", &spec.model);
+        let b = spec.build().unwrap();
+        let (bytes, _engine) = held_bytes(|| DynamicsDerivatives::new(b.problem.dynamics()));
+        println!("  dynamics engine: {bytes} bytes");
+        assert_eq!(
+            bytes,
+            DynamicsDerivatives::workspace_bytes(b.problem.dynamics())
+        );
+        for (which, cost) in [
+            ("running", b.problem.running()),
+            ("terminal", b.problem.terminal()),
+        ] {
+            let (bytes, _engine) = held_bytes(|| CostDerivatives::new(cost));
+            println!("  {which} cost engine: {bytes} bytes");
+            assert_eq!(bytes, CostDerivatives::workspace_bytes(cost), "{which}");
+        }
+        let (bytes, _curvature) =
+            held_bytes(|| ddp::SecondOrder::new(b.problem.dynamics(), spec.horizon, EXACT));
+        println!("  DDP curvature: {bytes} bytes");
+        assert_eq!(bytes, ddp::workspace_bytes_fixed(b.problem.dynamics()));
+    }
+    let b = chain.build().unwrap();
+    let (nx, nu, n) = (b.problem.nx(), b.problem.nu(), chain.horizon);
+    let record = b.problem.dynamics().record_len();
+    let s = Settings::default().with_max_iterations(1);
+    let iterations = s.max_iterations;
+    // The figure `check_workspace` compares with the limit, for `threads`.
+    let estimate = |threads: usize| {
+        let workers = ddpkit::ocp::workers(threads, n);
+        assert_eq!(workers, threads);
+        ddpkit::ocp::workspace_bytes(nx, nu, record, n, 0)
+            + ddpkit::ocp::solver_fixed_bytes(nx, nu, iterations)
+            + workers as u64
+                * (DynamicsDerivatives::workspace_bytes(b.problem.dynamics())
+                    + std::mem::size_of::<DynamicsDerivatives<ArmDiscrete>>() as u64)
+            + ddpkit::ocp::cost_engine_bytes(b.problem.running(), b.problem.terminal(), workers)
+            + ddp::workspace_bytes_fixed(b.problem.dynamics())
+    };
+    ddp::solve(&b.problem, s.clone(), EXACT, &b.us_init).unwrap();
+    let (measured, _solved) = held_bytes(|| {
+        let mut solver = ddp::ddp(&b.problem, s.clone(), EXACT).unwrap();
+        let result = solver.solve(&b.us_init).unwrap();
+        (solver, result)
+    });
+    let s = s.with_threads(2);
+    let (built, _solver) = held_bytes(|| ddp::ddp(&b.problem, s.clone(), EXACT).unwrap());
+    for (what, measured, estimate) in [
+        ("1 thread, solved", measured, estimate(1)),
+        ("2 threads, built", built, estimate(2)),
+    ] {
+        println!("chain solver, {what}: {measured} bytes allocated, {estimate} estimated");
+        assert!(
+            estimate >= measured && estimate as f64 <= 1.10 * measured as f64,
+            "{what}: estimate {estimate} against {measured} bytes"
+        );
+    }
+    let estimate = estimate(2);
+    assert!(ddp::ddp(
+        &b.problem,
+        s.clone().with_max_workspace_bytes(estimate),
+        EXACT
+    )
+    .is_ok());
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let refused = ddp::ddp(&b.problem, s.with_max_workspace_bytes(estimate - 1), EXACT);
+    assert!(refused.is_err());
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::Relaxed),
+        before,
+        "a refused solver allocated"
+    );
+}
+
+/// A model whose derivative workspaces alone are over the limit is refused before any of
+/// them is made: a 2500-joint chain, whose engines would take about 26 GB against the default
+/// 8 GiB, through `ddpkit solve`'s path (`harness::compare_reach_with`), with iLQR alone. The
+/// peak of the live bytes during the refusal stays below 64 MB (the chain's model and costs,
+/// about 5 MB); before the engines were counted, the first dynamics engine alone took about
+/// 6.6 GB, and the whole solver more than the machine has.
+fn large_models_are_refused_before_their_engines() {
+    use ddpkit::harness::{self, DdpTuning, SolverKind};
+    use ddpkit::ocp::ProblemError;
+    let mut spec = ReachSpec::panda();
+    spec.model = chain_model(2500);
+    spec.frame = "tool".into();
+    spec.q0 = vec![0.1; 2500];
+    spec.v0 = vec![0.0; 2500];
+    spec.horizon = 20;
+    let base = LIVE_BYTES.load(Ordering::Relaxed);
+    PEAK_BYTES.store(base, Ordering::Relaxed);
+    let e = harness::compare_reach_with(
+        "chain",
+        &spec,
+        &[SolverKind::Ilqr],
+        &Settings::default(),
+        DdpTuning::default(),
+        |_, _| {},
+    )
+    .unwrap_err();
+    let peak = PEAK_BYTES.load(Ordering::Relaxed) - base;
+    println!("2500-joint chain refused at a peak of {peak} live bytes: {e}");
+    match e {
+        ddpkit::Error::Problem(ProblemError::WorkspaceTooLarge {
+            fixed_bytes, limit, ..
+        }) => assert!(fixed_bytes > 3 * limit, "{fixed_bytes} {limit}"),
+        e => panic!("{e}"),
+    }
+    assert!(peak < 64 << 20, "{peak} bytes");
+}
+
 /// `ddpkit solve` with three solvers keeps the first two results while the third runs
 /// (`harness::compare_reach_with`). The peak of the live bytes per knot of such a run (Panda,
 /// horizons 200 against 100, less the problem's own bytes, which exist before any solver) is
@@ -372,7 +552,7 @@ fn long_horizons_are_refused_before_building() {
 }
 
 fn main() {
-    let checks: [(&str, fn()); 6] = [
+    let checks: [(&str, fn()); 8] = [
         (
             "no_allocation_in_iterations_after_the_first",
             no_allocation_in_iterations_after_the_first,
@@ -388,6 +568,14 @@ fn main() {
         (
             "workspace_estimate_covers_the_allocations",
             workspace_estimate_covers_the_allocations,
+        ),
+        (
+            "engine_estimates_are_the_allocations",
+            engine_estimates_are_the_allocations,
+        ),
+        (
+            "large_models_are_refused_before_their_engines",
+            large_models_are_refused_before_their_engines,
         ),
         (
             "kept_results_are_in_the_estimate",

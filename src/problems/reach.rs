@@ -124,10 +124,12 @@ impl ReachSpec {
         Ok(())
     }
 
-    /// Build the problem and its initial controls. Errors: a model without a movable joint,
-    /// `q0` or `v0` of the wrong length or not finite, a bad `dt`, a frame the model does not
-    /// have, and the errors of the problem's costs and bounds.
-    pub fn build(&self) -> Result<BuiltProblem<ArmDiscrete, ReachCost, ReachCost>, Error> {
+    /// The running and terminal reach costs of the problem. Errors: a model without a
+    /// movable joint, `q0` or `v0` of the wrong length or not finite, a frame the model does
+    /// not have, and the costs' weights. [`build`](Self::build) uses them; their derivative
+    /// workspaces, which grow with the square of the joint count, are counted before the build
+    /// ([`crate::harness::check_reach_workspaces`]).
+    pub fn costs(&self) -> Result<(ReachCost, ReachCost), Error> {
         self.check_movable()?;
         let nq = self.model.nq();
         let check = |field: &'static str, v: &[f64]| -> Result<(), Error> {
@@ -147,9 +149,7 @@ impl ReachSpec {
         };
         check("q0", &self.q0)?;
         check("v0", &self.v0)?;
-        let mut x0 = self.q0.clone();
-        x0.extend_from_slice(&self.v0);
-        let dynamics = self.dynamics()?;
+        let x0 = self.x0();
         let scale = if self.scale_running_by_dt {
             self.dt
         } else {
@@ -179,12 +179,31 @@ impl ReachSpec {
                 state: 0.0,
                 control: 0.0,
             },
-            x0.clone(),
+            x0,
             None,
             1.0,
         )?
         .with_position_limits(self.w_position_limits)?
         .with_velocity_limits(self.w_velocity_limits)?;
+        Ok((running, terminal))
+    }
+
+    /// The initial state `(q0, v0)`.
+    fn x0(&self) -> Vec<f64> {
+        let mut x0 = self.q0.clone();
+        x0.extend_from_slice(&self.v0);
+        x0
+    }
+
+    /// Build the problem and its initial controls. Errors: those of
+    /// [`costs`](Self::costs) (a model without a movable joint, `q0` or `v0` of the wrong
+    /// length or not finite, a frame the model does not have, the weights), a bad `dt`, and
+    /// the errors of the problem's bounds.
+    pub fn build(&self) -> Result<BuiltProblem<ArmDiscrete, ReachCost, ReachCost>, Error> {
+        let (running, terminal) = self.costs()?;
+        let nq = self.model.nq();
+        let x0 = self.x0();
+        let dynamics = self.dynamics()?;
         let u0 = match self.initial_guess {
             InitialGuess::Gravity => {
                 let mut data = self.model.create_data::<f64>();

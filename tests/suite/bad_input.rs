@@ -250,57 +250,91 @@ fn steps_into_non_finite_territory_are_rejected() {
 
 /// A horizon whose workspace exceeds `max_workspace_bytes` is refused before anything is
 /// allocated: the Panda's 13,504 bytes per knot (tests/allocations.rs checks the estimate
-/// against the allocator) at the limit's boundary, DDP's tensor path with its tensors, and a
-/// 10⁷-knot pendulum under the default 8 GiB (about 26 GB; before the check, its allocation
-/// ran the machine out of memory).
+/// against the allocator) and the part that does not grow with N (derivative engines, the
+/// backward pass's buffers) at the limit's boundary, DDP's tensor
+/// path with its tensors and its own engine, and a 10⁷-knot pendulum under the default 8 GiB
+/// (about 26 GB; before the check, its allocation ran the machine out of memory).
 #[test]
 fn workspace_beyond_the_memory_limit() {
     use ddpkit::ddp::{self, DdpOptions, SecondOrderPath, Strategy};
     let arm = ddpkit::problems::ReachSpec::panda().build().unwrap();
+    let p = &arm.problem;
     let limit = |bytes| Settings::default().with_max_workspace_bytes(bytes);
-    let contracted = 100 * 13_504;
-    assert!(ilqr::ilqr(&arm.problem, limit(contracted)).is_ok());
-    assert!(ddp::ddp(&arm.problem, limit(contracted), DdpOptions::default()).is_ok());
     let too_large = |e: ProblemError| match e {
         ProblemError::WorkspaceTooLarge {
             horizon,
             nx,
             nu,
             bytes,
+            fixed_bytes,
+            workers,
             limit,
-        } => (horizon, nx, nu, bytes, limit),
+        } => (horizon, nx, nu, bytes, fixed_bytes, workers, limit),
         e => panic!("{e}"),
     };
-    let e = ilqr::ilqr(&arm.problem, limit(contracted - 1))
+    // iLQR: 100 knots of 13,504 bytes and the part that does not grow with N (one worker's
+    // dynamics and cost engines, the terminal cost's, the backward pass's buffers; exact
+    // figures in tests/allocations.rs).
+    let (_, _, _, ilqr_bytes, ilqr_fixed, workers, _) =
+        too_large(ilqr::ilqr(p, limit(1)).err().unwrap());
+    assert_eq!((ilqr_bytes - ilqr_fixed, workers), (100 * 13_504, 1));
+    assert!((1_300_000..1_500_000).contains(&ilqr_fixed), "{ilqr_fixed}");
+    assert!(ilqr::ilqr(p, limit(ilqr_bytes)).is_ok());
+    let e = ilqr::ilqr(p, limit(ilqr_bytes - 1)).err().unwrap();
+    assert_eq!(
+        too_large(e),
+        (100, 14, 7, ilqr_bytes, ilqr_fixed, 1, ilqr_bytes - 1)
+    );
+    // DDP adds its own engine and Hessian blocks (`ddp::workspace_bytes_fixed`).
+    let ddp_fixed = ilqr_fixed + ddp::workspace_bytes_fixed(p.dynamics());
+    let contracted = ilqr_bytes - ilqr_fixed + ddp_fixed;
+    assert!(ddp::ddp(p, limit(contracted), DdpOptions::default()).is_ok());
+    let e = ddp::ddp(p, limit(contracted - 1), DdpOptions::default())
         .err()
         .unwrap();
-    assert_eq!(too_large(e), (100, 14, 7, contracted, contracted - 1));
+    assert_eq!(too_large(e).3, contracted);
     // The tensor path adds f_xx, f_ux, f_uu: 8·14·(14² + 14·7 + 7²) bytes and 3 blocks of 64.
     let tensor = DdpOptions {
         strategy: Strategy::Exact,
         path: SecondOrderPath::Tensor,
     };
     let with_tensors = contracted + 100 * (8 * 14 * 343 + 3 * 64);
-    assert!(ddp::ddp(&arm.problem, limit(with_tensors), tensor).is_ok());
-    let e = ddp::ddp(&arm.problem, limit(with_tensors - 1), tensor)
-        .err()
-        .unwrap();
-    assert_eq!(too_large(e), (100, 14, 7, with_tensors, with_tensors - 1));
-    let message = ddp::ddp(&arm.problem, limit(1 << 20), tensor)
+    assert!(ddp::ddp(p, limit(with_tensors), tensor).is_ok());
+    let e = ddp::ddp(p, limit(with_tensors - 1), tensor).err().unwrap();
+    assert_eq!(
+        too_large(e),
+        (100, 14, 7, with_tensors, ddp_fixed, 1, with_tensors - 1)
+    );
+    let mib = |b: u64| b as f64 / 1048576.0;
+    // Under 4 MiB the per-knot part is what does not fit (the fixed part is 1.8 MiB)...
+    assert_eq!(
+        ddp::ddp(p, limit(4 << 20), tensor)
+            .err()
+            .unwrap()
+            .to_string(),
+        format!(
+            "horizon N = 100 (nx = 14, nu = 7): the solver's workspace would take about \
+             {:.1} MiB ({:.1} MiB of it not growing with N: derivative workspaces, 1 worker \
+             per solver, and the backward pass's buffers), above max_workspace_bytes = 4194304 \
+             (4.0 MiB): expected a shorter horizon or a larger max_workspace_bytes",
+            mib(with_tensors),
+            mib(ddp_fixed)
+        )
+    );
+    // ... and under 1 MiB the fixed part alone is over it.
+    assert!(ddp::ddp(p, limit(1 << 20), tensor)
         .err()
         .unwrap()
-        .to_string();
-    assert_eq!(
-        message,
-        "horizon N = 100 (nx = 14, nu = 7): the solver's workspace would take about 5.0 MiB, \
-         above max_workspace_bytes = 1048576 (1.0 MiB): expected a shorter horizon or a larger \
-         max_workspace_bytes"
-    );
+        .to_string()
+        .ends_with(
+            "above max_workspace_bytes = 1048576 (1.0 MiB): expected a smaller model or a \
+             larger max_workspace_bytes (its derivative workspaces alone exceed it)"
+        ));
     // The default limit against a 10⁷-knot pendulum.
     let (running, terminal) = costs();
     let n = ddpkit::ocp::MAX_HORIZON;
     let p = Problem::new(pendulum_dynamics(), running, terminal, vec![0.5, 0.0], n).unwrap();
-    let (horizon, nx, nu, bytes, limit) =
+    let (horizon, nx, nu, bytes, _, _, limit) =
         too_large(ilqr::ilqr(&p, Settings::default()).err().unwrap());
     assert_eq!((horizon, nx, nu, limit), (n, 2, 1, 8 << 30));
     assert!(bytes > 2 * limit, "{bytes}");
@@ -310,9 +344,10 @@ fn workspace_beyond_the_memory_limit() {
     assert!(matches!(e, ProblemError::WorkspaceTooLarge { .. }), "{e}");
 }
 
-/// A run of several solvers checks all of them before the first one runs: iLQR fits a 2 MB
-/// limit on the Panda (1.35 MB), DDP's tensor path does not (5.2 MB, and 0.14 MB for the
-/// iLQR result kept while it runs), and no solver starts.
+/// A run of several solvers checks all of them before the first one runs: iLQR fits a 3 MB
+/// limit on the Panda (1.35 MB per knot and 1.4 MB of engines and buffers), DDP's tensor path
+/// does not (5.2 MB and 1.9 MB, and 0.14 MB for the iLQR result kept while it runs), and no
+/// solver starts.
 #[test]
 fn every_solver_of_a_run_is_checked_before_the_first_runs() {
     use ddpkit::ddp::SecondOrderPath;
@@ -322,7 +357,7 @@ fn every_solver_of_a_run_is_checked_before_the_first_runs() {
         path: SecondOrderPath::Tensor,
         ..DdpTuning::default()
     };
-    let settings = Settings::default().with_max_workspace_bytes(2_000_000);
+    let settings = Settings::default().with_max_workspace_bytes(3_000_000);
     let mut started = Vec::new();
     let e = compare_reach_with(
         "panda-reach",
@@ -334,8 +369,8 @@ fn every_solver_of_a_run_is_checked_before_the_first_runs() {
     )
     .err()
     .unwrap();
-    // DDP's 5.2 MB and the iLQR result it would run beside (0.14 MB): 5.1 MiB.
-    assert!(e.to_string().contains("about 5.1 MiB"), "{e}");
+    // DDP's 7.1 MB and the iLQR result it would run beside (0.14 MB): 6.9 MiB.
+    assert!(e.to_string().contains("about 6.9 MiB"), "{e}");
     assert!(started.is_empty(), "{started:?} ran");
     // iLQR alone runs.
     let r = compare_reach_with(

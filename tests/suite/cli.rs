@@ -229,6 +229,116 @@ fn one_joint_urdf(name: &str, joint: &str) -> PathBuf {
     )
 }
 
+/// A model too large for the solvers' derivative workspaces, a 2500-joint chain (26 GB with
+/// one worker against the default 8 GiB; they grow with the square of the joint count), is
+/// refused with exit code 2 before any of them is made: by `solve` (one worker) and by
+/// `bench --threads 2` (two workers, whose message adds "fewer threads").
+#[test]
+fn a_model_too_large_for_its_derivative_workspaces_is_refused() {
+    let n = 2500;
+    let inertial = r#"<inertial><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>"#;
+    let mut urdf = format!(r#"<robot name="chain"><link name="l0">{inertial}</link>"#);
+    for i in 1..=n {
+        urdf += &format!(
+            r#"<link name="l{i}">{inertial}</link><joint name="j{i}" type="continuous"><origin xyz="0 0 0.1"/><parent link="l{}"/><child link="l{i}"/><axis xyz="0 1 0"/></joint>"#,
+            i - 1
+        );
+    }
+    urdf += "</robot>";
+    let urdf = write_problem("chain2500.urdf", &urdf);
+    let q0 = format!("[{}]", vec!["0.1"; n].join(", "));
+    let file = write_problem(
+        "chain2500.toml",
+        &format!(
+            "[robot]\nurdf = \"{}\"\nframe = \"l{n}\"\nlimits = [{}]\n[initial]\nq0 = {q0}\n\
+             [task]\ntarget = [0.1, 0.0, 0.1]\nhorizon = 20\ndt = 0.01\n[weights]\ngoal = 1.0\n\
+             state = 0.1\ncontrol = 0.1\nterminal = 100.0\n",
+            urdf.display(),
+            vec!["50"; n].join(", ")
+        ),
+    );
+    let file = file.to_str().unwrap();
+    one_line(
+        &ddpkit(&["solve", file]),
+        &[
+            "chain2500.toml: horizon N = 20 (nx = 5000, nu = 2500)",
+            "of it not growing with N: derivative workspaces, 1 worker per solver",
+            "max_workspace_bytes = 8589934592 (8192.0 MiB): expected a smaller model or a larger \
+             max_workspace_bytes (its derivative workspaces alone exceed it)",
+        ],
+    );
+    one_line(
+        &ddpkit(&["bench", file, "--solver", "ilqr", "--threads", "2"]),
+        &[
+            "2 workers per solver",
+            "expected a smaller model, fewer threads or a larger max_workspace_bytes",
+        ],
+    );
+}
+
+/// Extreme but finite inputs that the checks pass: `bench` whose full solve fails exits with
+/// 1 (as `solve` does) and says so in its JSON (`converged`); `mpc` on a circle of radius
+/// 1e308 m reports finite tracking errors (their squares overflowed to an RMS of inf) and
+/// prints them in metres where millimetres would overflow.
+#[test]
+fn extreme_finite_inputs_give_finite_reports_and_honest_exit_codes() {
+    let bench = ddpkit(&[
+        "bench",
+        "pendulum",
+        "--dt",
+        "1e308",
+        "--trials",
+        "1",
+        "--solve-trials",
+        "1",
+    ]);
+    assert_eq!(bench.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&bench.stdout);
+    assert!(text.contains("cost inf (numerical-failure)"), "{text}");
+    let bench = ddpkit(&[
+        "bench",
+        "pendulum",
+        "--dt",
+        "1e308",
+        "--trials",
+        "1",
+        "--solve-trials",
+        "1",
+        "--json",
+    ]);
+    assert_eq!(bench.status.code(), Some(1));
+    let v: Value = serde_json::from_slice(&bench.stdout).unwrap();
+    assert_eq!(v["converged"], false);
+    assert_eq!(v["status"], "numerical-failure");
+    let ok = json(&ddpkit(&["bench", "pendulum", "--trials", "1", "--json"]));
+    assert_eq!(ok["converged"], true);
+    let mpc = example_file("panda_mpc.toml").replace("radius = 0.05", "radius = 1e308");
+    let p = write_problem("mpc_huge_radius.toml", &mpc);
+    let out_dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("mpc_huge_radius");
+    let args = |json: bool| {
+        let mut a = vec![
+            "mpc",
+            p.to_str().unwrap(),
+            "--duration",
+            "0.05",
+            "--out",
+            out_dir.to_str().unwrap(),
+        ];
+        if json {
+            a.push("--json");
+        }
+        ddpkit(&a)
+    };
+    let report = json(&args(true));
+    let rms = report["error_rms"].as_f64().unwrap();
+    assert!(rms.is_finite() && rms > 0.99e308, "{rms}");
+    let out = args(false);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("tracking error RMS 1.000e308 m"), "{text}");
+    assert!(!text.contains("inf"), "{text}");
+}
+
 /// A reaching problem on the arm of `urdf` (frame `arm`) from `q0`, with `weights_extra`
 /// appended to its `[weights]` table.
 fn one_joint_file(urdf: &Path, q0: &str, weights_extra: &str) -> String {
@@ -238,6 +348,17 @@ fn one_joint_file(urdf: &Path, q0: &str, weights_extra: &str) -> String {
          state = 0.1\ncontrol = 0.1\nterminal = 100.0\n{weights_extra}",
         urdf.display()
     )
+}
+
+/// A bad-input exit: code 2, one line on stderr containing each of `needles`, no panic.
+fn one_line(out: &Output, needles: &[&str]) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    for n in needles {
+        assert!(err.contains(n), "'{n}' not in: {err}");
+    }
 }
 
 /// Run `solve` on a bad file: exit code 2, one line on stderr containing each of `needles`,
@@ -818,15 +939,6 @@ fn bench_json_has_the_documented_fields() {
 /// naming the field), checked before anything is allocated by them.
 #[test]
 fn oversized_runs_exit_2_before_allocating() {
-    let one_line = |out: &Output, needles: &[&str]| {
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{err}");
-        assert!(!err.contains("panicked"), "{err}");
-        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
-        for n in needles {
-            assert!(err.contains(n), "'{n}' not in: {err}");
-        }
-    };
     // 1e302 steps of 10 ms; and 10⁹ s, 10¹¹ steps (about 2.4 TB of targets before the fix).
     for d in ["1e300", "1e9"] {
         let out = ddpkit(&["mpc", "--duration", d]);
@@ -881,11 +993,11 @@ fn oversized_runs_exit_2_before_allocating() {
             &out,
             &[
                 "long_horizon.toml: horizon N = 1000000 (nx = 14, nu = 7)",
-                // bench's two solvers: twice the 12878.4 MiB of one.
+                // bench's two solvers: twice the 12879.8 MiB of one, to rounding.
                 if args[0] == "solve" {
-                    "about 12878.4 MiB"
+                    "about 12879.8 MiB"
                 } else {
-                    "about 25756.8 MiB"
+                    "about 25759.5 MiB"
                 },
                 "max_workspace_bytes = 8589934592 (8192.0 MiB)",
             ],
@@ -925,11 +1037,12 @@ fn oversized_runs_exit_2_before_allocating() {
     let p = write_problem("small_workspace_limit.toml", &small);
     let out = ddpkit(&["solve", p.to_str().unwrap()]);
     one_line(&out, &["horizon N = 100", "max_workspace_bytes = 1000000"]);
-    // `solve` keeps the iLQR result while DDP runs: iLQR's 1.35 MB fits 1.4 MB, DDP with the
-    // result kept (1.49 MB) does not, and the run is refused before iLQR starts.
+    // `solve` keeps the iLQR result while DDP runs: iLQR's 2.75 MB (1.35 MB per knot, 1.4 MB
+    // of engines and buffers) fits 3 MB, DDP with the result kept (1.49 MB and 1.87 MB) does
+    // not, and the run is refused before iLQR starts.
     let kept = panda_file().replace(
         "max_iterations = 500",
-        "max_iterations = 500\nmax_workspace_bytes = 1400000",
+        "max_iterations = 500\nmax_workspace_bytes = 3000000",
     );
     assert!(kept.contains(r#"solvers = ["ilqr", "ddp"]"#));
     let p = write_problem("kept_result_limit.toml", &kept);
@@ -938,15 +1051,15 @@ fn oversized_runs_exit_2_before_allocating() {
         &out,
         &[
             "horizon N = 100",
-            "about 1.4 MiB",
-            "max_workspace_bytes = 1400000",
+            "about 3.2 MiB",
+            "max_workspace_bytes = 3000000",
         ],
     );
     assert!(out.stdout.is_empty(), "a solver ran before the refusal");
-    // `bench` holds two solvers: one iLQR solver (1.35 MB) fits 2 MB, its two do not.
+    // `bench` holds two solvers: one iLQR solver (2.75 MB) fits 4 MB, its two do not.
     let two = panda_file().replace(
         "max_iterations = 500",
-        "max_iterations = 500\nmax_workspace_bytes = 2000000",
+        "max_iterations = 500\nmax_workspace_bytes = 4000000",
     );
     let p = write_problem("two_solvers_limit.toml", &two);
     let out = ddpkit(&[
@@ -961,8 +1074,8 @@ fn oversized_runs_exit_2_before_allocating() {
         &out,
         &[
             "horizon N = 100",
-            "about 2.6 MiB",
-            "max_workspace_bytes = 2000000",
+            "about 5.2 MiB",
+            "max_workspace_bytes = 4000000",
         ],
     );
     // A frequency whose angle overflows: the circle's targets are not finite.
@@ -998,7 +1111,7 @@ fn oversized_runs_exit_2_before_allocating() {
         &bench("pendulum", "--horizon", "10000000"),
         &[
             "horizon N = 10000000 (nx = 2, nu = 1)",
-            "about 50048.8 MiB",
+            "about 50048.9 MiB",
             "max_workspace_bytes = 8589934592",
         ],
     );

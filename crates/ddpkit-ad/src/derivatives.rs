@@ -142,6 +142,25 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
             && model.owns_data(&self.d3)
     }
 
+    /// The heap bytes [`new`](Self::new) allocates for `model`: its four workspaces
+    /// ([`Dynamics::data_bytes`] on `f64`, `Dual64`, `HyperDual64` and [`DenseDualWs`]) and the
+    /// seeded input and output vectors, `(2n_x + n_u)·(16 + 32)` bytes. A solver keeps one per
+    /// derivative worker, and DDP one more.
+    pub fn workspace_bytes(model: &D) -> u64 {
+        let (nx, nu) = (model.nx() as u64, model.nu() as u64);
+        let seeds = (2 * nx + nu)
+            * (std::mem::size_of::<Dual64>() + std::mem::size_of::<HyperDual64>()) as u64;
+        [
+            model.data_bytes::<f64>(),
+            model.data_bytes::<Dual64>(),
+            model.data_bytes::<HyperDual64>(),
+            model.data_bytes::<DenseDualWs>(),
+            seeds,
+        ]
+        .into_iter()
+        .fold(0, u64::saturating_add)
+    }
+
     /// Allocate the workspace for `model`.
     pub fn new(model: &D) -> Self {
         let (nx, nu) = (model.nx(), model.nu());
@@ -494,6 +513,32 @@ pub struct CostDerivatives<C: Cost> {
 }
 
 impl<C: Cost> CostDerivatives<C> {
+    /// The heap bytes [`new`](Self::new) allocates for `cost`: its four workspaces
+    /// ([`Cost::data_bytes`] on `f64`, `Dual64`, `HyperDual64` and [`DenseDualWs`]), the
+    /// residual and seed vectors and the `n_r × n_z` Jacobian and two `n_z × n_z` Hessians
+    /// (`n_z = n_x + n_u`). A solver keeps one per derivative worker for the running cost and
+    /// one for the terminal cost.
+    pub fn workspace_bytes(cost: &C) -> u64 {
+        let (nx, nu, nr) = (cost.nx(), cost.nu(), cost.n_residuals());
+        let nz = nx + nu;
+        let (d1, d2) = (
+            std::mem::size_of::<Dual64>() as u64,
+            std::mem::size_of::<HyperDual64>() as u64,
+        );
+        let vectors = nr as u64 * (8 + d1 + d2 + 8) + nz as u64 * (d1 + d2);
+        let mats = ddpkit_linalg::mat_bytes(nr, nz) + 2 * ddpkit_linalg::mat_bytes(nz, nz);
+        [
+            cost.data_bytes::<f64>(),
+            cost.data_bytes::<Dual64>(),
+            cost.data_bytes::<HyperDual64>(),
+            cost.data_bytes::<DenseDualWs>(),
+            vectors,
+            mats,
+        ]
+        .into_iter()
+        .fold(0, u64::saturating_add)
+    }
+
     /// Allocate the workspace for `cost`. For a terminal cost `nu` is `cost.nu()` (0).
     pub fn new(cost: &C) -> Self {
         let (nx, nu, nr) = (cost.nx(), cost.nu(), cost.n_residuals());

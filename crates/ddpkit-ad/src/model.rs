@@ -61,6 +61,16 @@ pub trait Dynamics: Sync {
     fn nu(&self) -> usize;
     /// Allocate a workspace for scalar `T`.
     fn create_data<T: Scalar>(&self) -> Self::Data<T>;
+    /// The heap bytes one [`create_data`](Dynamics::create_data) workspace on `T` takes (the
+    /// sizes its buffers request). The solvers keep four per derivative worker
+    /// ([`DynamicsDerivatives::workspace_bytes`](crate::DynamicsDerivatives::workspace_bytes))
+    /// and count them against their memory limit before allocating (`ddpkit_ocp`'s
+    /// `check_workspace`). Default 0: a model whose workspaces are small (a few vectors) may
+    /// keep it; one whose workspaces grow with its size (an arm's `n × n` matrices) should
+    /// report them, or the check cannot see them.
+    fn data_bytes<T: Scalar>(&self) -> u64 {
+        0
+    }
     /// Whether `data` was made by this model's [`create_data`](Dynamics::create_data) (or by
     /// an identical model's): a workspace that caches model constants must not be used with
     /// another model of the same size. Default `true` (the workspace holds no constants).
@@ -178,6 +188,11 @@ pub trait SecondOrderSystem: Sync {
     fn nu(&self) -> usize;
     /// Allocate a workspace for scalar `T`.
     fn create_data<T: Scalar>(&self) -> Self::Data<T>;
+    /// See [`Dynamics::data_bytes`]: the heap bytes of one
+    /// [`create_data`](SecondOrderSystem::create_data) workspace on `T`. Default 0.
+    fn data_bytes<T: Scalar>(&self) -> u64 {
+        0
+    }
     /// See [`Dynamics::owns_data`]. Default `true`.
     fn owns_data<T: Scalar>(&self, _data: &Self::Data<T>) -> bool {
         true
@@ -539,6 +554,26 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     fn nu(&self) -> usize {
         self.system.nu()
     }
+    /// The system's workspace, the stage buffers (`3n + m` values of `T`, and `8n` more for
+    /// RK4) and, for the Euler schemes, `∂a/∂z` (`n × (2n + m)`), `∂²(μᵀa)/∂z²` and `μ` in
+    /// `f64`.
+    fn data_bytes<T: Scalar>(&self) -> u64 {
+        let n = self.system.nq();
+        let m = self.system.nu();
+        let nz = 2 * n + m;
+        let t = std::mem::size_of::<T>() as u64;
+        let rk = matches!(self.integrator, Integrator::Rk4);
+        let stages = if rk { 11 * n + m } else { 3 * n + m } as u64;
+        let structured = if rk {
+            0
+        } else {
+            ddpkit_linalg::mat_bytes(n, nz) + ddpkit_linalg::mat_bytes(nz, nz) + 8 * n as u64
+        };
+        self.system
+            .data_bytes::<T>()
+            .saturating_add(stages * t)
+            .saturating_add(structured)
+    }
     fn create_data<T: Scalar>(&self) -> Self::Data<T> {
         let n = self.system.nq();
         let m = self.system.nu();
@@ -768,6 +803,13 @@ pub trait Cost: Sync {
     fn nu(&self) -> usize;
     /// Allocate a workspace for scalar `T`.
     fn create_data<T: Scalar>(&self) -> Self::Data<T>;
+    /// See [`Dynamics::data_bytes`]: the heap bytes of one
+    /// [`create_data`](Cost::create_data) workspace on `T`
+    /// ([`CostDerivatives::workspace_bytes`](crate::CostDerivatives::workspace_bytes) counts
+    /// four). Default 0.
+    fn data_bytes<T: Scalar>(&self) -> u64 {
+        0
+    }
     /// Number of residuals `rᵢ` (may be 0).
     fn n_residuals(&self) -> usize;
     /// The residual weights `wᵢ ≥ 0` (length [`n_residuals`](Cost::n_residuals)).

@@ -86,6 +86,8 @@ pub struct SecondOrder<D: Dynamics> {
     options: DdpOptions,
     phase: Phase,
     engine: DynamicsDerivatives<D>,
+    /// [`workspace_bytes_fixed`] of the dynamics it was made for.
+    fixed_bytes: u64,
     tensors: Vec<SecondOrderTensors>,
     hxx: Mat<f64>,
     hux: Mat<f64>,
@@ -163,6 +165,19 @@ pub fn workspace_bytes_per_knot(nx: usize, nu: usize, path: SecondOrderPath) -> 
     }
 }
 
+/// Bytes a [`SecondOrder`] for `dynamics` keeps that do not scale with the horizon (the
+/// `extra_fixed` of [`check_workspace`]): its derivative engine
+/// ([`DynamicsDerivatives::workspace_bytes`]; the backward pass runs on one thread), its
+/// three Hessian blocks and the last knot's cache of them with its key.
+pub fn workspace_bytes_fixed<D: Dynamics>(dynamics: &D) -> u64 {
+    let (nx, nu) = (dynamics.nx(), dynamics.nu());
+    let mat = ddpkit_linalg::mat_bytes;
+    let blocks = mat(nx, nx) + mat(nu, nx) + mat(nu, nu);
+    DynamicsDerivatives::workspace_bytes(dynamics)
+        .saturating_add(2 * blocks)
+        .saturating_add(8 * (2 * nx + nu) as u64)
+}
+
 impl<D: Dynamics> SecondOrder<D> {
     /// Workspace for a problem with this dynamics and horizon (the problem's `N`: the last
     /// knot's second-order term is kept between the backward passes at one nominal, see
@@ -186,6 +201,7 @@ impl<D: Dynamics> SecondOrder<D> {
             options,
             phase: initial_phase(options.strategy),
             engine: DynamicsDerivatives::new(dynamics),
+            fixed_bytes: workspace_bytes_fixed(dynamics),
             tensors,
             hxx: Mat::zeros(nx, nx),
             hux: Mat::zeros(nu, nx),
@@ -223,6 +239,11 @@ where
     /// blocks per knot); 0 on the contracted path.
     fn workspace_bytes_per_knot(&self) -> u64 {
         workspace_bytes_per_knot(self.hxx.nrows(), self.huu.nrows(), self.options.path)
+    }
+
+    /// [`workspace_bytes_fixed`] for the dynamics this curvature was made for.
+    fn workspace_bytes_fixed(&self) -> u64 {
+        self.fixed_bytes
     }
 
     /// The options ([`DdpOptions::validate`]) and the dynamics and horizon this curvature was
@@ -379,6 +400,7 @@ where
         problem,
         &settings,
         workspace_bytes_per_knot(problem.nx(), problem.nu(), options.path),
+        workspace_bytes_fixed(problem.dynamics()),
     )?;
     let curvature = SecondOrder::new(problem.dynamics(), problem.horizon(), options);
     Solver::new(problem, settings, curvature)

@@ -55,6 +55,13 @@ pub struct BoxQp {
 }
 
 impl BoxQp {
+    /// The heap bytes [`new`](Self::new) allocates for `n` variables: `n × n` and six
+    /// length-`n` buffers of `f64` and `usize`, and the free set.
+    pub fn workspace_bytes(n: usize) -> u64 {
+        let n = n as u64;
+        8 * (n * n + 5 * n) + std::mem::size_of::<usize>() as u64 * n + n
+    }
+
     /// Workspace for dimension `n`.
     pub fn new(n: usize) -> Self {
         Self {

@@ -25,7 +25,7 @@ pub use faer::{Accum, ColMut, Mat, MatMut, MatRef, Par, Scale};
 mod boxqp;
 pub use boxqp::{valid_bound_pair, BoxQp, BoxQpStatus};
 
-use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt;
 
 /// Errors of the linear-algebra layer.
@@ -75,15 +75,25 @@ impl std::fmt::Debug for RegularizedCholesky {
 impl RegularizedCholesky {
     /// Workspace for matrices of dimension `dim`. Allocates once.
     pub fn new(dim: usize) -> Self {
-        let req =
-            llt::factor::cholesky_in_place_scratch::<f64>(dim, Par::Seq, Default::default()).or(
-                llt::solve::solve_in_place_scratch::<f64>(dim, dim + 1, Par::Seq),
-            );
+        let req = Self::scratch(dim);
         Self {
             l: Mat::zeros(dim, dim),
             buf: MemBuffer::new(req),
             valid: false,
         }
+    }
+
+    /// faer's scratch for factoring a `dim × dim` matrix and solving with `dim + 1` columns.
+    fn scratch(dim: usize) -> StackReq {
+        llt::factor::cholesky_in_place_scratch::<f64>(dim, Par::Seq, Default::default()).or(
+            llt::solve::solve_in_place_scratch::<f64>(dim, dim + 1, Par::Seq),
+        )
+    }
+
+    /// The heap bytes [`new`](Self::new) allocates for `dim`: the factor ([`mat_bytes`]) and
+    /// faer's scratch buffer.
+    pub fn workspace_bytes(dim: usize) -> u64 {
+        mat_bytes(dim, dim).saturating_add(Self::scratch(dim).size_bytes() as u64)
     }
 
     /// Dimension of the matrices this workspace factors.
@@ -175,6 +185,18 @@ impl RegularizedCholesky {
 /// against faer). For memory estimates (`ddpkit_ocp::workspace_bytes`).
 pub fn stored_rows(rows: usize) -> usize {
     rows.div_ceil(8).saturating_mul(8)
+}
+
+/// The heap bytes an owned `Mat<f64>` of `rows × cols` requests: `8·p(rows)·cols` with
+/// `p` = [`stored_rows`], 0 when either size is 0 (no allocation). For memory estimates.
+pub fn mat_bytes(rows: usize, cols: usize) -> u64 {
+    if rows == 0 || cols == 0 {
+        0
+    } else {
+        (stored_rows(rows) as u64)
+            .saturating_mul(cols as u64)
+            .saturating_mul(8)
+    }
 }
 
 /// Products with at most this many multiply-adds (`m·n·k`) use the small fixed-loop kernel

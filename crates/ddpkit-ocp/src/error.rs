@@ -49,9 +49,13 @@ pub enum ProblemError {
     /// The horizon has no knots.
     #[error("horizon N = 0: a problem needs at least one control knot")]
     EmptyHorizon,
-    /// The solver's per-knot storage for this horizon ([`workspace_bytes`](crate::workspace_bytes))
-    /// would exceed [`Settings::max_workspace_bytes`](crate::Settings).
-    #[error("horizon N = {horizon} (nx = {nx}, nu = {nu}): the solver's workspace would take about {mib:.1} MiB, above max_workspace_bytes = {limit} ({limit_mib:.1} MiB): expected a shorter horizon or a larger max_workspace_bytes", mib = *.bytes as f64 / 1048576.0, limit_mib = *.limit as f64 / 1048576.0)]
+    /// The solver's storage for this horizon would exceed
+    /// [`Settings::max_workspace_bytes`](crate::Settings): its per-knot workspace
+    /// ([`workspace_bytes`](crate::workspace_bytes)), its derivative engines and its own
+    /// buffers ([`check_workspace`](crate::check_workspace)). The message says what would
+    /// help: a shorter horizon, or, when the part that does not grow with `N` alone is over
+    /// the limit, a smaller model (or fewer threads).
+    #[error("horizon N = {horizon} (nx = {nx}, nu = {nu}): the solver's workspace would take about {mib:.1} MiB ({fixed_mib:.1} MiB of it not growing with N: derivative workspaces, {workers} worker{s} per solver, and the backward pass's buffers), above max_workspace_bytes = {limit} ({limit_mib:.1} MiB): expected {advice}", mib = *.bytes as f64 / 1048576.0, fixed_mib = *.fixed_bytes as f64 / 1048576.0, limit_mib = *.limit as f64 / 1048576.0, s = if *.workers == 1 { "" } else { "s" }, advice = workspace_advice(*.fixed_bytes, *.workers, *.limit))]
     WorkspaceTooLarge {
         /// The horizon `N`.
         horizon: usize,
@@ -61,6 +65,11 @@ pub enum ProblemError {
         nu: usize,
         /// The estimate, in bytes (saturated at `u64::MAX`).
         bytes: u64,
+        /// The part of `bytes` that does not grow with `N`: the derivative engines
+        /// (per worker) and the solver's own buffers.
+        fixed_bytes: u64,
+        /// The derivative workers ([`workers`](crate::workers)).
+        workers: usize,
         /// [`Settings::max_workspace_bytes`](crate::Settings).
         limit: u64,
     },
@@ -115,5 +124,18 @@ pub fn check_weights(what: &str, w: &[f64]) -> Result<(), ProblemError> {
             value: w[index],
         }),
         None => Ok(()),
+    }
+}
+
+/// What would bring a refused workspace under the limit: a shorter horizon while the
+/// part that does not grow with `N` fits, else a smaller model (an arm with fewer joints) or,
+/// when there are several workers, fewer threads.
+fn workspace_advice(fixed_bytes: u64, workers: usize, limit: u64) -> &'static str {
+    if fixed_bytes < limit {
+        "a shorter horizon or a larger max_workspace_bytes"
+    } else if workers > 1 {
+        "a smaller model, fewer threads or a larger max_workspace_bytes (the derivative workspaces alone exceed it)"
+    } else {
+        "a smaller model or a larger max_workspace_bytes (its derivative workspaces alone exceed it)"
     }
 }

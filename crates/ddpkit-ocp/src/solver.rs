@@ -98,41 +98,107 @@ pub fn result_bytes(nx: usize, nu: usize, horizon: usize) -> u64 {
         .saturating_mul(horizon as u64)
 }
 
-/// Refuse `problem` when its solver workspace ([`workspace_bytes`], with a curvature's
-/// `extra_per_knot` bytes per knot) exceeds [`Settings::max_workspace_bytes`]:
-/// [`ProblemError::WorkspaceTooLarge`]. [`Solver::new`] calls it before allocating the
-/// workspace; a constructor that makes a curvature with per-knot storage of its own
-/// (`ddpkit_ddp::ddp`, for DDP's tensor path) calls it before that, too.
+/// The heap bytes of a [`Solver`]'s own buffers that grow neither with the horizon nor with
+/// the worker count: the backward pass's `V_xx`, `Q`-blocks and scratch (nine matrices of
+/// `n_x` or `n_u` rows, [`ddpkit_linalg::mat_bytes`]), the Cholesky and box-QP workspaces,
+/// the terminal cost's expansion, a few vectors, and the iteration log's capacity,
+/// `min(max_iterations, LOG_CAPACITY)` records. [`check_workspace_for`] counts them.
+pub fn solver_fixed_bytes(nx: usize, nu: usize, max_iterations: usize) -> u64 {
+    use ddpkit_linalg::mat_bytes as mat;
+    let mats = [
+        4 * mat(nx, nx),
+        2 * mat(nu, nx),
+        2 * mat(nu, nu),
+        mat(nx, nu),
+        mat(nu, nx + 1),
+        mat(nx, nx),
+    ];
+    let vectors = 8 * (7 * nx + 4 * nu) as u64;
+    let log =
+        max_iterations.min(LOG_CAPACITY) as u64 * std::mem::size_of::<IterationRecord>() as u64;
+    mats.into_iter()
+        .chain([
+            vectors,
+            RegularizedCholesky::workspace_bytes(nu),
+            BoxQp::workspace_bytes(nu),
+            log,
+        ])
+        .fold(0, u64::saturating_add)
+}
+
+/// The heap bytes of a solver's derivative workers for these costs, `workers` of them: one
+/// running-cost engine per worker, with its struct (the workers' engines are kept in one
+/// vector), and one terminal-cost engine ([`CostDerivatives::workspace_bytes`]). [`check_workspace`] adds them to the dynamics'
+/// engines of [`check_workspace_for`].
+pub fn cost_engine_bytes<C: Cost, CT: Cost>(running: &C, terminal: &CT, workers: usize) -> u64 {
+    // The solver keeps the workers' engines in one vector: the structs count too.
+    CostDerivatives::workspace_bytes(running)
+        .saturating_add(std::mem::size_of::<CostDerivatives<C>>() as u64)
+        .saturating_mul(workers as u64)
+        .saturating_add(CostDerivatives::workspace_bytes(terminal))
+}
+
+/// Refuse `problem` when its solver's storage exceeds [`Settings::max_workspace_bytes`]
+/// ([`ProblemError::WorkspaceTooLarge`]): the per-knot workspace ([`workspace_bytes`], with a
+/// curvature's `extra_per_knot` bytes per knot), the derivative engines of its
+/// [`workers`]`(threads, N)` workers for the dynamics and both costs
+/// ([`cost_engine_bytes`]), and `extra_fixed` bytes more (a curvature's own engines,
+/// [`Curvature::workspace_bytes_fixed`]). [`Solver::new`] calls it before allocating the
+/// workspace; a constructor that makes a curvature with storage of its own
+/// (`ddpkit_ddp::ddp`: its engine, and the tensor path's tensors) calls it before that, too.
 pub fn check_workspace<D: Dynamics, C: Cost, CT: Cost>(
     problem: &Problem<D, C, CT>,
     settings: &Settings,
     extra_per_knot: u64,
+    extra_fixed: u64,
 ) -> Result<(), ProblemError> {
+    let workers = workers(settings.threads, problem.horizon());
+    let costs = cost_engine_bytes(problem.running(), problem.terminal(), workers);
     check_workspace_for(
         problem.dynamics(),
         problem.horizon(),
         settings,
         extra_per_knot,
+        extra_fixed.saturating_add(costs),
     )
 }
 
 /// [`check_workspace`] from the dynamics and the horizon alone, before a problem is built:
 /// a caller that would fill horizon-sized storage of its own first (control guesses, bounds,
-/// target schedules) can refuse a horizon at once.
+/// target schedules) can refuse a horizon at once. It counts the per-knot workspace, the
+/// solver's own buffers ([`solver_fixed_bytes`]), the
+/// dynamics' engines of [`workers`]`(settings.threads, horizon)` workers
+/// ([`DynamicsDerivatives::workspace_bytes`] each) and `extra_fixed` bytes (the costs'
+/// engines, [`cost_engine_bytes`], are the caller's to add: this function does not see the
+/// costs). For the Panda a worker's dynamics and running-cost engines take 0.9 MB; an arm's
+/// grow with the square of its joint count (a 2500-joint chain's part that does not grow with
+/// `N` is 26 GB with one worker: tests/allocations.rs).
 pub fn check_workspace_for<D: Dynamics>(
     dynamics: &D,
     horizon: usize,
     settings: &Settings,
     extra_per_knot: u64,
+    extra_fixed: u64,
 ) -> Result<(), ProblemError> {
     let (nx, nu) = (dynamics.nx(), dynamics.nu());
-    let bytes = workspace_bytes(nx, nu, dynamics.record_len(), horizon, extra_per_knot);
+    let workers = workers(settings.threads, horizon);
+    // The workers' engines live in one vector: their structs (with the model's workspace
+    // structs inline) are heap bytes too.
+    let fixed_bytes = DynamicsDerivatives::workspace_bytes(dynamics)
+        .saturating_add(std::mem::size_of::<DynamicsDerivatives<D>>() as u64)
+        .saturating_mul(workers as u64)
+        .saturating_add(solver_fixed_bytes(nx, nu, settings.max_iterations))
+        .saturating_add(extra_fixed);
+    let bytes = workspace_bytes(nx, nu, dynamics.record_len(), horizon, extra_per_knot)
+        .saturating_add(fixed_bytes);
     if bytes > settings.max_workspace_bytes {
         return Err(ProblemError::WorkspaceTooLarge {
             horizon,
             nx,
             nu,
             bytes,
+            fixed_bytes,
+            workers,
             limit: settings.max_workspace_bytes,
         });
     }
@@ -154,6 +220,12 @@ pub trait Curvature<D: Dynamics>: Send {
     /// Bytes of this curvature's own storage per knot, counted by [`Solver::new`] against
     /// [`Settings::max_workspace_bytes`] ([`check_workspace`]; default 0).
     fn workspace_bytes_per_knot(&self) -> u64 {
+        0
+    }
+    /// Bytes of this curvature's own storage that do not scale with the horizon (its
+    /// derivative engines, caches), counted by [`Solver::new`] like
+    /// [`workspace_bytes_per_knot`](Curvature::workspace_bytes_per_knot) (default 0).
+    fn workspace_bytes_fixed(&self) -> u64 {
         0
     }
     /// The expansion the next derivatives and backward pass use.
@@ -300,7 +372,12 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         settings.validate()?;
         let (nx, nu, n) = (problem.nx(), problem.nu(), problem.horizon());
         curvature.check(problem.dynamics(), n)?;
-        check_workspace(problem, &settings, curvature.workspace_bytes_per_knot())?;
+        check_workspace(
+            problem,
+            &settings,
+            curvature.workspace_bytes_per_knot(),
+            curvature.workspace_bytes_fixed(),
+        )?;
         let workers = workers(settings.threads, n);
         let pool = if workers > 1 {
             Some(Arc::new(

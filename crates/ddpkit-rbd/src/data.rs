@@ -266,6 +266,45 @@ impl<T: RealField + Copy> Data<T> {
         }
     }
 
+    /// The heap bytes [`Data::new`] allocates for `model` on scalar `T` (the sizes its buffers
+    /// request, without the allocator's own headers; `tests/allocations.rs` checks the figure
+    /// against a counting allocator). With `n = n_v`, `n_f` frames and `s = size_of::<T>()` it
+    /// is dominated by the `n × n` matrices: `4s·n²` (`M`, its Cholesky factor, `∂M`, the frame
+    /// Hessian) and `14·8·n²` (the `f64` buffers of the second-order term), so it grows with
+    /// the square of the joint count (on `DenseDual<8>`: 0.24 MB for the Panda, about 4.5 GB
+    /// for 3000 joints). The solvers count it per derivative worker against
+    /// `Settings::max_workspace_bytes` ([`Model::data_bytes`]).
+    pub fn heap_bytes(model: &Model) -> u64 {
+        use std::mem::size_of;
+        let nv = model.nv() as u64;
+        let nj = model.joints().len() as u64;
+        let nf = model.frames().len() as u64;
+        let nd = model.damping().len() as u64;
+        let t = size_of::<T>() as u64;
+        let v6 = size_of::<Vector6<T>>() as u64;
+        let m6 = size_of::<Matrix6<T>>() as u64;
+        let se3 = size_of::<SE3<T>>() as u64;
+        let adjoint = |a: u64, a6: u64| 4 * nv * a + 3 * nv * a6;
+        let constants = nj * (size_of::<Option<usize>>() as u64 + 1 + v6 + m6)
+            + nd * t
+            + nf * (size_of::<Option<usize>>() as u64 + se3)
+            + nj * size_of::<JointConst>() as u64;
+        let buffers = nv * size_of::<(T, T)>() as u64
+            + nv * v6
+            + adjoint(t, v6)
+            + adjoint(
+                size_of::<AdjointLanes>() as u64,
+                size_of::<Vector6<AdjointLanes>>() as u64,
+            )
+            + (2 * nv + nf) * se3
+            + 6 * nv * v6
+            + 3 * nv * m6
+            + 14 * nv * t
+            + (4 * nv * nv + 3 * nv) * t;
+        let f64_buffers = (14 * nv * nv + 2 * nv) * 8;
+        constants + buffers + f64_buffers
+    }
+
     /// Number of velocity coordinates this workspace was sized for.
     pub fn nv(&self) -> usize {
         self.nv

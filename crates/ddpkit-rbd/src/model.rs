@@ -634,6 +634,12 @@ impl Model {
         Data::new(self)
     }
 
+    /// The heap bytes of one [`create_data`](Model::create_data) workspace on `T`
+    /// ([`Data::heap_bytes`]).
+    pub fn data_bytes<T: RealField + Copy>(&self) -> u64 {
+        Data::<T>::heap_bytes(self)
+    }
+
     /// Robot name from the URDF.
     pub fn name(&self) -> &str {
         &self.name

@@ -49,6 +49,10 @@ impl SecondOrderSystem for ArmDynamics {
     fn create_data<T: Scalar>(&self) -> Data<T> {
         self.model.create_data()
     }
+    /// [`Model::data_bytes`]: `O(n_v²)`.
+    fn data_bytes<T: Scalar>(&self) -> u64 {
+        self.model.data_bytes::<T>()
+    }
     /// [`Data::belongs_to`] this arm's model (the test behind `RbdError::ForeignData`).
     fn owns_data<T: Scalar>(&self, data: &Data<T>) -> bool {
         data.belongs_to(&self.model)
@@ -768,6 +772,10 @@ impl Cost for ReachCost {
     }
     fn create_data<T: Scalar>(&self) -> Data<T> {
         self.model.create_data()
+    }
+    /// [`Model::data_bytes`]: `O(n_v²)`.
+    fn data_bytes<T: Scalar>(&self) -> u64 {
+        self.model.data_bytes::<T>()
     }
     fn n_residuals(&self) -> usize {
         self.weights.len()
