@@ -86,3 +86,25 @@ impl Error {
         }
     }
 }
+
+/// The longest error line the command line prints, in characters ([`shortened`]).
+pub const MAX_MESSAGE_CHARS: usize = 2000;
+
+/// `message` cut to at most about `max_chars` characters: when longer, its first two thirds
+/// and its last third with `… [N characters left out] …` between them, so that both what was
+/// wrong (the start) and what was expected (the end) stay. A problem file with a 5 MB value
+/// on one line, or a URDF with 100,000 links, otherwise gave a 5 MB error line.
+pub fn shortened(message: &str, max_chars: usize) -> String {
+    let count = message.chars().count();
+    if count <= max_chars {
+        return message.to_string();
+    }
+    let head = max_chars * 2 / 3;
+    let tail = max_chars - head;
+    let start: String = message.chars().take(head).collect();
+    let end: String = message.chars().skip(count - tail).collect();
+    format!(
+        "{start} … [{} characters left out] … {end}",
+        count - head - tail
+    )
+}

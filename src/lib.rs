@@ -28,7 +28,7 @@ pub use ddpkit_ocp as ocp;
 pub use ddpkit_rbd as rbd;
 
 pub mod bench;
-mod error;
+pub mod error;
 pub mod harness;
 pub mod plots;
 pub mod problem_file;

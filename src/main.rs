@@ -143,7 +143,9 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
-            eprintln!("error: {e}");
+            let message =
+                ddpkit::error::shortened(&e.to_string(), ddpkit::error::MAX_MESSAGE_CHARS);
+            eprintln!("error: {message}");
             ExitCode::from(2)
         }
     }
@@ -159,6 +161,7 @@ fn run(cli: Cli) -> Result<u8, Error> {
             out,
         } => {
             let solvers = SolverKind::parse_list(&solvers)?;
+            plots::check_out_folder(&out)?;
             let mut settings = Settings::default();
             if let Some(m) = max_iterations {
                 settings.max_iterations = m;
@@ -247,6 +250,7 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 spec.ddp = pf.ddp;
             }
             spec.solver = SolverKind::parse(&solver)?;
+            plots::check_out_folder(&out)?;
             if let Some(d) = duration {
                 if !(d.is_finite() && d > 0.0) {
                     return Err(Error::Field {
@@ -292,6 +296,9 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 Some(s) => SolverKind::parse_list(&s)?,
                 None => pf.solvers.clone(),
             };
+            if let Some(out) = &out {
+                plots::check_out_file(out)?;
+            }
             let name = file
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())

@@ -23,6 +23,35 @@ fn out_err(path: &Path, e: impl std::fmt::Display) -> Error {
     }
 }
 
+/// Check, before a run whose outputs go to the folder `dir`, that the folder can be made:
+/// none of `dir` and its ancestors is an existing file (`--out results.json` for `compare`
+/// or `mpc` gave `File exists (os error 17)` after the whole run). The folder itself is made
+/// when the outputs are written.
+pub fn check_out_folder(dir: &Path) -> Result<(), Error> {
+    match dir.ancestors().find(|a| a.exists()) {
+        Some(a) if !a.is_dir() => Err(Error::Output {
+            path: a.to_path_buf(),
+            message: format!(
+                "is a file, not a folder: --out names the folder for the outputs ('{}')",
+                dir.display()
+            ),
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// Check, before a run whose solution goes to the file `path`, that `path` is not an existing
+/// folder (`solve --out DIR` gave `Is a directory (os error 21)` after the solves).
+pub fn check_out_file(path: &Path) -> Result<(), Error> {
+    if path.is_dir() {
+        return Err(Error::Output {
+            path: path.to_path_buf(),
+            message: "is a folder: --out names the JSON file for the solution".into(),
+        });
+    }
+    Ok(())
+}
+
 /// Write `convergence.svg`, `trajectory.svg`, `results.json` and `log.csv` for one comparison
 /// into `dir/<problem>/`. Returns the folder.
 pub fn write_all(dir: &Path, c: &Comparison) -> Result<PathBuf, Error> {

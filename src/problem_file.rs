@@ -246,6 +246,8 @@ impl ProblemFile {
     }
 
     /// Parse problem-file text; `path` names it in errors and `base` resolves the URDF path.
+    /// A syntax or type error quotes its line, trimmed, or, for a line of more than
+    /// [`QUOTE_CHARS`] characters, the part of it around the error's column.
     pub fn parse(text: &str, path: &Path, base: &Path) -> Result<Self, Error> {
         let file_err = |message: String| Error::ProblemFile {
             path: path.to_path_buf(),
@@ -262,8 +264,8 @@ impl ProblemFile {
                         .lines()
                         .next()
                         .unwrap_or("");
-                    let whole = text.lines().nth(line - 1).unwrap_or(src).trim();
-                    format!("line {line}, column {col} (`{whole}`): ")
+                    let whole = text.lines().nth(line - 1).unwrap_or(src);
+                    format!("line {line}, column {col} (`{}`): ", around(whole, col))
                 })
                 .unwrap_or_default();
             file_err(format!(
@@ -483,4 +485,31 @@ impl ProblemFile {
             mpc: spec.mpc.clone(),
         })
     }
+}
+
+/// The most characters of a problem file's line that an error quotes ([`ProblemFile::parse`]).
+pub const QUOTE_CHARS: usize = 100;
+
+/// `line` trimmed, or, when longer than [`QUOTE_CHARS`] characters, the [`QUOTE_CHARS`]
+/// characters around byte column `col` (from 1) with `…` where it was cut.
+fn around(line: &str, col: usize) -> String {
+    let trimmed = line.trim();
+    if trimmed.chars().count() <= QUOTE_CHARS {
+        return trimmed.to_string();
+    }
+    let at = line
+        .char_indices()
+        .take_while(|&(i, _)| i + 1 < col)
+        .count();
+    let first = at.saturating_sub(QUOTE_CHARS / 2);
+    let total = line.chars().count();
+    let last = (first + QUOTE_CHARS).min(total);
+    let first = last.saturating_sub(QUOTE_CHARS);
+    let part: String = line.chars().skip(first).take(last - first).collect();
+    format!(
+        "{}{}{}",
+        if first > 0 { "…" } else { "" },
+        part.trim(),
+        if last < total { "…" } else { "" }
+    )
 }

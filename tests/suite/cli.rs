@@ -339,6 +339,85 @@ fn extreme_finite_inputs_give_finite_reports_and_honest_exit_codes() {
     assert!(!text.contains("inf"), "{text}");
 }
 
+/// Error lines stay short whatever the input: a problem file whose `q0` is one 5 MB line with
+/// a string at its end quotes 100 characters around the error's column, and a 3 MB target
+/// name (an unknown frame, quoted whole by its error) is cut in the middle to about
+/// `MAX_MESSAGE_CHARS`, keeping both ends of the message.
+#[test]
+fn error_lines_are_capped() {
+    let panda = panda_file();
+    let q0 = panda
+        .lines()
+        .find(|l| l.starts_with("q0 = "))
+        .unwrap()
+        .to_string();
+    let long = format!("q0 = [{}\"x\"]", "0.1, ".repeat(1_000_000));
+    let p = write_problem("long_line.toml", &panda.replace(&q0, &long));
+    let out = ddpkit(&["solve", p.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{}", &err[..err.len().min(500)]);
+    assert_eq!(err.trim_end().lines().count(), 1);
+    assert!(err.len() < 400, "{} bytes: {}", err.len(), &err[..500]);
+    assert!(
+        err.contains("(`…0.1, 0.1,") && err.contains("\"x\"]`)"),
+        "{err}"
+    );
+    let frame = panda.lines().find(|l| l.starts_with("frame = ")).unwrap();
+    let huge = format!("frame = \"{}\"", "f".repeat(3_000_000));
+    let p = write_problem("huge_frame.toml", &panda.replace(frame, &huge));
+    let out = ddpkit(&["solve", p.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(err.trim_end().lines().count(), 1);
+    let chars = err.trim_end().chars().count();
+    assert!((2000..2100).contains(&chars), "{chars} characters");
+    assert!(
+        err.starts_with("error: ")
+            && err.contains(" characters left out] … ")
+            && err
+                .trim_end()
+                .ends_with("panda_hand_tcp, panda_leftfinger, panda_rightfinger"),
+        "{err}"
+    );
+}
+
+/// `--out` of the wrong kind is refused before the run: a file where `compare` and `mpc`
+/// want a folder (also as an ancestor of the folder), a folder where `solve` wants a file.
+/// Nothing runs: stdout stays empty.
+#[test]
+fn out_paths_of_the_wrong_kind_are_refused_before_running() {
+    let file = write_problem("out_is_a_file.json", "{}");
+    let file = file.to_str().unwrap();
+    let below = format!("{file}/plots");
+    for args in [
+        vec!["compare", "pendulum", "--out", file],
+        vec!["mpc", "--duration", "0.05", "--out", file],
+        vec!["mpc", "--duration", "0.05", "--out", &below],
+    ] {
+        let out = ddpkit(&args);
+        one_line(
+            &out,
+            &[
+                &format!("cannot write '{file}': is a file, not a folder"),
+                "--out names the folder for the outputs",
+            ],
+        );
+        assert!(out.stdout.is_empty(), "{args:?} ran");
+    }
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    let out = ddpkit(&[
+        "solve",
+        "examples/problems/panda_reach.toml",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    one_line(
+        &out,
+        &["is a folder: --out names the JSON file for the solution"],
+    );
+    assert!(out.stdout.is_empty());
+}
+
 /// A reaching problem on the arm of `urdf` (frame `arm`) from `q0`, with `weights_extra`
 /// appended to its `[weights]` table.
 fn one_joint_file(urdf: &Path, q0: &str, weights_extra: &str) -> String {

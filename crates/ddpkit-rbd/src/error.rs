@@ -109,7 +109,10 @@ pub enum RbdError {
     },
 
     /// More than one link is never a child.
-    #[error("several root links {roots:?}; expected exactly one link that is never a child")]
+    #[error(
+        "several root links {}; expected exactly one link that is never a child",
+        name_list(roots)
+    )]
     MultipleRoots {
         /// Names of the parentless links.
         roots: Vec<String>,
@@ -120,7 +123,10 @@ pub enum RbdError {
     NoRoot,
 
     /// Some links are not reachable from the root: they form a cycle.
-    #[error("links {links:?} are not reachable from root '{root}': the joints form a cycle")]
+    #[error(
+        "links {} are not reachable from root '{root}': the joints form a cycle",
+        name_list(links)
+    )]
     Cycle {
         /// Root link name.
         root: String,
@@ -133,7 +139,9 @@ pub enum RbdError {
     UnknownFrame {
         /// Requested name.
         name: String,
-        /// Comma-separated list of the model's frame names.
+        /// The model's frame names, comma-separated: the first [`NAMES_SHOWN`] of them and how
+        /// many more there are (a 100,000-link URDF would otherwise put every name on one
+        /// error line).
         available: String,
     },
 
@@ -224,4 +232,21 @@ fn limits_hint(which: &str) -> &'static str {
     } else {
         " (the URDF's <limit velocity> is not > 0)"
     }
+}
+
+/// How many names an error message lists before it says how many more there are.
+pub const NAMES_SHOWN: usize = 20;
+
+/// `"a", "b", "c"` for names, quoted: the first [`NAMES_SHOWN`], then `… and N more`.
+pub(crate) fn name_list(names: &[String]) -> String {
+    shown_names(names.iter().map(|n| format!("{n:?}")), names.len())
+}
+
+/// `a, b, c` from `count` names: the first [`NAMES_SHOWN`] of them, then `… and N more`.
+pub(crate) fn shown_names(names: impl Iterator<Item = String>, count: usize) -> String {
+    let mut list = names.take(NAMES_SHOWN).collect::<Vec<_>>().join(", ");
+    if count > NAMES_SHOWN {
+        list += &format!(", … and {} more", count - NAMES_SHOWN);
+    }
+    list
 }

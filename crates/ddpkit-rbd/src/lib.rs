@@ -49,6 +49,6 @@ pub use algorithms::{
     nonlinear_effects, rnea, rnea_vjp,
 };
 pub use data::Data;
-pub use error::RbdError;
+pub use error::{RbdError, NAMES_SHOWN};
 pub use model::{Frame, FrameId, Inertia, Joint, JointKind, Model, PANDA_URDF};
 pub use spatial::SE3;

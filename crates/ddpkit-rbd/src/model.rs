@@ -751,7 +751,10 @@ impl Model {
             .map(FrameId)
             .ok_or_else(|| RbdError::UnknownFrame {
                 name: name.to_string(),
-                available: self.frame_names().collect::<Vec<_>>().join(", "),
+                available: crate::error::shown_names(
+                    self.frame_names().map(str::to_string),
+                    self.frames.len(),
+                ),
             })
     }
 

@@ -316,6 +316,51 @@ fn cycle() {
     assert!(matches!(err(&urdf), RbdError::NoRoot));
 }
 
+/// Name lists in errors stop after `NAMES_SHOWN` names and say how many more there are: 500
+/// stray links (500 roots), and an unknown frame on a 500-link chain. The full names stay in
+/// the error's fields.
+#[test]
+fn long_name_lists_are_cut() {
+    let mut urdf = String::from(r#"<robot name="r">"#);
+    for i in 0..500 {
+        urdf += &format!(r#"<link name="stray{i}"/>"#);
+    }
+    urdf += "</robot>";
+    let e = err(&urdf);
+    let roots = match &e {
+        RbdError::MultipleRoots { roots } => roots.len(),
+        e => panic!("{e:?}"),
+    };
+    assert_eq!(roots, 500);
+    assert_eq!(
+        e.to_string(),
+        format!(
+            "several root links {}, … and 480 more; expected exactly one link that is never a \
+             child",
+            (0..20)
+                .map(|i| format!("\"stray{i}\""))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    );
+    let mut urdf = format!(r#"<robot name="r"><link name="l0">{GOOD_INERTIAL}</link>"#);
+    for i in 1..500 {
+        urdf += &format!(
+            r#"<link name="l{i}">{GOOD_INERTIAL}</link><joint name="j{i}" type="revolute"><parent link="l{}"/><child link="l{i}"/><axis xyz="0 0 1"/></joint>"#,
+            i - 1
+        );
+    }
+    urdf += "</robot>";
+    let m = Model::from_urdf_str(&urdf).unwrap();
+    let msg = m.frame_id("tool").unwrap_err().to_string();
+    assert!(
+        msg.starts_with("unknown frame 'tool'; model frames are: l0, l1, l2,")
+            && msg.ends_with(", l19, … and 480 more"),
+        "{msg}"
+    );
+    assert_eq!(ddpkit_rbd::NAMES_SHOWN, 20);
+}
+
 #[test]
 fn several_roots_and_unknown_links() {
     let urdf = format!(
