@@ -24,14 +24,21 @@ use ddpkit::linalg::Mat;
 use ddpkit::ocp::{Problem, QuadraticCost, Settings, SolveResult};
 use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
-use proptest::test_runner::Config;
+use proptest::test_runner::{Config, RngSeed};
 
+/// `cases` cases, no failure files, and a fixed seed unless `PROPTEST_RNG_SEED` picks one:
+/// every CI run checks the same cases (a failure is reproducible from the log), and a run with
+/// `PROPTEST_RNG_SEED=<n>` explores others.
 fn config(cases: u32) -> Config {
-    Config {
+    let mut config = Config {
         cases,
         failure_persistence: None,
         ..Config::default()
+    };
+    if std::env::var_os("PROPTEST_RNG_SEED").is_none() {
+        config.rng_seed = RngSeed::Fixed(0xddb1_7a5e);
     }
+    config
 }
 
 // ---------------------------------------------------------------------------------------

@@ -21,7 +21,7 @@ use ddpkit_rbd::{aba, crba, gravity_torque, rnea, Data, Model};
 use nalgebra::{DMatrix, Matrix3, Rotation3};
 use num_dual::{Dual64, HyperDual64};
 use proptest::prelude::*;
-use proptest::test_runner::Config;
+use proptest::test_runner::{Config, RngSeed};
 use std::fmt::Write as _;
 
 /// Up to this many movable joints.
@@ -237,12 +237,19 @@ fn inf_norm(x: &[f64]) -> f64 {
     x.iter().fold(0.0, |m, v| m.max(v.abs()))
 }
 
+/// 64 cases, no failure files, and a fixed seed unless `PROPTEST_RNG_SEED` picks one: every
+/// CI run checks the same arms (a failure is reproducible from the log), and a run with
+/// `PROPTEST_RNG_SEED=<n>` explores others.
 fn config() -> Config {
-    Config {
+    let mut config = Config {
         cases: 64,
         failure_persistence: None,
         ..Config::default()
+    };
+    if std::env::var_os("PROPTEST_RNG_SEED").is_none() {
+        config.rng_seed = RngSeed::Fixed(0xa7_3a_5e);
     }
+    config
 }
 
 fn dual_aba(
