@@ -108,6 +108,41 @@ enum Command {
     },
 }
 
+/// Why this CPU cannot run this build, if it cannot: a build with AVX2 and FMA (the
+/// workspace's default on x86-64, `.cargo/config.toml`) on a CPU without them would stop with
+/// an illegal instruction; this says so at once, with the remedy. The detection reads CPUID;
+/// this function and `main` before it use only integer code and fixed messages, since any vector or formatting code of this
+/// build may already use the missing instructions (seen under `qemu-x86_64 -cpu Nehalem`: a
+/// `Vec` built here stopped the process).
+#[inline(never)]
+fn missing_cpu_features() -> Option<&'static str> {
+    #[cfg(all(
+        target_arch = "x86_64",
+        any(target_feature = "avx2", target_feature = "fma")
+    ))]
+    {
+        // CPUID itself: `is_x86_feature_detected!` answers `true` at compile time for a
+        // feature the build enables. Leaf 1 ECX bit 12 is FMA, leaf 7 EBX bit 5 AVX2.
+        #[allow(unused_unsafe)]
+        let (leaf1, leaf7) = unsafe {
+            (
+                std::arch::x86_64::__cpuid(1),
+                std::arch::x86_64::__cpuid_count(7, 0),
+            )
+        };
+        let fma = leaf1.ecx & (1 << 12) != 0;
+        let avx2 = leaf7.ebx & (1 << 5) != 0;
+        if !(avx2 && fma) {
+            return Some(
+                "error: this ddpkit was built for x86-64 CPUs with AVX2 and FMA \
+                 (.cargo/config.toml), which this CPU lacks: rebuild it with \
+                 `RUSTFLAGS= cargo build --release` to run on any x86-64 CPU\n",
+            );
+        }
+    }
+    None
+}
+
 /// A length in metres printed in millimetres with two decimals, or in metres when the
 /// millimetres would overflow (a target circle of radius 1e308 m).
 struct Millimetres(f64);
@@ -139,6 +174,17 @@ macro_rules! outln {
 }
 
 fn main() -> ExitCode {
+    // Nothing of the build's own code may run before this check (see `missing_cpu_features`).
+    if let Some(message) = missing_cpu_features() {
+        use std::io::Write;
+        let _ = std::io::stderr().write_all(message.as_bytes());
+        return ExitCode::from(2);
+    }
+    real_main()
+}
+
+#[inline(never)]
+fn real_main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => ExitCode::from(code),
