@@ -25,8 +25,9 @@ echo "| round | UTC | Crocoddyl FDDP (ms) | ddpkit ilqr (ms) | ddp-exact (ms) | 
 echo "|---|---|---|---|---|---|---|---|---|"
 for r in $(seq 1 "$rounds"); do
   croc=$("$py" benches/crocoddyl/croc_reach.py --solvers fddp --trials "$trials" | tail -n 1)
-  ilqr=$(./target/release/ddpkit bench panda-reach --solver ilqr --threads 1 --trials "$trials" --solve-trials 1 --json)
-  exact=$(./target/release/ddpkit bench panda-reach --solver ddp-exact --threads 1 --trials "$trials" --solve-trials 1 --json)
+  # Exit code 1 (a full solve that did not converge) still prints the timings.
+  ilqr=$(./target/release/ddpkit bench panda-reach --solver ilqr --threads 1 --trials "$trials" --solve-trials 1 --json || [ $? -eq 1 ])
+  exact=$(./target/release/ddpkit bench panda-reach --solver ddp-exact --threads 1 --trials "$trials" --solve-trials 1 --json || [ $? -eq 1 ])
   python3 - "$r" "$croc" "$ilqr" "$exact" "$out" <<'EOF'
 import json, sys, time
 r, croc, ilqr, exact, out = sys.argv[1], *map(json.loads, sys.argv[2:5]), sys.argv[5]

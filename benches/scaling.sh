@@ -12,6 +12,7 @@ echo "| N | dt | iteration median (ms) | per knot (µs) | derivatives (ms) | bac
 echo "|---|---|---|---|---|---|---|"
 for n in 25 50 100 200 400 800 1600; do
   dt=$(python3 -c "print(1.0/$n)")
-  ./target/release/ddpkit bench panda-reach --solver "$solver" --horizon "$n" --dt "$dt" --trials "$trials" --solve-trials 1 --json |
+  # Exit code 1 (the full solve did not converge) still prints the timings.
+  { ./target/release/ddpkit bench panda-reach --solver "$solver" --horizon "$n" --dt "$dt" --trials "$trials" --solve-trials 1 --json || [ $? -eq 1 ]; } |
     python3 -c "import json,sys; d=json.load(sys.stdin); n=d['N']; print(f\"| {n} | 1/{n} | {d['iter_ms_median']:.3f} | {1e3*d['iter_ms_median']/n:.1f} | {d['derivatives_ms_median']:.3f} | {d['backward_ms_median']:.3f} | {d['forward_ms_median']:.3f} |\")"
 done

@@ -6,8 +6,8 @@ use crate::Error;
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
 use ddpkit_ddp::{DdpOptions, SecondOrderPath, Strategy};
 use ddpkit_ocp::{
-    check_workspace_for, cost_engine_bytes, result_bytes, workers, workspace_bytes,
-    IterationRecord, Problem, Settings, SolveResult,
+    check_workspace_for, cost_engine_bytes, result_bytes, solver_fixed_bytes, workers,
+    workspace_bytes, IterationRecord, Problem, Settings, SolveResult,
 };
 use ddpkit_rbd::ocp::ReachCost;
 use serde::Serialize;
@@ -188,7 +188,8 @@ const EE_PATH_BYTES_PER_KNOT: u64 = 24;
 ///
 /// Each copy also has its derivative engines, which do not scale with the horizon but with
 /// the model (an arm's grow with the square of its joint count): the dynamics' engines of its
-/// `ddpkit_ocp::workers(settings.threads, horizon)` workers (counted by `check_workspace_for`),
+/// `ddpkit_ocp::workers(settings.threads, horizon)` workers and its own buffers
+/// (`ddpkit_ocp::solver_fixed_bytes`; both counted by `check_workspace_for` for one copy),
 /// `cost_engines` bytes for the costs' (`ddpkit_ocp::cost_engine_bytes` at that worker count;
 /// the caller's, since only it has the costs) and, for DDP, the curvature's own
 /// (`ddpkit_ddp::workspace_bytes_fixed`).
@@ -211,9 +212,12 @@ pub fn check_workspaces<D: Dynamics>(
     let (nx, nu) = (dynamics.nx(), dynamics.nu());
     let record = dynamics.record_len();
     let kept_per_run = result_bytes(nx, nu, 1).saturating_add(EE_PATH_BYTES_PER_KNOT);
-    let dynamics_engines =
-        DynamicsDerivatives::workspace_bytes(dynamics)
-            .saturating_mul(workers(settings.threads, horizon) as u64);
+    // What `check_workspace_for` counts once without growing with N, for the other copies:
+    // the dynamics engines (with their structs) and the solver's own buffers.
+    let dynamics_engines = DynamicsDerivatives::workspace_bytes(dynamics)
+        .saturating_add(std::mem::size_of::<DynamicsDerivatives<D>>() as u64)
+        .saturating_mul(workers(settings.threads, horizon) as u64)
+        .saturating_add(solver_fixed_bytes(nx, nu, settings.max_iterations));
     for (i, &kind) in solvers.iter().enumerate() {
         let options = kind.ddp_options_with(tuning);
         let own = options.map_or(0, |o| ddpkit_ddp::workspace_bytes_per_knot(nx, nu, o.path));

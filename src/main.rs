@@ -122,21 +122,23 @@ fn missing_cpu_features() -> Option<&'static str> {
     ))]
     {
         // CPUID itself: `is_x86_feature_detected!` answers `true` at compile time for a
-        // feature the build enables. Leaf 1 ECX bit 12 is FMA, leaf 7 EBX bit 5 AVX2.
+        // feature the build enables. Leaf 1 ECX bit 12 is FMA, leaf 7 EBX bit 5 AVX2 (leaf 7
+        // only where leaf 0 reports it), and both need the OS to save the AVX state: OSXSAVE
+        // (leaf 1 ECX bit 27) and the SSE and AVX bits of XCR0.
+        use std::arch::x86_64::{__cpuid, __cpuid_count, _xgetbv};
         #[allow(unused_unsafe)]
-        let (leaf1, leaf7) = unsafe {
-            (
-                std::arch::x86_64::__cpuid(1),
-                std::arch::x86_64::__cpuid_count(7, 0),
-            )
-        };
-        let fma = leaf1.ecx & (1 << 12) != 0;
-        let avx2 = leaf7.ebx & (1 << 5) != 0;
+        let (max_leaf, leaf1) = unsafe { (__cpuid(0).eax, __cpuid(1)) };
+        let os_avx = leaf1.ecx & (1 << 27) != 0 && unsafe { _xgetbv(0) } & 0b110 == 0b110;
+        #[allow(unused_unsafe)]
+        let avx2_bit = max_leaf >= 7 && unsafe { __cpuid_count(7, 0) }.ebx & (1 << 5) != 0;
+        let avx2 = !cfg!(target_feature = "avx2") || (os_avx && avx2_bit);
+        let fma = !cfg!(target_feature = "fma") || (os_avx && leaf1.ecx & (1 << 12) != 0);
         if !(avx2 && fma) {
             return Some(
                 "error: this ddpkit was built for x86-64 CPUs with AVX2 and FMA \
-                 (.cargo/config.toml), which this CPU lacks: rebuild it with \
-                 `RUSTFLAGS= cargo build --release` to run on any x86-64 CPU\n",
+                 (.cargo/config.toml), which this CPU (or its operating system) does not \
+                 provide: rebuild it with `RUSTFLAGS= cargo build --release` to run on any \
+                 x86-64 CPU\n",
             );
         }
     }
@@ -207,7 +209,6 @@ fn run(cli: Cli) -> Result<u8, Error> {
             out,
         } => {
             let solvers = SolverKind::parse_list(&solvers)?;
-            plots::check_out_folder(&out)?;
             let mut settings = Settings::default();
             if let Some(m) = max_iterations {
                 settings.max_iterations = m;
@@ -216,6 +217,10 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 Some(p) => vec![p],
                 None => BUILTIN_PROBLEMS.iter().map(|s| s.to_string()).collect(),
             };
+            // Each problem's outputs go to `out/<problem>/`.
+            for name in &names {
+                plots::check_out_folder(&out.join(name))?;
+            }
             let progress = Progress::new((names.len() * solvers.len()) as u64);
             let mut comparisons = Vec::new();
             for name in &names {

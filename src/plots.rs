@@ -41,8 +41,24 @@ pub fn check_out_folder(dir: &Path) -> Result<(), Error> {
 }
 
 /// Check, before a run whose solution goes to the file `path`, that `path` is not an existing
-/// folder (`solve --out DIR` gave `Is a directory (os error 21)` after the solves).
+/// folder (`solve --out DIR` gave `Is a directory (os error 21)` after the solves) and that
+/// none of its ancestors is an existing file.
 pub fn check_out_file(path: &Path) -> Result<(), Error> {
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        if let Some(a) = parent
+            .ancestors()
+            .find(|a| a.exists())
+            .filter(|a| !a.is_dir())
+        {
+            return Err(Error::Output {
+                path: a.to_path_buf(),
+                message: format!(
+                    "is a file, not a folder: --out '{}' would be inside it",
+                    path.display()
+                ),
+            });
+        }
+    }
     if path.is_dir() {
         return Err(Error::Output {
             path: path.to_path_buf(),

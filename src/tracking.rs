@@ -275,6 +275,9 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
         .map(|(p, t)| (p[0] - t[0]).hypot(p[1] - t[1]).hypot(p[2] - t[2]))
         .collect();
     let rms = |e: &[f64]| {
+        if e.iter().any(|v| v.is_nan()) {
+            return f64::NAN;
+        }
         let scale = e.iter().copied().fold(0.0, f64::max);
         if scale == 0.0 || !scale.is_finite() {
             return scale;

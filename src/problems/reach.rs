@@ -124,9 +124,9 @@ impl ReachSpec {
         Ok(())
     }
 
-    /// The running and terminal reach costs of the problem. Errors: a model without a
-    /// movable joint, `q0` or `v0` of the wrong length or not finite, a frame the model does
-    /// not have, and the costs' weights. [`build`](Self::build) uses them; their derivative
+    /// The running and terminal reach costs of the problem. Errors, in this order: a model
+    /// without a movable joint, `q0` or `v0` of the wrong length or not finite, a bad `dt`
+    /// (the running cost's scale), a frame the model does not have, and the costs' weights. [`build`](Self::build) uses them; their derivative
     /// workspaces, which grow with the square of the joint count, are counted before the build
     /// ([`crate::harness::check_reach_workspaces`]).
     pub fn costs(&self) -> Result<(ReachCost, ReachCost), Error> {
@@ -149,6 +149,8 @@ impl ReachSpec {
         };
         check("q0", &self.q0)?;
         check("v0", &self.v0)?;
+        // The time step before the costs, whose running scale it is (`build`'s order).
+        self.dynamics()?;
         let x0 = self.x0();
         let scale = if self.scale_running_by_dt {
             self.dt
@@ -197,7 +199,7 @@ impl ReachSpec {
 
     /// Build the problem and its initial controls. Errors: those of
     /// [`costs`](Self::costs) (a model without a movable joint, `q0` or `v0` of the wrong
-    /// length or not finite, a frame the model does not have, the weights), a bad `dt`, and
+    /// length or not finite, a bad `dt`, a frame the model does not have, the weights), and
     /// the errors of the problem's bounds.
     pub fn build(&self) -> Result<BuiltProblem<ArmDiscrete, ReachCost, ReachCost>, Error> {
         let (running, terminal) = self.costs()?;

@@ -382,7 +382,8 @@ fn error_lines_are_capped() {
 }
 
 /// `--out` of the wrong kind is refused before the run: a file where `compare` and `mpc`
-/// want a folder (also as an ancestor of the folder), a folder where `solve` wants a file.
+/// want a folder (also as an ancestor of the folder, or as compare's `DIR/<problem>`), a
+/// folder where `solve` wants a file, or a file as that file's folder.
 /// Nothing runs: stdout stays empty.
 #[test]
 fn out_paths_of_the_wrong_kind_are_refused_before_running() {
@@ -404,16 +405,31 @@ fn out_paths_of_the_wrong_kind_are_refused_before_running() {
         );
         assert!(out.stdout.is_empty(), "{args:?} ran");
     }
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"));
-    let out = ddpkit(&[
-        "solve",
-        "examples/problems/panda_reach.toml",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    // compare writes to DIR/<problem>/: a file there is refused too.
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("out_with_a_file");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("pendulum"), "").unwrap();
+    let out = ddpkit(&["compare", "pendulum", "--out", dir.to_str().unwrap()]);
+    one_line(&out, &["pendulum': is a file, not a folder"]);
+    assert!(out.stdout.is_empty());
+    let solve = |out_path: &str| {
+        ddpkit(&[
+            "solve",
+            "examples/problems/panda_reach.toml",
+            "--out",
+            out_path,
+        ])
+    };
+    let out = solve(env!("CARGO_TARGET_TMPDIR"));
     one_line(
         &out,
         &["is a folder: --out names the JSON file for the solution"],
+    );
+    assert!(out.stdout.is_empty());
+    let out = solve(&format!("{file}/solution.json"));
+    one_line(
+        &out,
+        &[&format!("cannot write '{file}': is a file, not a folder: --out '{file}/solution.json' would be inside it")],
     );
     assert!(out.stdout.is_empty());
 }
@@ -1076,7 +1092,7 @@ fn oversized_runs_exit_2_before_allocating() {
                 if args[0] == "solve" {
                     "about 12879.8 MiB"
                 } else {
-                    "about 25759.5 MiB"
+                    "about 25759.6 MiB"
                 },
                 "max_workspace_bytes = 8589934592 (8192.0 MiB)",
             ],
@@ -1153,7 +1169,7 @@ fn oversized_runs_exit_2_before_allocating() {
         &out,
         &[
             "horizon N = 100",
-            "about 5.2 MiB",
+            "about 5.3 MiB",
             "max_workspace_bytes = 4000000",
         ],
     );
@@ -1190,7 +1206,7 @@ fn oversized_runs_exit_2_before_allocating() {
         &bench("pendulum", "--horizon", "10000000"),
         &[
             "horizon N = 10000000 (nx = 2, nu = 1)",
-            "about 50048.9 MiB",
+            "about 50049.0 MiB",
             "max_workspace_bytes = 8589934592",
         ],
     );

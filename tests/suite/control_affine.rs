@@ -26,6 +26,9 @@ impl<D: Dynamics> Dynamics for NotAffine<D> {
     fn create_data<T: Scalar>(&self) -> Self::Data<T> {
         self.inner.create_data()
     }
+    fn data_bytes<T: Scalar>(&self) -> u64 {
+        self.inner.data_bytes::<T>()
+    }
     fn step<T: Scalar>(&self, d: &mut Self::Data<T>, x: &[T], u: &[T], xnext: &mut [T]) {
         self.inner.step(d, x, u, xnext)
     }

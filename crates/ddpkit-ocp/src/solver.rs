@@ -99,9 +99,10 @@ pub fn result_bytes(nx: usize, nu: usize, horizon: usize) -> u64 {
 }
 
 /// The heap bytes of a [`Solver`]'s own buffers that grow neither with the horizon nor with
-/// the worker count: the backward pass's `V_xx`, `Q`-blocks and scratch (nine matrices of
+/// the worker count: the backward pass's `V_xx`, `Q`-blocks and scratch (ten matrices of
 /// `n_x` or `n_u` rows, [`ddpkit_linalg::mat_bytes`]), the Cholesky and box-QP workspaces,
-/// the terminal cost's expansion, a few vectors, and the iteration log's capacity,
+/// the terminal cost's expansion, eight state-sized and four control-sized vectors, and the
+/// iteration log's capacity,
 /// `min(max_iterations, LOG_CAPACITY)` records. [`check_workspace_for`] counts them.
 pub fn solver_fixed_bytes(nx: usize, nu: usize, max_iterations: usize) -> u64 {
     use ddpkit_linalg::mat_bytes as mat;
@@ -113,7 +114,7 @@ pub fn solver_fixed_bytes(nx: usize, nu: usize, max_iterations: usize) -> u64 {
         mat(nu, nx + 1),
         mat(nx, nx),
     ];
-    let vectors = 8 * (7 * nx + 4 * nu) as u64;
+    let vectors = 8 * (8 * nx + 4 * nu) as u64;
     let log =
         max_iterations.min(LOG_CAPACITY) as u64 * std::mem::size_of::<IterationRecord>() as u64;
     mats.into_iter()
