@@ -290,6 +290,18 @@ fn chain_model(n: usize) -> ddpkit::rbd::Model {
     ddpkit::rbd::Model::from_urdf_str(&urdf).unwrap()
 }
 
+/// `panda-reach`'s task on a [`chain_model`] of `n` joints (frame `tool`, `q0 = 0.1`, at
+/// rest) with `horizon` knots.
+fn chain_spec(n: usize, horizon: usize) -> ReachSpec {
+    let mut spec = ReachSpec::panda();
+    spec.model = chain_model(n);
+    spec.frame = "tool".into();
+    spec.q0 = vec![0.1; n];
+    spec.v0 = vec![0.0; n];
+    spec.horizon = horizon;
+    spec
+}
+
 /// The derivative engines' estimates, which `Settings::max_workspace_bytes` is checked
 /// against with the per-knot workspace, are the bytes the engines allocate, exactly: the arm
 /// workspace on each scalar type (`Model::data_bytes`), the dynamics and cost engines
@@ -315,12 +327,7 @@ fn engine_estimates_are_the_allocations() {
         println!("  {name}: {bytes} bytes");
         assert_eq!(bytes, model.data_bytes::<T>(), "{name}");
     }
-    let mut chain = ReachSpec::panda();
-    chain.model = chain_model(40);
-    chain.frame = "tool".into();
-    chain.q0 = vec![0.1; 40];
-    chain.v0 = vec![0.0; 40];
-    chain.horizon = 20;
+    let chain = chain_spec(40, 20);
     for (name, spec) in [
         ("panda", ReachSpec::panda()),
         ("40-joint chain", chain.clone()),
@@ -411,12 +418,7 @@ fn engine_estimates_are_the_allocations() {
 fn large_models_are_refused_before_their_engines() {
     use ddpkit::harness::{self, DdpTuning, SolverKind};
     use ddpkit::ocp::ProblemError;
-    let mut spec = ReachSpec::panda();
-    spec.model = chain_model(2500);
-    spec.frame = "tool".into();
-    spec.q0 = vec![0.1; 2500];
-    spec.v0 = vec![0.0; 2500];
-    spec.horizon = 20;
+    let spec = chain_spec(2500, 20);
     let base = LIVE_BYTES.load(Ordering::Relaxed);
     PEAK_BYTES.store(base, Ordering::Relaxed);
     let e = harness::compare_reach_with(

@@ -282,30 +282,25 @@ fn a_model_too_large_for_its_derivative_workspaces_is_refused() {
 /// prints them in metres where millimetres would overflow.
 #[test]
 fn extreme_finite_inputs_give_finite_reports_and_honest_exit_codes() {
-    let bench = ddpkit(&[
-        "bench",
-        "pendulum",
-        "--dt",
-        "1e308",
-        "--trials",
-        "1",
-        "--solve-trials",
-        "1",
-    ]);
+    let failing_bench = |extra: &[&str]| {
+        let mut args = vec![
+            "bench",
+            "pendulum",
+            "--dt",
+            "1e308",
+            "--trials",
+            "1",
+            "--solve-trials",
+            "1",
+        ];
+        args.extend_from_slice(extra);
+        ddpkit(&args)
+    };
+    let bench = failing_bench(&[]);
     assert_eq!(bench.status.code(), Some(1));
     let text = String::from_utf8_lossy(&bench.stdout);
     assert!(text.contains("cost inf (numerical-failure)"), "{text}");
-    let bench = ddpkit(&[
-        "bench",
-        "pendulum",
-        "--dt",
-        "1e308",
-        "--trials",
-        "1",
-        "--solve-trials",
-        "1",
-        "--json",
-    ]);
+    let bench = failing_bench(&["--json"]);
     assert_eq!(bench.status.code(), Some(1));
     let v: Value = serde_json::from_slice(&bench.stdout).unwrap();
     assert_eq!(v["converged"], false);
