@@ -219,7 +219,8 @@ fn live_solver_bytes(spec: &ReachSpec, n: usize, options: Option<DdpOptions>) ->
 /// against the bytes a solver and its result hold per knot (the difference between horizons
 /// 200 and 100, Panda): at least those bytes, and at most 25 % above them (the estimate's
 /// 64 bytes per heap block cover the structs that hold the blocks, which the count includes,
-/// and the allocator's headers, which it leaves out). A refused solver allocates nothing.
+/// and the allocator's headers, which it leaves out). A refused solver allocates nothing, and
+/// a tensor-path curvature made for 10⁷ knots holds no tensors until `Solver::new` accepts it.
 fn workspace_estimate_covers_the_allocations() {
     let spec = ReachSpec::panda();
     let tensor = DdpOptions {
@@ -256,6 +257,41 @@ fn workspace_estimate_covers_the_allocations() {
         ALLOCATIONS.load(Ordering::Relaxed),
         before,
         "a refused solver allocated"
+    );
+    // A tensor-path curvature made for 10⁷ pendulum knots and handed to `Solver::new`
+    // directly: `SecondOrder::new` makes only what does not grow with N (the tensors, 304
+    // bytes per knot and three heap blocks, came to 3 GB in 3·10⁷ allocations before the
+    // refusal), and the solver refuses the problem before `Curvature::allocate` makes them.
+    use ddpkit::ad::{Discretized, Integrator};
+    use ddpkit::ocp::{Problem, ProblemError, QuadraticCost, Solver, MAX_HORIZON};
+    let dynamics = Discretized::new(
+        ddpkit::problems::Pendulum::default(),
+        Integrator::Euler,
+        0.01,
+    )
+    .unwrap();
+    let running = QuadraticCost::new(vec![10.0, 1.0], vec![0.1], vec![0.0; 2], vec![0.0]).unwrap();
+    let terminal = QuadraticCost::terminal(vec![50.0, 5.0], vec![0.0; 2]).unwrap();
+    let p = Problem::new(dynamics, running, terminal, vec![0.5, 0.0], MAX_HORIZON).unwrap();
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let (bytes, curvature) =
+        held_bytes(|| ddp::SecondOrder::new(p.dynamics(), MAX_HORIZON, tensor));
+    let made = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    println!("tensor curvature for 10^7 knots: {made} allocations, {bytes} bytes");
+    assert!(
+        made < 100 && bytes < 100_000,
+        "{made} allocations, {bytes} bytes"
+    );
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    match Solver::new(&p, Settings::default(), curvature) {
+        Err(ProblemError::WorkspaceTooLarge { horizon, .. }) => assert_eq!(horizon, MAX_HORIZON),
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("accepted"),
+    }
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::Relaxed),
+        before,
+        "the refusal allocated"
     );
 }
 

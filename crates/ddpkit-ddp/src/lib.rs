@@ -186,23 +186,21 @@ impl<D: Dynamics> SecondOrder<D> {
     /// [`SecondOrderPath::Tensor`] path the horizon, which sizes its per-knot tensors; on the
     /// contracted path another horizon only leaves the last-knot cache unused.
     ///
-    /// It does not check its memory against [`Settings::max_workspace_bytes`]: [`ddp()`]
-    /// does, before calling it ([`workspace_bytes_per_knot`]); [`Solver::new`] checks again
-    /// once the tensors exist.
+    /// It allocates what does not grow with the horizon ([`workspace_bytes_fixed`]: the
+    /// derivative engine and the Hessian blocks). The [`SecondOrderPath::Tensor`] path's
+    /// per-knot tensors ([`workspace_bytes_per_knot`], 38 KB per Panda knot) are allocated by
+    /// [`Curvature::allocate`], which [`Solver::new`] calls once its memory check
+    /// ([`Settings::max_workspace_bytes`]) has passed: a curvature made for 10⁷ knots and
+    /// handed to `Solver::new` directly is refused before its 380 GB of tensors exist.
+    /// [`ddp()`] checks the whole workspace before calling this.
     pub fn new(dynamics: &D, horizon: usize, options: DdpOptions) -> Self {
         let (nx, nu) = (dynamics.nx(), dynamics.nu());
-        let tensors = match options.path {
-            SecondOrderPath::Tensor => (0..horizon)
-                .map(|_| SecondOrderTensors::zeros(nx, nu))
-                .collect(),
-            SecondOrderPath::Contracted => Vec::new(),
-        };
         Self {
             options,
             phase: initial_phase(options.strategy),
             engine: DynamicsDerivatives::new(dynamics),
             fixed_bytes: workspace_bytes_fixed(dynamics),
-            tensors,
+            tensors: Vec::new(),
             hxx: Mat::zeros(nx, nx),
             hux: Mat::zeros(nu, nx),
             huu: Mat::zeros(nu, nu),
@@ -257,7 +255,7 @@ where
     fn check(&self, dynamics: &D, horizon: usize) -> Result<(), ProblemError> {
         self.options.validate()?;
         let tensor_knots = match self.options.path {
-            SecondOrderPath::Tensor => self.tensors.len(),
+            SecondOrderPath::Tensor => self.horizon,
             SecondOrderPath::Contracted => horizon,
         };
         for (what, expected, got) in [
@@ -304,8 +302,21 @@ where
         self.last.valid = false;
     }
 
+    /// The [`SecondOrderPath::Tensor`] path's `N` per-knot tensors (nothing on the contracted
+    /// path, or when they exist already).
+    fn allocate(&mut self) {
+        if self.options.path == SecondOrderPath::Tensor && self.tensors.len() != self.horizon {
+            let (nx, nu) = (self.hxx.nrows(), self.huu.nrows());
+            self.tensors = (0..self.horizon)
+                .map(|_| SecondOrderTensors::zeros(nx, nu))
+                .collect();
+        }
+    }
+
     fn prepare(&mut self, dynamics: &D, xs: &[Vec<f64>], us: &[Vec<f64>]) {
         self.last.valid = false;
+        // A curvature used without `Solver::new` gets its tensors here, once.
+        self.allocate();
         if self.options.path == SecondOrderPath::Tensor {
             for (k, t) in self.tensors.iter_mut().enumerate() {
                 self.engine.tensors(dynamics, &xs[k], &us[k], t);

@@ -223,6 +223,12 @@ pub trait Curvature<D: Dynamics>: Send {
     fn workspace_bytes_per_knot(&self) -> u64 {
         0
     }
+    /// Allocate this curvature's per-knot storage, once: [`Solver::new`] calls it after the
+    /// memory check ([`check_workspace`], with
+    /// [`workspace_bytes_per_knot`](Curvature::workspace_bytes_per_knot)) has passed, so that
+    /// a curvature can be made without its horizon-sized storage existing yet (default:
+    /// nothing).
+    fn allocate(&mut self) {}
     /// Bytes of this curvature's own storage that do not scale with the horizon (its
     /// derivative engines, caches), counted by [`Solver::new`] like
     /// [`workspace_bytes_per_knot`](Curvature::workspace_bytes_per_knot) (default 0).
@@ -364,11 +370,12 @@ pub struct Solver<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
 impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S> {
     /// Validate the settings and the curvature against `problem` ([`Curvature::check`]), check
     /// the workspace's memory against [`Settings::max_workspace_bytes`] ([`check_workspace`],
-    /// [`ProblemError::WorkspaceTooLarge`]), and then allocate every buffer for `problem`.
+    /// [`ProblemError::WorkspaceTooLarge`]), and then allocate every buffer for `problem`, the
+    /// curvature's per-knot storage included ([`Curvature::allocate`]).
     pub fn new(
         problem: &'p Problem<D, C, CT>,
         settings: Settings,
-        curvature: S,
+        mut curvature: S,
     ) -> Result<Self, ProblemError> {
         settings.validate()?;
         let (nx, nu, n) = (problem.nx(), problem.nu(), problem.horizon());
@@ -379,6 +386,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             curvature.workspace_bytes_per_knot(),
             curvature.workspace_bytes_fixed(),
         )?;
+        curvature.allocate();
         let workers = workers(settings.threads, n);
         let pool = if workers > 1 {
             Some(Arc::new(
