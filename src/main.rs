@@ -79,7 +79,7 @@ enum Command {
     Mpc {
         /// Problem file with an `[mpc]` table; omit for the built-in Panda circle.
         file: Option<PathBuf>,
-        /// Solver: ilqr or ddp.
+        /// Solver: ilqr, ddp or ddp-exact.
         #[arg(long, default_value = "ilqr")]
         solver: String,
         /// Override the simulated time (s).
