@@ -6,8 +6,8 @@ use crate::Error;
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
 use ddpkit_ddp::{DdpOptions, SecondOrderPath, Strategy};
 use ddpkit_ocp::{
-    check_workspace_for, cost_engine_bytes, result_bytes, solver_fixed_bytes, workers,
-    workspace_bytes, IterationRecord, Problem, Settings, SolveResult,
+    check_workspace_for, cost_engine_bytes, dynamics_engine_bytes, result_bytes,
+    solver_fixed_bytes, workers, workspace_bytes, IterationRecord, Problem, Settings, SolveResult,
 };
 use ddpkit_rbd::ocp::ReachCost;
 use serde::Serialize;
@@ -214,9 +214,7 @@ pub fn check_workspaces<D: Dynamics>(
     let kept_per_run = result_bytes(nx, nu, 1).saturating_add(EE_PATH_BYTES_PER_KNOT);
     // What `check_workspace_for` counts once without growing with N, for the other copies:
     // the dynamics engines (with their structs) and the solver's own buffers.
-    let dynamics_engines = DynamicsDerivatives::workspace_bytes(dynamics)
-        .saturating_add(std::mem::size_of::<DynamicsDerivatives<D>>() as u64)
-        .saturating_mul(workers(settings.threads, horizon) as u64)
+    let dynamics_engines = dynamics_engine_bytes(dynamics, workers(settings.threads, horizon))
         .saturating_add(solver_fixed_bytes(nx, nu, settings.max_iterations));
     for (i, &kind) in solvers.iter().enumerate() {
         let options = kind.ddp_options_with(tuning);

@@ -404,9 +404,7 @@ fn engine_estimates_are_the_allocations() {
         assert_eq!(workers, threads);
         ddpkit::ocp::workspace_bytes(nx, nu, record, n, 0)
             + ddpkit::ocp::solver_fixed_bytes(nx, nu, iterations)
-            + workers as u64
-                * (DynamicsDerivatives::workspace_bytes(b.problem.dynamics())
-                    + std::mem::size_of::<DynamicsDerivatives<ArmDiscrete>>() as u64)
+            + ddpkit::ocp::dynamics_engine_bytes(b.problem.dynamics(), workers)
             + ddpkit::ocp::cost_engine_bytes(b.problem.running(), b.problem.terminal(), workers)
             + ddp::workspace_bytes_fixed(b.problem.dynamics())
     };

@@ -127,10 +127,20 @@ pub fn solver_fixed_bytes(nx: usize, nu: usize, max_iterations: usize) -> u64 {
         .fold(0, u64::saturating_add)
 }
 
+/// The heap bytes of the dynamics' derivative engines of `workers` workers: one
+/// [`DynamicsDerivatives`] each ([`DynamicsDerivatives::workspace_bytes`]) with its struct,
+/// since the solver keeps the workers' engines in one vector and the struct holds the model's
+/// workspace structs inline. [`check_workspace_for`] counts them.
+pub fn dynamics_engine_bytes<D: Dynamics>(dynamics: &D, workers: usize) -> u64 {
+    DynamicsDerivatives::workspace_bytes(dynamics)
+        .saturating_add(std::mem::size_of::<DynamicsDerivatives<D>>() as u64)
+        .saturating_mul(workers as u64)
+}
+
 /// The heap bytes of a solver's derivative workers for these costs, `workers` of them: one
 /// running-cost engine per worker, with its struct (the workers' engines are kept in one
-/// vector), and one terminal-cost engine ([`CostDerivatives::workspace_bytes`]). [`check_workspace`] adds them to the dynamics'
-/// engines of [`check_workspace_for`].
+/// vector), and one terminal-cost engine ([`CostDerivatives::workspace_bytes`]).
+/// [`check_workspace`] adds them to the dynamics' engines of [`check_workspace_for`].
 pub fn cost_engine_bytes<C: Cost, CT: Cost>(running: &C, terminal: &CT, workers: usize) -> u64 {
     // The solver keeps the workers' engines in one vector: the structs count too.
     CostDerivatives::workspace_bytes(running)
@@ -169,7 +179,7 @@ pub fn check_workspace<D: Dynamics, C: Cost, CT: Cost>(
 /// target schedules) can refuse a horizon at once. It counts the per-knot workspace, the
 /// solver's own buffers ([`solver_fixed_bytes`]), the
 /// dynamics' engines of [`workers`]`(settings.threads, horizon)` workers
-/// ([`DynamicsDerivatives::workspace_bytes`] each) and `extra_fixed` bytes (the costs'
+/// ([`dynamics_engine_bytes`]) and `extra_fixed` bytes (the costs'
 /// engines, [`cost_engine_bytes`], are the caller's to add: this function does not see the
 /// costs). For the Panda a worker's dynamics and running-cost engines take 0.9 MB; an arm's
 /// grow with the square of its joint count (a 2500-joint chain's part that does not grow with
@@ -183,11 +193,7 @@ pub fn check_workspace_for<D: Dynamics>(
 ) -> Result<(), ProblemError> {
     let (nx, nu) = (dynamics.nx(), dynamics.nu());
     let workers = workers(settings.threads, horizon);
-    // The workers' engines live in one vector: their structs (with the model's workspace
-    // structs inline) are heap bytes too.
-    let fixed_bytes = DynamicsDerivatives::workspace_bytes(dynamics)
-        .saturating_add(std::mem::size_of::<DynamicsDerivatives<D>>() as u64)
-        .saturating_mul(workers as u64)
+    let fixed_bytes = dynamics_engine_bytes(dynamics, workers)
         .saturating_add(solver_fixed_bytes(nx, nu, settings.max_iterations))
         .saturating_add(extra_fixed);
     let bytes = workspace_bytes(nx, nu, dynamics.record_len(), horizon, extra_per_knot)
