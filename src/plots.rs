@@ -28,16 +28,22 @@ fn out_err(path: &Path, e: impl std::fmt::Display) -> Error {
 /// or `mpc` gave `File exists (os error 17)` after the whole run). The folder itself is made
 /// when the outputs are written.
 pub fn check_out_folder(dir: &Path) -> Result<(), Error> {
-    match dir.ancestors().find(|a| a.exists()) {
-        Some(a) if !a.is_dir() => Err(Error::Output {
+    match file_in_the_way(dir) {
+        Some(a) => Err(Error::Output {
             path: a.to_path_buf(),
             message: format!(
                 "is a file, not a folder: --out names the folder for the outputs ('{}')",
                 dir.display()
             ),
         }),
-        _ => Ok(()),
+        None => Ok(()),
     }
+}
+
+/// The nearest existing one of `dir` and its ancestors, when it is not a folder (so `dir`
+/// cannot be made).
+fn file_in_the_way(dir: &Path) -> Option<&Path> {
+    dir.ancestors().find(|a| a.exists()).filter(|a| !a.is_dir())
 }
 
 /// Check, before a run whose solution goes to the file `path`, that `path` is not an existing
@@ -45,11 +51,7 @@ pub fn check_out_folder(dir: &Path) -> Result<(), Error> {
 /// none of its ancestors is an existing file.
 pub fn check_out_file(path: &Path) -> Result<(), Error> {
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        if let Some(a) = parent
-            .ancestors()
-            .find(|a| a.exists())
-            .filter(|a| !a.is_dir())
-        {
+        if let Some(a) = file_in_the_way(parent) {
             return Err(Error::Output {
                 path: a.to_path_buf(),
                 message: format!(
