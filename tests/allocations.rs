@@ -259,9 +259,9 @@ fn workspace_estimate_covers_the_allocations() {
         "a refused solver allocated"
     );
     // A tensor-path curvature made for 10⁷ pendulum knots and handed to `Solver::new`
-    // directly: `SecondOrder::new` makes only what does not grow with N (the tensors, 304
-    // bytes per knot and three heap blocks, came to 3 GB in 3·10⁷ allocations before the
-    // refusal), and the solver refuses the problem before `Curvature::allocate` makes them.
+    // directly: `SecondOrder::new` allocates nothing (the tensors, 304 bytes per knot and three
+    // heap blocks, came to 3 GB in 3·10⁷ allocations before the refusal when it made them),
+    // and the solver refuses the problem before `Curvature::allocate` makes anything.
     use ddpkit::ad::{Discretized, Integrator};
     use ddpkit::ocp::{Problem, ProblemError, QuadraticCost, Solver, MAX_HORIZON};
     let dynamics = Discretized::new(
@@ -278,10 +278,7 @@ fn workspace_estimate_covers_the_allocations() {
         held_bytes(|| ddp::SecondOrder::new(p.dynamics(), MAX_HORIZON, tensor));
     let made = ALLOCATIONS.load(Ordering::Relaxed) - before;
     println!("tensor curvature for 10^7 knots: {made} allocations, {bytes} bytes");
-    assert!(
-        made < 100 && bytes < 100_000,
-        "{made} allocations, {bytes} bytes"
-    );
+    assert_eq!((made, bytes), (0, 0), "SecondOrder::new allocated");
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     match Solver::new(&p, Settings::default(), curvature) {
         Err(ProblemError::WorkspaceTooLarge { horizon, .. }) => assert_eq!(horizon, MAX_HORIZON),
@@ -388,8 +385,11 @@ fn engine_estimates_are_the_allocations() {
             println!("  {which} cost engine: {bytes} bytes");
             assert_eq!(bytes, CostDerivatives::workspace_bytes(cost), "{which}");
         }
-        let (bytes, _curvature) =
+        // `SecondOrder::new` allocates nothing; `allocate` makes the fixed part.
+        let (made, mut curvature) =
             held_bytes(|| ddp::SecondOrder::new(b.problem.dynamics(), spec.horizon, EXACT));
+        assert_eq!(made, 0, "SecondOrder::new allocated");
+        let (bytes, ()) = held_bytes(|| curvature.allocate(b.problem.dynamics()));
         println!("  DDP curvature: {bytes} bytes");
         assert_eq!(bytes, ddp::workspace_bytes_fixed(b.problem.dynamics()));
     }
@@ -473,6 +473,21 @@ fn large_models_are_refused_before_their_engines() {
         e => panic!("{e}"),
     }
     assert!(peak < 64 << 20, "{peak} bytes");
+    // A DDP curvature for the same model, made directly and handed to `Solver::new`: it
+    // allocates nothing until the solver's check has passed (its engine alone would be about
+    // 6.6 GB), and the check refuses.
+    let built = spec.build().unwrap();
+    let base = LIVE_BYTES.load(Ordering::Relaxed);
+    PEAK_BYTES.store(base, Ordering::Relaxed);
+    let curvature = ddp::SecondOrder::new(built.problem.dynamics(), spec.horizon, EXACT);
+    let e = ddpkit::ocp::Solver::new(&built.problem, Settings::default(), curvature);
+    let peak = PEAK_BYTES.load(Ordering::Relaxed) - base;
+    println!("2500-joint DDP curvature refused at a peak of {peak} live bytes");
+    assert!(
+        matches!(e, Err(ProblemError::WorkspaceTooLarge { .. })),
+        "not refused"
+    );
+    assert!(peak < 1 << 20, "{peak} bytes");
 }
 
 /// `ddpkit solve` with three solvers keeps the first two results while the third runs

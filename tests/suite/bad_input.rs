@@ -451,32 +451,31 @@ fn second_order_workspace_must_fit_the_problem() {
         Err(e) => panic!("{e}"),
         Ok(_) => panic!("accepted"),
     }
-    // Another arm of the same size (a second load of the Panda): its workspaces cache that
-    // model's constants, so it is refused too; a clone of the problem's dynamics is fine.
+    // Another arm of the same size (a second load of the Panda): the curvature's workspaces
+    // are made from the problem's own dynamics when the solver is built, so it solves exactly
+    // as the problem's own curvature does (bitwise).
     let twin = Discretized::new(
         ddpkit::rbd::ocp::ArmDynamics::new(ddpkit::rbd::Model::panda()),
         Integrator::SemiImplicitEuler,
         0.01,
     )
     .unwrap();
-    assert!(matches!(
-        Solver::new(
-            &panda.problem,
-            Settings::default(),
-            SecondOrder::new(&twin, n, DdpOptions::default())
-        ),
-        Err(ProblemError::InvalidSetting {
-            name: "second-order workspace",
-            ..
-        })
-    ));
-    let same = panda.problem.dynamics().clone();
-    assert!(Solver::new(
-        &panda.problem,
-        Settings::default(),
-        SecondOrder::new(&same, n, DdpOptions::default())
-    )
-    .is_ok());
+    let two = Settings::default().with_max_iterations(2);
+    let exact_default = DdpOptions {
+        strategy: Strategy::Exact,
+        ..Default::default()
+    };
+    let solved = |curv| {
+        let mut s = Solver::new(&panda.problem, two.clone(), curv).unwrap();
+        let r = s.solve(&panda.us_init).unwrap();
+        let mut bits: Vec<u64> = r.xs.iter().flatten().map(|v| v.to_bits()).collect();
+        bits.push(r.cost.to_bits());
+        bits
+    };
+    assert_eq!(
+        solved(SecondOrder::new(&twin, n, exact_default)),
+        solved(SecondOrder::new(panda.problem.dynamics(), n, exact_default))
+    );
     let bad_tau = DdpOptions {
         strategy: Strategy::Globalized { tau: f64::NAN },
         ..Default::default()

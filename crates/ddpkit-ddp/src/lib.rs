@@ -18,9 +18,7 @@
 
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives, SecondOrderTensors};
 use ddpkit_linalg::{Mat, MatMut, MatRef};
-use ddpkit_ocp::{
-    check_workspace, Curvature, Phase, Problem, ProblemError, Settings, SolveResult, Solver,
-};
+use ddpkit_ocp::{Curvature, Phase, Problem, ProblemError, Settings, SolveResult, Solver};
 
 /// When to use the exact second-order expansion.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -82,18 +80,55 @@ impl DdpOptions {
 }
 
 /// The DDP curvature: the dynamics' second-order terms, and the phase logic of the strategy.
+///
+/// Made without storage ([`SecondOrder::new`] allocates nothing): its derivative engine,
+/// Hessian blocks and the tensor path's per-knot tensors are made by
+/// [`Curvature::allocate`], which [`Solver::new`] calls after its memory check, from the
+/// solver's own dynamics.
 pub struct SecondOrder<D: Dynamics> {
     options: DdpOptions,
     phase: Phase,
+    nx: usize,
+    nu: usize,
+    horizon: usize,
+    work: Option<Work<D>>,
+}
+
+/// What a [`SecondOrder`] allocates: [`workspace_bytes_fixed`] and, on the tensor path, the
+/// per-knot tensors.
+struct Work<D: Dynamics> {
     engine: DynamicsDerivatives<D>,
-    /// [`workspace_bytes_fixed`] of the dynamics it was made for.
-    fixed_bytes: u64,
     tensors: Vec<SecondOrderTensors>,
     hxx: Mat<f64>,
     hux: Mat<f64>,
     huu: Mat<f64>,
     last: LastKnot,
-    horizon: usize,
+}
+
+impl<D: Dynamics> Work<D> {
+    fn new(dynamics: &D, horizon: usize, path: SecondOrderPath) -> Self {
+        let (nx, nu) = (dynamics.nx(), dynamics.nu());
+        let tensors = match path {
+            SecondOrderPath::Tensor => (0..horizon)
+                .map(|_| SecondOrderTensors::zeros(nx, nu))
+                .collect(),
+            SecondOrderPath::Contracted => Vec::new(),
+        };
+        Self {
+            engine: DynamicsDerivatives::new(dynamics),
+            tensors,
+            hxx: Mat::zeros(nx, nx),
+            hux: Mat::zeros(nu, nx),
+            huu: Mat::zeros(nu, nu),
+            last: LastKnot {
+                valid: false,
+                key: vec![0.0; 2 * nx + nu],
+                hxx: Mat::zeros(nx, nx),
+                hux: Mat::zeros(nu, nx),
+                huu: Mat::zeros(nu, nu),
+            },
+        }
+    }
 }
 
 /// The contracted term of the last knot `N − 1`, kept between the backward passes at one
@@ -143,7 +178,7 @@ impl LastKnot {
 }
 
 /// Bytes per knot that a [`SecondOrder`] on `path` keeps on top of the solver's own workspace
-/// (the `extra_per_knot` of [`check_workspace`]): the [`SecondOrderPath::Tensor`] path's
+/// (the `extra_per_knot` of [`check_workspace`](ddpkit_ocp::check_workspace)): the [`SecondOrderPath::Tensor`] path's
 /// tensors `f_xx`, `f_ux`, `f_uu`, `8·n_x(n_x² + n_x n_u + n_u²)` bytes and 64 for each of
 /// their three heap blocks; 0 on the contracted path, which keeps no per-knot storage.
 pub fn workspace_bytes_per_knot(nx: usize, nu: usize, path: SecondOrderPath) -> u64 {
@@ -166,7 +201,7 @@ pub fn workspace_bytes_per_knot(nx: usize, nu: usize, path: SecondOrderPath) -> 
 }
 
 /// Bytes a [`SecondOrder`] for `dynamics` keeps that do not scale with the horizon (the
-/// `extra_fixed` of [`check_workspace`]): its derivative engine
+/// `extra_fixed` of [`check_workspace`](ddpkit_ocp::check_workspace)): its derivative engine
 /// ([`DynamicsDerivatives::workspace_bytes`]; the backward pass runs on one thread), its
 /// three Hessian blocks and the last knot's cache of them with its key.
 pub fn workspace_bytes_fixed<D: Dynamics>(dynamics: &D) -> u64 {
@@ -179,45 +214,47 @@ pub fn workspace_bytes_fixed<D: Dynamics>(dynamics: &D) -> u64 {
 }
 
 impl<D: Dynamics> SecondOrder<D> {
-    /// Workspace for a problem with this dynamics and horizon (the problem's `N`: the last
-    /// knot's second-order term is kept between the backward passes at one nominal, see
-    /// `LastKnot`). [`Solver::new`] checks it against the problem
-    /// ([`Curvature::check`]): the dynamics' sizes, and for the
-    /// [`SecondOrderPath::Tensor`] path the horizon, which sizes its per-knot tensors; on the
-    /// contracted path another horizon only leaves the last-knot cache unused.
-    ///
-    /// It allocates what does not grow with the horizon ([`workspace_bytes_fixed`]: the
-    /// derivative engine and the Hessian blocks). The [`SecondOrderPath::Tensor`] path's
-    /// per-knot tensors ([`workspace_bytes_per_knot`], 38 KB per Panda knot) are allocated by
-    /// [`Curvature::allocate`], which [`Solver::new`] calls once its memory check
-    /// ([`Settings::max_workspace_bytes`]) has passed: a curvature made for 10⁷ knots and
-    /// handed to `Solver::new` directly is refused before its 380 GB of tensors exist.
-    /// [`ddp()`] checks the whole workspace before calling this.
+    /// A curvature for a problem with this dynamics' sizes and this horizon (the problem's
+    /// `N`: the tensor path keeps one tensor set per knot). It allocates nothing: the derivative
+    /// engine and the Hessian blocks ([`workspace_bytes_fixed`], 0.47 MB for the Panda, about
+    /// 6.6 GB for a 2500-joint chain) and the tensor path's per-knot tensors
+    /// ([`workspace_bytes_per_knot`], 38 KB per Panda knot) are made by
+    /// [`Curvature::allocate`], which [`Solver::new`] calls once its check
+    /// ([`Curvature::check`]) and its memory check ([`Settings::max_workspace_bytes`]) have
+    /// passed, from the problem's own dynamics. A curvature used without a solver makes them
+    /// at its first [`Curvature::prepare`] or
+    /// [`add_dynamics_terms`](Curvature::add_dynamics_terms).
     pub fn new(dynamics: &D, horizon: usize, options: DdpOptions) -> Self {
-        let (nx, nu) = (dynamics.nx(), dynamics.nu());
         Self {
             options,
             phase: initial_phase(options.strategy),
-            engine: DynamicsDerivatives::new(dynamics),
-            fixed_bytes: workspace_bytes_fixed(dynamics),
-            tensors: Vec::new(),
-            hxx: Mat::zeros(nx, nx),
-            hux: Mat::zeros(nu, nx),
-            huu: Mat::zeros(nu, nu),
-            last: LastKnot {
-                valid: false,
-                key: vec![0.0; 2 * nx + nu],
-                hxx: Mat::zeros(nx, nx),
-                hux: Mat::zeros(nu, nx),
-                huu: Mat::zeros(nu, nu),
-            },
+            nx: dynamics.nx(),
+            nu: dynamics.nu(),
             horizon,
+            work: None,
         }
     }
 
     /// The options.
     pub fn options(&self) -> DdpOptions {
         self.options
+    }
+
+    /// The workspace for `dynamics`: made at the first call, and made again when the one held
+    /// was made for another model (its workspaces cache that model's constants,
+    /// [`DynamicsDerivatives::belongs_to`]).
+    fn work(&mut self, dynamics: &D) -> &mut Work<D> {
+        let fits = self
+            .work
+            .as_ref()
+            .is_some_and(|w| w.engine.belongs_to(dynamics));
+        if !fits {
+            self.work = Some(Work::new(dynamics, self.horizon, self.options.path));
+        }
+        match &mut self.work {
+            Some(w) => w,
+            None => unreachable!("made above"),
+        }
     }
 }
 
@@ -236,22 +273,24 @@ where
     /// The tensor path's per-knot tensors (`8·n_x(n_x² + n_x n_u + n_u²)` bytes and three heap
     /// blocks per knot); 0 on the contracted path.
     fn workspace_bytes_per_knot(&self) -> u64 {
-        workspace_bytes_per_knot(self.hxx.nrows(), self.huu.nrows(), self.options.path)
+        workspace_bytes_per_knot(self.nx, self.nu, self.options.path)
     }
 
-    /// [`workspace_bytes_fixed`] for the dynamics this curvature was made for.
-    fn workspace_bytes_fixed(&self) -> u64 {
-        self.fixed_bytes
+    /// [`workspace_bytes_fixed`]`(dynamics)`: the engine and blocks
+    /// [`allocate`](Curvature::allocate) makes for them.
+    fn workspace_bytes_fixed(&self, dynamics: &D) -> u64 {
+        workspace_bytes_fixed(dynamics)
     }
 
-    /// The options ([`DdpOptions::validate`]) and the dynamics and horizon this curvature was
+    /// The options ([`DdpOptions::validate`]) and the sizes and horizon this curvature was
     /// made for ([`SecondOrder::new`]) against the solver's problem: the state and control
-    /// sizes must be the problem's, its workspaces must belong to the problem's dynamics
-    /// ([`DynamicsDerivatives::belongs_to`]: not another arm of the same size), and the
-    /// [`SecondOrderPath::Tensor`] path's per-knot tensors must be one per knot. On the
-    /// contracted path the horizon only places the last-knot cache, which is keyed bitwise on
-    /// the knot's `x`, `u` and `V_x'`, so any horizon gives the same results (another one only
-    /// leaves the cache unused).
+    /// sizes must be the problem's, and the [`SecondOrderPath::Tensor`] path's per-knot
+    /// tensors must be one per knot. On the contracted path the horizon only places the
+    /// last-knot cache, which is keyed bitwise on the knot's `x`, `u` and `V_x'`, so any
+    /// horizon gives the same results (another one only leaves the cache unused). The
+    /// workspaces themselves are made from the problem's dynamics
+    /// ([`allocate`](Curvature::allocate)), so a curvature made with another model of the
+    /// same sizes computes with the problem's.
     fn check(&self, dynamics: &D, horizon: usize) -> Result<(), ProblemError> {
         self.options.validate()?;
         let tensor_knots = match self.options.path {
@@ -262,13 +301,9 @@ where
             (
                 "second-order workspace (state size)",
                 dynamics.nx(),
-                self.hxx.nrows(),
+                self.nx,
             ),
-            (
-                "second-order workspace (controls)",
-                dynamics.nu(),
-                self.huu.nrows(),
-            ),
+            ("second-order workspace (controls)", dynamics.nu(), self.nu),
             (
                 "second-order workspace (horizon of the tensor path)",
                 horizon,
@@ -283,13 +318,6 @@ where
                 });
             }
         }
-        if !self.engine.belongs_to(dynamics) {
-            return Err(ProblemError::InvalidSetting {
-                name: "second-order workspace",
-                value: "made for other dynamics of the same size".into(),
-                expected: "SecondOrder::new(problem.dynamics(), …)",
-            });
-        }
         Ok(())
     }
 
@@ -299,27 +327,26 @@ where
 
     fn reset(&mut self) {
         self.phase = initial_phase(self.options.strategy);
-        self.last.valid = false;
-    }
-
-    /// The [`SecondOrderPath::Tensor`] path's `N` per-knot tensors (nothing on the contracted
-    /// path, or when they exist already).
-    fn allocate(&mut self) {
-        if self.options.path == SecondOrderPath::Tensor && self.tensors.len() != self.horizon {
-            let (nx, nu) = (self.hxx.nrows(), self.huu.nrows());
-            self.tensors = (0..self.horizon)
-                .map(|_| SecondOrderTensors::zeros(nx, nu))
-                .collect();
+        if let Some(w) = &mut self.work {
+            w.last.valid = false;
         }
     }
 
+    /// The derivative engine and Hessian blocks for `dynamics` and the
+    /// [`SecondOrderPath::Tensor`] path's `N` per-knot tensors (nothing when they exist
+    /// already for `dynamics`).
+    fn allocate(&mut self, dynamics: &D) {
+        self.work(dynamics);
+    }
+
     fn prepare(&mut self, dynamics: &D, xs: &[Vec<f64>], us: &[Vec<f64>]) {
-        self.last.valid = false;
-        // A curvature used without `Solver::new` gets its tensors here, once.
-        self.allocate();
-        if self.options.path == SecondOrderPath::Tensor {
-            for (k, t) in self.tensors.iter_mut().enumerate() {
-                self.engine.tensors(dynamics, &xs[k], &us[k], t);
+        let path = self.options.path;
+        // A curvature used without `Solver::new` gets its workspace here, once.
+        let w = self.work(dynamics);
+        w.last.valid = false;
+        if path == SecondOrderPath::Tensor {
+            for (k, t) in w.tensors.iter_mut().enumerate() {
+                w.engine.tensors(dynamics, &xs[k], &us[k], t);
             }
         }
     }
@@ -338,17 +365,17 @@ where
         qux: MatMut<'_, f64>,
         quu: MatMut<'_, f64>,
     ) {
-        match self.options.path {
-            SecondOrderPath::Contracted
-                if k + 1 == self.horizon && self.last.matches(x, u, vx_next) =>
-            {
-                ddpkit_linalg::add_to(qxx, self.last.hxx.as_ref());
-                ddpkit_linalg::add_to(qux, self.last.hux.as_ref());
-                ddpkit_linalg::add_to(quu, self.last.huu.as_ref());
+        let (path, horizon) = (self.options.path, self.horizon);
+        let w = self.work(dynamics);
+        match path {
+            SecondOrderPath::Contracted if k + 1 == horizon && w.last.matches(x, u, vx_next) => {
+                ddpkit_linalg::add_to(qxx, w.last.hxx.as_ref());
+                ddpkit_linalg::add_to(qux, w.last.hux.as_ref());
+                ddpkit_linalg::add_to(quu, w.last.huu.as_ref());
                 return;
             }
             SecondOrderPath::Contracted => {
-                self.engine.contracted_hessian_recorded(
+                w.engine.contracted_hessian_recorded(
                     dynamics,
                     x,
                     u,
@@ -356,28 +383,28 @@ where
                     fu,
                     record,
                     vx_next,
-                    self.hxx.as_mut(),
-                    self.hux.as_mut(),
-                    self.huu.as_mut(),
+                    w.hxx.as_mut(),
+                    w.hux.as_mut(),
+                    w.huu.as_mut(),
                 );
-                if k + 1 == self.horizon {
-                    let h = [self.hxx.as_ref(), self.hux.as_ref(), self.huu.as_ref()];
-                    self.last.store(x, u, vx_next, h);
+                if k + 1 == horizon {
+                    let h = [w.hxx.as_ref(), w.hux.as_ref(), w.huu.as_ref()];
+                    w.last.store(x, u, vx_next, h);
                 }
             }
             SecondOrderPath::Tensor => {
-                self.tensors[k].contract(
+                w.tensors[k].contract(
                     vx_next,
-                    self.hxx.as_mut(),
-                    self.hux.as_mut(),
-                    self.huu.as_mut(),
+                    w.hxx.as_mut(),
+                    w.hux.as_mut(),
+                    w.huu.as_mut(),
                     false,
                 );
             }
         }
-        ddpkit_linalg::add_to(qxx, self.hxx.as_ref());
-        ddpkit_linalg::add_to(qux, self.hux.as_ref());
-        ddpkit_linalg::add_to(quu, self.huu.as_ref());
+        ddpkit_linalg::add_to(qxx, w.hxx.as_ref());
+        ddpkit_linalg::add_to(qux, w.hux.as_ref());
+        ddpkit_linalg::add_to(quu, w.huu.as_ref());
     }
 
     fn review(&mut self, expected_reduction: f64, cost: f64) -> bool {
@@ -394,9 +421,9 @@ where
 /// A DDP solver for `problem`.
 pub type Ddp<'p, D, C, CT> = Solver<'p, D, C, CT, SecondOrder<D>>;
 
-/// Create a DDP solver (workspaces allocated here, once). The workspace, with the tensor
-/// path's per-knot tensors, is checked against [`Settings::max_workspace_bytes`] before any
-/// of it is allocated ([`check_workspace`]).
+/// Create a DDP solver (workspaces allocated here, once). The workspace, with the
+/// curvature's engine and the tensor path's per-knot tensors, is checked against
+/// [`Settings::max_workspace_bytes`] before any of it is allocated ([`Solver::new`]).
 pub fn ddp<'p, D: Dynamics, C: Cost, CT: Cost>(
     problem: &'p Problem<D, C, CT>,
     settings: Settings,
@@ -405,14 +432,6 @@ pub fn ddp<'p, D: Dynamics, C: Cost, CT: Cost>(
 where
     DynamicsDerivatives<D>: Send,
 {
-    settings.validate()?;
-    options.validate()?;
-    check_workspace(
-        problem,
-        &settings,
-        workspace_bytes_per_knot(problem.nx(), problem.nu(), options.path),
-        workspace_bytes_fixed(problem.dynamics()),
-    )?;
     let curvature = SecondOrder::new(problem.dynamics(), problem.horizon(), options);
     Solver::new(problem, settings, curvature)
 }

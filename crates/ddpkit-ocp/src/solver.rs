@@ -155,8 +155,7 @@ pub fn cost_engine_bytes<C: Cost, CT: Cost>(running: &C, terminal: &CT, workers:
 /// [`workers`]`(threads, N)` workers for the dynamics and both costs
 /// ([`cost_engine_bytes`]), and `extra_fixed` bytes more (a curvature's own engines,
 /// [`Curvature::workspace_bytes_fixed`]). [`Solver::new`] calls it before allocating the
-/// workspace; a constructor that makes a curvature with storage of its own
-/// (`ddpkit_ddp::ddp`: its engine, and the tensor path's tensors) calls it before that, too.
+/// workspace and the curvature's storage ([`Curvature::allocate`]).
 pub fn check_workspace<D: Dynamics, C: Cost, CT: Cost>(
     problem: &Problem<D, C, CT>,
     settings: &Settings,
@@ -229,16 +228,16 @@ pub trait Curvature<D: Dynamics>: Send {
     fn workspace_bytes_per_knot(&self) -> u64 {
         0
     }
-    /// Allocate this curvature's per-knot storage, once: [`Solver::new`] calls it after the
-    /// memory check ([`check_workspace`], with
-    /// [`workspace_bytes_per_knot`](Curvature::workspace_bytes_per_knot)) has passed, so that
-    /// a curvature can be made without its horizon-sized storage existing yet (default:
-    /// nothing).
-    fn allocate(&mut self) {}
-    /// Bytes of this curvature's own storage that do not scale with the horizon (its
-    /// derivative engines, caches), counted by [`Solver::new`] like
+    /// Allocate this curvature's storage for `dynamics`, once: [`Solver::new`] calls it with
+    /// the problem's dynamics after the memory check ([`check_workspace`], with
+    /// [`workspace_bytes_per_knot`](Curvature::workspace_bytes_per_knot) and
+    /// [`workspace_bytes_fixed`](Curvature::workspace_bytes_fixed)) has passed, so that a
+    /// curvature can be made without its storage existing yet (default: nothing).
+    fn allocate(&mut self, _dynamics: &D) {}
+    /// Bytes of this curvature's own storage for `dynamics` that do not scale with the horizon
+    /// (its derivative engines, caches), counted by [`Solver::new`] like
     /// [`workspace_bytes_per_knot`](Curvature::workspace_bytes_per_knot) (default 0).
-    fn workspace_bytes_fixed(&self) -> u64 {
+    fn workspace_bytes_fixed(&self, _dynamics: &D) -> u64 {
         0
     }
     /// The expansion the next derivatives and backward pass use.
@@ -390,9 +389,9 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             problem,
             &settings,
             curvature.workspace_bytes_per_knot(),
-            curvature.workspace_bytes_fixed(),
+            curvature.workspace_bytes_fixed(problem.dynamics()),
         )?;
-        curvature.allocate();
+        curvature.allocate(problem.dynamics());
         let workers = workers(settings.threads, n);
         let pool = if workers > 1 {
             Some(Arc::new(
