@@ -369,8 +369,20 @@ fn every_solver_of_a_run_is_checked_before_the_first_runs() {
     )
     .err()
     .unwrap();
-    // DDP's 7.1 MB and the iLQR result it would run beside (0.14 MB): 6.9 MiB.
-    assert!(e.to_string().contains("about 6.9 MiB"), "{e}");
+    // DDP's 7.1 MB and the iLQR result it would run beside (0.14 MB, with its end-effector
+    // path): the figure of DDP's own refusal plus that result.
+    let built = spec.build().unwrap();
+    let ddp_alone = match ddpkit::ddp::ddp(
+        &built.problem,
+        settings.clone(),
+        SolverKind::Ddp.ddp_options_with(tuning).unwrap(),
+    ) {
+        Err(ProblemError::WorkspaceTooLarge { bytes, .. }) => bytes,
+        _ => panic!("DDP alone fits"),
+    };
+    let kept = ddpkit::ocp::result_bytes(14, 7, 100) + 24 * 100;
+    let expected = format!("about {:.1} MiB", (ddp_alone + kept) as f64 / 1048576.0);
+    assert!(e.to_string().contains(&expected), "{e}");
     assert!(started.is_empty(), "{started:?} ran");
     // iLQR alone runs.
     let r = compare_reach_with(

@@ -441,6 +441,40 @@ fn one_joint_file(urdf: &Path, q0: &str, weights_extra: &str) -> String {
 }
 
 /// A bad-input exit: code 2, one line on stderr containing each of `needles`, no panic.
+/// The `about X MiB` figure of a workspace refusal (`ProblemError::WorkspaceTooLarge`).
+fn about_mib(message: &str) -> f64 {
+    let start = message.find("about ").expect("an 'about X MiB' figure") + "about ".len();
+    let len = message[start..]
+        .find(" MiB")
+        .expect("an 'about X MiB' figure");
+    message[start..start + len].parse().expect("a number")
+}
+
+/// The refusal `ddpkit solve FILE` is checked to print: the library's own
+/// (`harness::compare_reach_with` on the loaded file), so that the CLI tests follow the
+/// estimate instead of pinning its digits (tests/allocations.rs checks the estimate itself).
+fn solve_refusal(file: &Path) -> String {
+    let pf = ddpkit::problem_file::ProblemFile::load(file).unwrap();
+    let solvers = pf.solvers.clone();
+    ddpkit::harness::compare_reach_with("file", &pf.spec, &solvers, &pf.settings, pf.ddp, |_, _| {})
+        .err()
+        .expect("refused")
+        .to_string()
+}
+
+/// The refusal of `ddpkit bench` for `req`, from the library (`bench::run_request`).
+fn bench_refusal(req: &ddpkit::bench::BenchRequest) -> String {
+    ddpkit::bench::run_request(req)
+        .err()
+        .expect("refused")
+        .to_string()
+}
+
+/// `about X MiB` with the library's figure, as the CLI prints it.
+fn about(message: &str) -> String {
+    format!("about {:.1} MiB", about_mib(message))
+}
+
 fn one_line(out: &Output, needles: &[&str]) {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
@@ -1075,7 +1109,27 @@ fn oversized_runs_exit_2_before_allocating() {
     );
     let long = panda_file().replace("horizon = 100", "horizon = 1000000");
     let p = write_problem("long_horizon.toml", &long);
-    for args in [vec!["solve"], vec!["bench", "--solver", "ilqr"]] {
+    use ddpkit::bench::BenchRequest;
+    use ddpkit::harness::SolverKind;
+    let bench_ilqr = |file: &Path| {
+        let mut r = BenchRequest::new(file.to_str().unwrap(), SolverKind::Ilqr);
+        r.trials = 1;
+        r
+    };
+    let solve_msg = solve_refusal(&p);
+    let bench_msg = bench_refusal(&bench_ilqr(&p));
+    // About 12.9 GiB for `solve`'s iLQR solver (13.5 KB per knot), and bench holds two: twice
+    // that, to the rounding of the one-decimal figures.
+    let (one, two) = (about_mib(&solve_msg), about_mib(&bench_msg));
+    assert!((12_000.0..14_000.0).contains(&one), "{solve_msg}");
+    assert!(
+        (two - 2.0 * one).abs() <= 0.2,
+        "{bench_msg} against {solve_msg}"
+    );
+    for (args, msg) in [
+        (vec!["solve"], &solve_msg),
+        (vec!["bench", "--solver", "ilqr"], &bench_msg),
+    ] {
         let mut args = args;
         args.insert(1, p.to_str().unwrap());
         let out = ddpkit(&args);
@@ -1083,12 +1137,7 @@ fn oversized_runs_exit_2_before_allocating() {
             &out,
             &[
                 "long_horizon.toml: horizon N = 1000000 (nx = 14, nu = 7)",
-                // bench's two solvers: twice the 12879.8 MiB of one, to rounding.
-                if args[0] == "solve" {
-                    "about 12879.8 MiB"
-                } else {
-                    "about 25759.6 MiB"
-                },
+                &about(msg),
                 "max_workspace_bytes = 8589934592 (8192.0 MiB)",
             ],
         );
@@ -1137,11 +1186,13 @@ fn oversized_runs_exit_2_before_allocating() {
     assert!(kept.contains(r#"solvers = ["ilqr", "ddp"]"#));
     let p = write_problem("kept_result_limit.toml", &kept);
     let out = ddpkit(&["solve", p.to_str().unwrap()]);
+    let msg = solve_refusal(&p);
+    assert!(about_mib(&msg) * 1048576.0 > 3.0e6, "{msg}");
     one_line(
         &out,
         &[
             "horizon N = 100",
-            "about 3.2 MiB",
+            &about(&msg),
             "max_workspace_bytes = 3000000",
         ],
     );
@@ -1160,11 +1211,13 @@ fn oversized_runs_exit_2_before_allocating() {
         "--trials",
         "1",
     ]);
+    let msg = bench_refusal(&bench_ilqr(&p));
+    assert!(about_mib(&msg) * 1048576.0 > 4.0e6, "{msg}");
     one_line(
         &out,
         &[
             "horizon N = 100",
-            "about 5.3 MiB",
+            &about(&msg),
             "max_workspace_bytes = 4000000",
         ],
     );
@@ -1197,11 +1250,16 @@ fn oversized_runs_exit_2_before_allocating() {
     let bench = |problem: &str, flag: &str, value: &str| {
         ddpkit(&["bench", problem, "--solver", "ddp-exact", flag, value])
     };
+    let mut req = BenchRequest::new("pendulum", SolverKind::DdpExact);
+    req.horizon = Some(10_000_000);
+    let msg = bench_refusal(&req);
+    // Two solvers' 2.6 KB per knot: about 50 GiB.
+    assert!((45_000.0..55_000.0).contains(&about_mib(&msg)), "{msg}");
     one_line(
         &bench("pendulum", "--horizon", "10000000"),
         &[
             "horizon N = 10000000 (nx = 2, nu = 1)",
-            "about 50049.0 MiB",
+            &about(&msg),
             "max_workspace_bytes = 8589934592",
         ],
     );
