@@ -456,18 +456,25 @@ fn about_mib(message: &str) -> f64 {
 fn solve_refusal(file: &Path) -> String {
     let pf = ddpkit::problem_file::ProblemFile::load(file).unwrap();
     let solvers = pf.solvers.clone();
-    ddpkit::harness::compare_reach_with("file", &pf.spec, &solvers, &pf.settings, pf.ddp, |_, _| {})
-        .err()
-        .expect("refused")
-        .to_string()
+    match ddpkit::harness::compare_reach_with(
+        "file",
+        &pf.spec,
+        &solvers,
+        &pf.settings,
+        pf.ddp,
+        |_, _| {},
+    ) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("not refused"),
+    }
 }
 
 /// The refusal of `ddpkit bench` for `req`, from the library (`bench::run_request`).
 fn bench_refusal(req: &ddpkit::bench::BenchRequest) -> String {
-    ddpkit::bench::run_request(req)
-        .err()
-        .expect("refused")
-        .to_string()
+    match ddpkit::bench::run_request(req) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("not refused"),
+    }
 }
 
 /// `about X MiB` with the library's figure, as the CLI prints it.
