@@ -396,11 +396,12 @@ fn every_solver_of_a_run_is_checked_before_the_first_runs() {
     assert!(r.is_ok());
 }
 
-/// A second-order workspace made for another system (another size, or another arm of the same
-/// size), or whose tensors are not one per knot, is an error from `Solver::new` (not an index panic in the first exact
-/// backward pass), and its options are validated there too (not only by `ddp()`). On the
-/// contracted path another horizon is accepted: it only moves the bitwise-keyed last-knot
-/// cache (tests/suite/last_knot_cache.rs relies on that).
+/// A second-order workspace made for a system of another size, or whose tensors are not one
+/// per knot, is an error from `Solver::new` (not an index panic in the first exact backward
+/// pass), and its options are validated there too (not only by `ddp()`). One made with another
+/// arm of the same size solves exactly as the problem's own (its workspaces are made from the
+/// problem's dynamics). On the contracted path another horizon is accepted: it only moves the
+/// bitwise-keyed last-knot cache (tests/suite/last_knot_cache.rs relies on that).
 #[test]
 fn second_order_workspace_must_fit_the_problem() {
     use ddpkit::ddp::{DdpOptions, SecondOrder, SecondOrderPath, Strategy};

@@ -440,7 +440,6 @@ fn one_joint_file(urdf: &Path, q0: &str, weights_extra: &str) -> String {
     )
 }
 
-/// A bad-input exit: code 2, one line on stderr containing each of `needles`, no panic.
 /// The `about X MiB` figure of a workspace refusal (`ProblemError::WorkspaceTooLarge`).
 fn about_mib(message: &str) -> f64 {
     let start = message.find("about ").expect("an 'about X MiB' figure") + "about ".len();
@@ -482,6 +481,7 @@ fn about(message: &str) -> String {
     format!("about {:.1} MiB", about_mib(message))
 }
 
+/// A bad-input exit: code 2, one line on stderr containing each of `needles`, no panic.
 fn one_line(out: &Output, needles: &[&str]) {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
@@ -1194,7 +1194,27 @@ fn oversized_runs_exit_2_before_allocating() {
     let p = write_problem("kept_result_limit.toml", &kept);
     let out = ddpkit(&["solve", p.to_str().unwrap()]);
     let msg = solve_refusal(&p);
-    assert!(about_mib(&msg) * 1048576.0 > 3.0e6, "{msg}");
+    // The figure is DDP's own and the iLQR result (with its end-effector path) kept beside it.
+    let pf = ddpkit::problem_file::ProblemFile::load(&p).unwrap();
+    let built = pf.spec.build().unwrap();
+    let refused_bytes = |r: Result<(), ddpkit::ocp::ProblemError>| match r {
+        Err(ddpkit::ocp::ProblemError::WorkspaceTooLarge { bytes, .. }) => bytes,
+        Err(e) => panic!("{e}"),
+        Ok(()) => panic!("not refused"),
+    };
+    let ddp_alone = refused_bytes(
+        ddpkit::ddp::ddp(
+            &built.problem,
+            pf.settings.clone(),
+            SolverKind::Ddp.ddp_options_with(pf.ddp).unwrap(),
+        )
+        .map(drop),
+    );
+    let kept = ddpkit::ocp::result_bytes(14, 7, 100) + 24 * 100;
+    assert_eq!(
+        about(&msg),
+        format!("about {:.1} MiB", (ddp_alone + kept) as f64 / 1048576.0)
+    );
     one_line(
         &out,
         &[
@@ -1219,7 +1239,16 @@ fn oversized_runs_exit_2_before_allocating() {
         "1",
     ]);
     let msg = bench_refusal(&bench_ilqr(&p));
-    assert!(about_mib(&msg) * 1048576.0 > 4.0e6, "{msg}");
+    // Exactly twice one iLQR solver's figure (its workspace, engines and buffers).
+    let pf = ddpkit::problem_file::ProblemFile::load(&p).unwrap();
+    let built = pf.spec.build().unwrap();
+    // (one solver fits the 4 MB: its figure from a limit of 1 byte)
+    let tiny = pf.settings.clone().with_max_workspace_bytes(1);
+    let one = refused_bytes(ddpkit::ilqr::ilqr(&built.problem, tiny).map(drop));
+    assert_eq!(
+        about(&msg),
+        format!("about {:.1} MiB", (2 * one) as f64 / 1048576.0)
+    );
     one_line(
         &out,
         &[

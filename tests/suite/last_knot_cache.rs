@@ -185,3 +185,80 @@ fn exact_solve_is_bitwise_the_uncached_one() {
     let a2 = cached.solve(&built.us_init).unwrap();
     assert_eq!(flat(&a2), flat(&b));
 }
+
+/// A curvature used without a solver follows the dynamics it is handed: made with another arm
+/// of the same size (the Panda with its second link 1 kg heavier, so that its workspaces cache
+/// other constants) and then given the problem's, its blocks are bitwise the fresh ones of the
+/// dynamics it was given. On the contracted path they would be even with the other arm's
+/// workspace (its kernels read the model's own constants); the tensor path's hyper-dual ABA
+/// reads the inertias its workspace caches, so there only a new workspace gives them (without
+/// the rebuild in `SecondOrder`'s workspace lookup this test fails).
+#[test]
+fn curvature_follows_the_dynamics_it_is_handed() {
+    use ddpkit::ad::{Discretized, Integrator};
+    let built = ReachSpec::panda().build().unwrap();
+    let p = &built.problem;
+    let f = p.dynamics();
+    let n = p.horizon();
+    let heavier = ddpkit::rbd::PANDA_URDF.replacen(
+        r#"<mass value="4.970684" />"#,
+        r#"<mass value="5.970684" />"#,
+        1,
+    );
+    assert_ne!(heavier, ddpkit::rbd::PANDA_URDF);
+    let twin = Discretized::new(
+        ddpkit::rbd::ocp::ArmDynamics::new(ddpkit::rbd::Model::from_urdf_str(&heavier).unwrap()),
+        Integrator::SemiImplicitEuler,
+        p.dynamics().dt(),
+    )
+    .unwrap();
+    let options = DdpOptions {
+        strategy: Strategy::Exact,
+        path: SecondOrderPath::Contracted,
+    };
+    let q = [0.1, -0.7, 0.2, -2.2, 0.1, 1.6, 0.8];
+    let v = [0.3, -0.2, 0.1, 0.4, -0.3, 0.2, 0.1];
+    let x: Vec<f64> = q.iter().chain(&v).copied().collect();
+    let u = built.us_init[3].clone();
+    let vx: Vec<f64> = (0..14).map(|i| 0.3 * i as f64 - 1.7).collect();
+    let mut ad_twin = DynamicsDerivatives::new(&twin);
+    let mut ad = DynamicsDerivatives::new(f);
+    let kn_twin = knot(&twin, &mut ad_twin, x.clone(), u.clone());
+    let kn = knot(f, &mut ad, x, u);
+    let want_twin = fresh(&mut ad_twin, &twin, &kn_twin, &vx);
+    let want = fresh(&mut ad, f, &kn, &vx);
+    assert!(want.iter().flatten().all(|v| v.is_finite()));
+    assert_ne!(bits(&want), bits(&want_twin));
+    let mut c = SecondOrder::new(&twin, n, options);
+    assert_eq!(
+        bits(&through_curvature(&mut c, &twin, 3, &kn_twin, &vx)),
+        bits(&want_twin)
+    );
+    assert_eq!(
+        bits(&through_curvature(&mut c, f, 3, &kn, &vx)),
+        bits(&want)
+    );
+    // The tensor path (its tensors formed by `prepare` on hyper-dual ABA passes, which read
+    // the inertias the workspace caches): against a curvature made for the problem's arm.
+    let tensor = DdpOptions {
+        path: SecondOrderPath::Tensor,
+        ..options
+    };
+    let xs = vec![kn.x.clone(); 2];
+    let us = vec![kn.u.clone()];
+    let mut own = SecondOrder::new(f, 1, tensor);
+    own.prepare(f, &xs, &us);
+    let want = through_curvature(&mut own, f, 0, &kn, &vx);
+    assert!(want.iter().flatten().all(|v| v.is_finite()));
+    let mut c = SecondOrder::new(&twin, 1, tensor);
+    c.prepare(&twin, &xs, &us);
+    assert_ne!(
+        bits(&through_curvature(&mut c, &twin, 0, &kn, &vx)),
+        bits(&want)
+    );
+    c.prepare(f, &xs, &us);
+    assert_eq!(
+        bits(&through_curvature(&mut c, f, 0, &kn, &vx)),
+        bits(&want)
+    );
+}

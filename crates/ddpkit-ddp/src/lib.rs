@@ -242,13 +242,15 @@ impl<D: Dynamics> SecondOrder<D> {
 
     /// The workspace for `dynamics`: made at the first call, and made again when the one held
     /// was made for another model (its workspaces cache that model's constants,
-    /// [`DynamicsDerivatives::belongs_to`]).
+    /// [`DynamicsDerivatives::belongs_to`]) or for other sizes (a caller without a solver
+    /// handing it other dynamics; the sizes [`Curvature::check`] compares follow).
     fn work(&mut self, dynamics: &D) -> &mut Work<D> {
-        let fits = self
-            .work
-            .as_ref()
-            .is_some_and(|w| w.engine.belongs_to(dynamics));
+        let (nx, nu) = (dynamics.nx(), dynamics.nu());
+        let fits = self.work.as_ref().is_some_and(|w| {
+            w.hxx.nrows() == nx && w.huu.nrows() == nu && w.engine.belongs_to(dynamics)
+        });
         if !fits {
+            (self.nx, self.nu) = (nx, nu);
             self.work = Some(Work::new(dynamics, self.horizon, self.options.path));
         }
         match &mut self.work {
