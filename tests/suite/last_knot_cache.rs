@@ -83,6 +83,13 @@ fn flat(m: &Mat<f64>) -> Vec<f64> {
     v
 }
 
+/// A Panda state `(q, v)` away from the initial guess's.
+fn panda_state() -> Vec<f64> {
+    let q = [0.1, -0.7, 0.2, -2.2, 0.1, 1.6, 0.8];
+    let v = [0.3, -0.2, 0.1, 0.4, -0.3, 0.2, 0.1];
+    q.iter().chain(&v).copied().collect()
+}
+
 fn bits(b: &[Vec<f64>; 3]) -> Vec<u64> {
     b.iter().flatten().map(|x| x.to_bits()).collect()
 }
@@ -100,9 +107,7 @@ fn last_knot_term_is_reused_only_while_valid() {
         path: SecondOrderPath::Contracted,
     };
     let mut c = SecondOrder::new(f, n, options);
-    let q = [0.1, -0.7, 0.2, -2.2, 0.1, 1.6, 0.8];
-    let v = [0.3, -0.2, 0.1, 0.4, -0.3, 0.2, 0.1];
-    let x1: Vec<f64> = q.iter().chain(&v).copied().collect();
+    let x1 = panda_state();
     let mut x2 = x1.clone();
     x2[1] += 0.05;
     x2[10] -= 0.2;
@@ -216,9 +221,7 @@ fn curvature_follows_the_dynamics_it_is_handed() {
         strategy: Strategy::Exact,
         path: SecondOrderPath::Contracted,
     };
-    let q = [0.1, -0.7, 0.2, -2.2, 0.1, 1.6, 0.8];
-    let v = [0.3, -0.2, 0.1, 0.4, -0.3, 0.2, 0.1];
-    let x: Vec<f64> = q.iter().chain(&v).copied().collect();
+    let x = panda_state();
     let u = built.us_init[3].clone();
     let vx: Vec<f64> = (0..14).map(|i| 0.3 * i as f64 - 1.7).collect();
     let mut ad_twin = DynamicsDerivatives::new(&twin);
