@@ -178,9 +178,10 @@ impl LastKnot {
 }
 
 /// Bytes per knot that a [`SecondOrder`] on `path` keeps on top of the solver's own workspace
-/// (the `extra_per_knot` of [`check_workspace`](ddpkit_ocp::check_workspace)): the [`SecondOrderPath::Tensor`] path's
-/// tensors `f_xx`, `f_ux`, `f_uu`, `8·n_x(n_x² + n_x n_u + n_u²)` bytes and 64 for each of
-/// their three heap blocks; 0 on the contracted path, which keeps no per-knot storage.
+/// (the `extra_per_knot` of [`check_workspace`](ddpkit_ocp::check_workspace)): the
+/// [`SecondOrderPath::Tensor`] path's tensors `f_xx`, `f_ux`, `f_uu`,
+/// `8·n_x(n_x² + n_x n_u + n_u²)` bytes and 64 for each of their three heap blocks; 0 on the
+/// contracted path, which keeps no per-knot storage.
 pub fn workspace_bytes_per_knot(nx: usize, nu: usize, path: SecondOrderPath) -> u64 {
     match path {
         SecondOrderPath::Contracted => 0,
