@@ -128,11 +128,21 @@ fn missing_cpu_features() -> Option<&'static str> {
         use std::arch::x86_64::{__cpuid, __cpuid_count, _xgetbv};
         #[allow(unused_unsafe)]
         let (max_leaf, leaf1) = unsafe { (__cpuid(0).eax, __cpuid(1)) };
-        let os_avx = leaf1.ecx & (1 << 27) != 0 && unsafe { _xgetbv(0) } & 0b110 == 0b110;
+        // XGETBV only where the OS has enabled it (OSXSAVE), else it faults.
+        let xcr0 = if leaf1.ecx & (1 << 27) != 0 {
+            unsafe { _xgetbv(0) }
+        } else {
+            0
+        };
         #[allow(unused_unsafe)]
-        let avx2_bit = max_leaf >= 7 && unsafe { __cpuid_count(7, 0) }.ebx & (1 << 5) != 0;
-        let avx2 = !cfg!(target_feature = "avx2") || (os_avx && avx2_bit);
-        let fma = !cfg!(target_feature = "fma") || (os_avx && leaf1.ecx & (1 << 12) != 0);
+        let leaf7_ebx = if max_leaf >= 7 {
+            unsafe { __cpuid_count(7, 0) }.ebx
+        } else {
+            0
+        };
+        let (avx2, fma) = avx2_and_fma(max_leaf, leaf1.ecx, leaf7_ebx, xcr0);
+        let avx2 = !cfg!(target_feature = "avx2") || avx2;
+        let fma = !cfg!(target_feature = "fma") || fma;
         if !(avx2 && fma) {
             return Some(
                 "error: this ddpkit was built for x86-64 CPUs with AVX2 and FMA \
@@ -143,6 +153,19 @@ fn missing_cpu_features() -> Option<&'static str> {
         }
     }
     None
+}
+
+/// Whether AVX2 and FMA can be used, from CPUID and XCR0: `max_leaf` is leaf 0's EAX,
+/// `leaf1_ecx` leaf 1's ECX (bit 12 FMA, bit 27 OSXSAVE), `leaf7_ebx` leaf 7's EBX (bit 5
+/// AVX2; only read where `max_leaf ≥ 7`) and `xcr0` the OS's XCR0 (bits 1 and 2: the SSE and
+/// AVX state saved; 0 without OSXSAVE). Both need the OS's AVX state. Integer code only (see
+/// [`missing_cpu_features`]).
+#[inline(always)]
+fn avx2_and_fma(max_leaf: u32, leaf1_ecx: u32, leaf7_ebx: u32, xcr0: u64) -> (bool, bool) {
+    let os_avx = leaf1_ecx & (1 << 27) != 0 && xcr0 & 0b110 == 0b110;
+    let avx2 = os_avx && max_leaf >= 7 && leaf7_ebx & (1 << 5) != 0;
+    let fma = os_avx && leaf1_ecx & (1 << 12) != 0;
+    (avx2, fma)
 }
 
 /// A length in metres printed in millimetres with two decimals, or in metres when the
@@ -470,5 +493,50 @@ impl Progress {
         if let Some(b) = &self.bar {
             b.finish_and_clear();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::avx2_and_fma;
+
+    /// CPUID and XCR0 (leaf 0's EAX, leaf 1's ECX, leaf 7's EBX, XCR0) as in CPUID dumps of a
+    /// Core i7-920, i7-2600 and i7-4770 (the bits that decide are named at each), and as read
+    /// off this project's Zen 4 machine. The CPUID reading itself was checked by hand under
+    /// qemu-user (`qemu-x86_64 -cpu Nehalem` exits with 2 and the message; README).
+    #[test]
+    fn cpu_features_from_cpuid() {
+        // Nehalem (Core i7 920; qemu `-cpu Nehalem`): no AVX, FMA, XSAVE or leaf-7 features.
+        assert_eq!(avx2_and_fma(0xb, 0x0098_e3bd, 0, 0), (false, false));
+        // Sandy Bridge: AVX and OSXSAVE, XCR0 = 7, but neither FMA nor AVX2.
+        assert_eq!(
+            avx2_and_fma(0xd, 0x1fba_e3ff, 0x0000_0000, 7),
+            (false, false)
+        );
+        // Haswell: FMA (ECX bit 12), OSXSAVE, AVX2 (leaf 7 EBX bit 5), XCR0 = 7.
+        let haswell = (0xd, 0x7ffa_fbff, 0x0000_27ab);
+        assert_eq!(
+            avx2_and_fma(haswell.0, haswell.1, haswell.2, 7),
+            (true, true)
+        );
+        // The same CPU under an OS that does not save the AVX state (XCR0 = 3: x87 and SSE
+        // only), or that has not enabled XSAVE (no OSXSAVE bit, XCR0 not readable: 0).
+        assert_eq!(
+            avx2_and_fma(haswell.0, haswell.1, haswell.2, 3),
+            (false, false)
+        );
+        let no_osxsave = haswell.1 & !(1 << 27);
+        assert_eq!(
+            avx2_and_fma(haswell.0, no_osxsave, haswell.2, 0),
+            (false, false)
+        );
+        // A leaf 7 that the CPU does not report (max leaf 6) is not read, whatever it holds.
+        assert_eq!(avx2_and_fma(6, haswell.1, haswell.2, 7), (false, true));
+        // AMD EPYC Zen 4 (read off the benchmark machine of session 16, in its VM): AVX-512
+        // and its XCR0 bits besides.
+        assert_eq!(
+            avx2_and_fma(0x1c, 0xfffa_3203, 0xf1bf_07ab, 0xe7),
+            (true, true)
+        );
     }
 }
