@@ -244,7 +244,7 @@ impl BenchResult {
             String::new()
         };
         format!(
-            "{} / {} (N = {}, threads = {}, {} trials)\n  one iteration: median {}, min {}, {} backward pass(es){}\n    derivatives {}, backward {}, forward {} (medians)\n  full solve: median {}, {} iterations, cost {:.10} ({})\n    iterations with one backward pass: median {} ({} of them)",
+            "{} / {} (N = {}, threads = {}, {} trials)\n  one iteration: median {}, min {}, {} backward pass(es){}\n    derivatives {}, backward {}, forward {} (medians)\n  full solve: median {}, {} iterations, cost {} ({})\n    iterations with one backward pass: median {} ({} of them)",
             self.problem,
             self.solver,
             self.horizon,
@@ -259,7 +259,7 @@ impl BenchResult {
             ms(self.forward_ms_median, 3),
             ms(self.solve_ms_median, 1),
             self.iterations,
-            self.cost,
+            crate::harness::CostFmt(self.cost),
             self.status,
             ms(self.one_pass_iter_ms_median, 3),
             self.one_pass_iterations
@@ -334,7 +334,7 @@ pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
             spec.dt = req.dt.unwrap_or(spec.dt);
             let settings = Settings::default();
             let threaded = settings.clone().with_threads(req.threads);
-            threaded.validate()?;
+            threads_flag(&threaded)?;
             ddpkit_ocp::check_horizon(spec.horizon)?;
             let dynamics = spec.dynamics()?;
             let tuning = DdpTuning::default();
@@ -361,7 +361,7 @@ pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
             spec.dt = req.dt.unwrap_or(spec.dt);
             // `threads` is the flag's own error, not the file's.
             let threaded = settings.clone().with_threads(req.threads);
-            threaded.validate()?;
+            threads_flag(&threaded)?;
             let bench_it = || -> Result<BenchResult, Error> {
                 check_reach_workspaces(&spec, &[kind], &threaded, tuning, 2)?;
                 let b = spec.build()?;
@@ -372,6 +372,22 @@ pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
             bench_it().map_err(|e| e.in_optional_file(file))
         }
     }
+}
+
+/// `Settings::validate` on the problem's settings with `--threads` applied. The problem's own
+/// settings were valid (the built-ins' defaults, or a file's, checked when it loaded), so the
+/// only setting that can fail is the flag's, and the error names it: `field '--threads':
+/// invalid setting threads = 0: expected between 1 and 1024 (MAX_THREADS)`.
+fn threads_flag(threaded: &Settings) -> Result<(), Error> {
+    threaded.validate().map_err(|e| match e {
+        ddpkit_ocp::ProblemError::InvalidSetting {
+            name: "threads", ..
+        } => Error::Field {
+            field: "--threads",
+            message: e.to_string(),
+        },
+        other => other.into(),
+    })
 }
 
 /// [`run`] with the trial and thread counts of `req`.

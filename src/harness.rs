@@ -409,6 +409,27 @@ pub fn compare_builtin(
     }
 }
 
+/// A cost as the tables print it: ten decimals while `|J| < 10⁷` (at most 18 characters, the
+/// tables' column), else `{:.9e}` (a diverged run's `6.460852123e301` instead of a
+/// 300-digit number); `NaN` and `inf` as Rust writes them. Honours the width and alignment of
+/// the format it is written with.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct CostFmt(pub f64);
+
+impl std::fmt::Display for CostFmt {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let c = self.0;
+        let s = if c.is_finite() && c.abs() < 1e7 {
+            format!("{c:.10}")
+        } else if c.is_finite() {
+            format!("{c:.9e}")
+        } else {
+            format!("{c}")
+        };
+        f.pad(&s)
+    }
+}
+
 impl Comparison {
     /// The per-iteration table and summary line of every solver.
     pub fn tables(&self) -> String {
@@ -423,9 +444,9 @@ impl Comparison {
             for r in &run.log {
                 let _ = writeln!(
                     s,
-                    "{:>5} {:>18.10} {:>10.3e} {:>9.1e} {:>8.4} {:>10.3e} {:>10.3e} {:>6}",
+                    "{:>5} {:>18} {:>10.3e} {:>9.1e} {:>8.4} {:>10.3e} {:>10.3e} {:>6}",
                     r.iteration,
-                    r.cost,
+                    CostFmt(r.cost),
                     r.gradient_norm,
                     r.lambda,
                     r.alpha,
@@ -448,11 +469,11 @@ impl SolverRun {
     /// `ilqr: converged (…), 4 iterations, cost 77.2491123213, 1.2 ms (0.3 ms/iter)`.
     pub fn summary_line(&self) -> String {
         let mut line = format!(
-            "{}: {}, {} iterations, cost {:.10}, |grad| {:.2e}, {:.1} ms ({:.2} ms/iter)",
+            "{}: {}, {} iterations, cost {}, |grad| {:.2e}, {:.1} ms ({:.2} ms/iter)",
             self.name,
             self.status_detail,
             self.iterations,
-            self.cost,
+            CostFmt(self.cost),
             self.gradient_norm,
             self.solve_ms,
             self.ms_per_iteration
@@ -480,8 +501,14 @@ pub fn summary_table(comparisons: &[Comparison]) -> String {
         for r in &c.solvers {
             let _ = writeln!(
                 s,
-                "{:<12} {:<10} {:<22} {:>6} {:>18.10} {:>11.1} {:>10.3}",
-                c.problem, r.name, r.status, r.iterations, r.cost, r.solve_ms, r.ms_per_iteration
+                "{:<12} {:<10} {:<22} {:>6} {:>18} {:>11.1} {:>10.3}",
+                c.problem,
+                r.name,
+                r.status,
+                r.iterations,
+                CostFmt(r.cost),
+                r.solve_ms,
+                r.ms_per_iteration
             );
         }
     }
@@ -497,5 +524,32 @@ pub fn exit_code(comparisons: &[Comparison]) -> i32 {
         0
     } else {
         1
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::CostFmt;
+
+    /// Ten decimals below 10⁷ (at most 18 characters), scientific above, `NaN`/`inf` as Rust
+    /// writes them; the tables' `{:>18}` pads every case to the column.
+    #[test]
+    fn costs_fit_the_tables_column() {
+        let cases: [(f64, &str); 8] = [
+            (10.574964037, "10.5749640370"),
+            (-0.5, "-0.5000000000"),
+            (9_999_999.5, "9999999.5000000000"),
+            (1e7, "1.000000000e7"),
+            (6.460852122566992e301, "6.460852123e301"),
+            (-2.5e-300, "-0.0000000000"),
+            (f64::NAN, "NaN"),
+            (f64::INFINITY, "inf"),
+        ];
+        for (c, want) in cases {
+            assert_eq!(CostFmt(c).to_string(), want, "{c:e}");
+            let padded = format!("{:>18}", CostFmt(c));
+            assert_eq!(padded.chars().count(), 18, "{padded}");
+            assert!(padded.ends_with(want), "{padded}");
+        }
     }
 }

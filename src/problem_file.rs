@@ -348,7 +348,7 @@ impl ProblemFile {
             None => vec![SolverKind::Ilqr, SolverKind::Ddp],
         };
         // Each field given replaces the default of `Settings`; `validate` then names the first
-        // value out of its range (`field 'solver': invalid setting <name> = …`).
+        // value out of its range (`field 'solver.<name>': invalid setting <name> = …`).
         let sv = &spec.solver;
         let d = Settings::default();
         let settings = Settings {
@@ -365,9 +365,12 @@ impl ProblemFile {
             max_workspace_bytes: sv.max_workspace_bytes.unwrap_or(d.max_workspace_bytes),
             ..d
         };
-        settings
-            .validate()
-            .map_err(|e| field("solver", e.to_string()))?;
+        settings.validate().map_err(|e| match &e {
+            ddpkit_ocp::ProblemError::InvalidSetting { name, .. } => {
+                file_err(format!("field 'solver.{name}': {e}"))
+            }
+            other => field("solver", other.to_string()),
+        })?;
         let mut ddp = DdpTuning::default();
         if let Some(tau) = sv.tau {
             ddp.tau = tau;

@@ -617,7 +617,8 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
         ),
         &["nan_vlimits.toml", "weights.velocity_limits", "NaN"],
     );
-    // Solver settings out of range: `field 'solver'` and the setting's name and value.
+    // Solver settings out of range: `field 'solver.<name>'` (the first setting out of range)
+    // and the setting's name and value.
     for (setting, needle) in [
         ("lambda_factor = 1.0", "lambda_factor = 1"),
         ("lambda_min = 0.0", "lambda_min = 0"),
@@ -646,7 +647,11 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
                 "max_iterations = 500",
                 &format!("max_iterations = 500\n{setting}"),
             ),
-            &["bad_setting.toml", "field 'solver'", needle],
+            &[
+                "bad_setting.toml",
+                &format!("field 'solver.{}'", needle.split(" = ").next().unwrap()),
+                needle,
+            ],
         );
     }
     // One-joint arms (`one_joint_urdf`, `one_joint_file`): (name, the joint's type and
@@ -969,7 +974,7 @@ fn mpc_problem_file_uses_its_solver_settings() {
     assert_bad(
         "mpc_bad.toml",
         &format!("{text}\n[solver]\narmijo = 2.0\n"),
-        &["mpc_bad.toml", "field 'solver'", "armijo = 2"],
+        &["mpc_bad.toml", "field 'solver.armijo'", "armijo = 2"],
     );
 }
 
@@ -1159,7 +1164,14 @@ fn oversized_runs_exit_2_before_allocating() {
             "1000000",
             ["horizon N = 1000000", "max_workspace_bytes"],
         ),
-        ("--threads", "0", ["threads = 0", "between 1 and 1024"]),
+        (
+            "--threads",
+            "0",
+            [
+                "field '--threads': invalid setting threads = 0",
+                "between 1 and 1024",
+            ],
+        ),
     ] {
         let file = plain.to_str().unwrap();
         let out = ddpkit(&["bench", file, "--solver", "ilqr", flag, value]);
