@@ -105,6 +105,18 @@ fn no_allocation_in_iterations_after_the_first() {
     assert_flat("ilqr", &solve_counts(&b, &s, None));
     assert_flat("ddp-exact", &solve_counts(&b, &s, Some(EXACT)));
     assert_flat("ddp", &solve_counts(&b, &s, Some(DdpOptions::default())));
+    // RK4's structured derivatives (the chain rule and the stage Hessians) use the engine's
+    // buffers too.
+    let b = panda_rk4().build().unwrap();
+    assert_flat("ilqr, rk4", &solve_counts(&b, &s, None));
+    assert_flat("ddp-exact, rk4", &solve_counts(&b, &s, Some(EXACT)));
+}
+
+/// The built-in Panda reach problem with the RK4 integrator.
+fn panda_rk4() -> ReachSpec {
+    let mut spec = ReachSpec::panda();
+    spec.integrator = ddpkit::ad::Integrator::Rk4;
+    spec
 }
 
 /// The same with two threads, over more iterations than rayon's injector queue holds per block
@@ -363,6 +375,7 @@ fn engine_estimates_are_the_allocations() {
     let chain = chain_spec(40, 20);
     for (name, spec) in [
         ("panda", ReachSpec::panda()),
+        ("panda, rk4", panda_rk4()),
         ("40-joint chain", chain.clone()),
     ] {
         println!("{name}:");

@@ -131,6 +131,26 @@ fn solve_problem_file_matches_builtin() {
     std::fs::remove_file(out_path).ok();
 }
 
+/// `panda-reach` with RK4 (`examples/problems/panda_reach_rk4.toml`): every solver converges
+/// to the optimum that the reference derivatives (dual-number passes through the whole RK4
+/// step, before RK4 had a structured path) reached, 10.64217815178 (ddp 10.642178151779664,
+/// ilqr 10.642178151792846 at commit d126a4a), to 1e-9.
+#[test]
+fn rk4_problem_file_reaches_the_reference_optimum() {
+    const RK4_OPT: f64 = 10.64217815178;
+    let doc = json(&ddpkit(&[
+        "solve",
+        "examples/problems/panda_reach_rk4.toml",
+        "--json",
+    ]));
+    for name in ["ilqr", "ddp", "ddp-exact"] {
+        let s = solver(&doc, name);
+        assert_eq!(s["converged"], true, "{name}");
+        let j = s["cost"].as_f64().unwrap();
+        assert!(rel(j, RK4_OPT) <= 1e-9, "{name}: J = {j}");
+    }
+}
+
 /// Write a problem file next to the test fixtures and return its path.
 fn write_problem(name: &str, text: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("problems");

@@ -362,11 +362,29 @@ pub struct DiscretizedData<D, T> {
     us: Vec<T>,
     kq: [Vec<T>; 4],
     kv: [Vec<T>; 4],
-    // Structured derivatives (Euler schemes): ∂a/∂z (nq × nz), ∂²(μᵀa)/∂z² (nz × nz), μ.
+    // Structured derivatives: ∂a/∂z (nq × nz; RK4: the four stages' side by side,
+    // nq × 4nz), ∂²(μᵀa)/∂z² (nz × nz), μ (nq).
     ajac: Mat<f64>,
     ahess: Mat<f64>,
     mu: Vec<f64>,
+    // RK4's structured derivatives (empty for the Euler schemes): the stage states X_s (4 × 2nq)
+    // and accelerations a_s (4 × nq), ∂k_s/∂z (2nq × 4nz), the stage input Jacobian G_s, a
+    // product buffer and the accumulated Hessian (nz × nz each), the stage adjoint ρ_s and a
+    // buffer (2nq each).
+    rk_x: Vec<f64>,
+    rk_acc: Vec<f64>,
+    rk_dk: Mat<f64>,
+    rk_g: Mat<f64>,
+    rk_t: Mat<f64>,
+    rk_h: Mat<f64>,
+    rk_rho: Vec<f64>,
+    rk_tmp: Vec<f64>,
 }
+
+/// RK4's stage offsets: stage `s` is evaluated at `X_s = x + RK4_C[s]·dt·k_{s−1}`.
+const RK4_C: [f64; 4] = [0.0, 0.5, 0.5, 1.0];
+/// RK4's weights: `x⁺ = x + dt/6 · Σ_s RK4_W[s]·k_s`.
+const RK4_W: [f64; 4] = [1.0, 2.0, 2.0, 1.0];
 
 impl<S: SecondOrderSystem> Discretized<S> {
     /// The step's recorded acceleration, when `record` is one (the Euler schemes' length, not
@@ -376,7 +394,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
     }
 
     /// The chain rule of [`Dynamics::jacobians_structured`] for the Euler schemes, with the
-    /// step's acceleration when known; `false` for RK4.
+    /// step's acceleration when known; RK4's by [`rk4_jacobians`](Self::rk4_jacobians).
     fn euler_jacobians(
         &self,
         ws: DynamicsWorkspace<'_, Self>,
@@ -387,7 +405,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
         mut fu: MatMut<'_, f64>,
     ) -> bool {
         if matches!(self.integrator, Integrator::Rk4) {
-            return false;
+            return self.rk4_jacobians(ws, x, u, fx, fu);
         }
         let n = self.system.nq();
         let m = self.system.nu();
@@ -434,6 +452,248 @@ impl<S: SecondOrderSystem> Discretized<S> {
             let a = jac.col(2 * n + j);
             euler_column(fu.as_mut().col_mut(j), n, |i| c * a[i], |i| dt * a[i]);
         }
+        true
+    }
+
+    /// RK4's stages at `(x, u)`, into `real`'s RK4 buffers: the stage states
+    /// `X_s = x + c_s·dt·k_{s−1}` (formed as [`Dynamics::step`] forms them), the accelerations
+    /// `a_s = a(X_s, u)`, the acceleration Jacobians `A_s = ∂a/∂(q, v, u)` at `(X_s, u)` (the
+    /// system's fast path, or its AD default) in `ajac`'s column block `s`, and
+    /// `∂k_s/∂z` in `rk_dk`'s block `s`, `z = (x, u)`, `k_s = (v_s, a_s)`:
+    ///
+    /// `∂X_s/∂z = E + c_s·dt·∂k_{s−1}/∂z` (`E = [I 0]`), `∂v_s/∂z` its velocity rows, and
+    /// `∂a_s/∂z = A_s·[∂X_s/∂z; 0 I] = A_s + c_s·dt·A_{s,x}·∂k_{s−1}/∂z`.
+    fn rk4_stages(
+        &self,
+        real: &mut DiscretizedData<S::Data<f64>, f64>,
+        dual: &mut DiscretizedData<S::Data<Dual64>, Dual64>,
+        hyper: &mut DiscretizedData<S::Data<HyperDual64>, HyperDual64>,
+        dense: &mut DiscretizedData<S::Data<DenseDualWs>, DenseDualWs>,
+        x: &[f64],
+        u: &[f64],
+    ) {
+        let n = self.system.nq();
+        let nx = 2 * n;
+        let nz = nx + self.system.nu();
+        let DiscretizedData {
+            system: rsys,
+            ajac,
+            rk_dk,
+            rk_x,
+            rk_acc,
+            ..
+        } = real;
+        for s in 0..4 {
+            let hs = RK4_C[s] * self.dt;
+            let (prev, cur) = rk_x.split_at_mut(s * nx);
+            let cur = &mut cur[..nx];
+            if s == 0 {
+                cur.copy_from_slice(x);
+            } else {
+                let (pv, pa) = (&prev[(s - 1) * nx + n..], &rk_acc[(s - 1) * n..s * n]);
+                for i in 0..n {
+                    cur[i] = x[i] + pv[i] * hs;
+                    cur[n + i] = x[n + i] + pa[i] * hs;
+                }
+            }
+            let (qs, vs) = cur.split_at(n);
+            self.system
+                .acceleration(rsys, qs, vs, u, &mut rk_acc[s * n..(s + 1) * n]);
+            let acc = &rk_acc[s * n..(s + 1) * n];
+            let sws = AdWorkspace {
+                real: &mut *rsys,
+                dual: &mut dual.system,
+                hyper: &mut hyper.system,
+                dense: &mut dense.system,
+            };
+            let jac = ajac.as_mut().submatrix_mut(0, s * nz, n, nz);
+            if !self
+                .system
+                .acceleration_jacobian_at(sws, qs, vs, u, acc, jac)
+            {
+                let jac = ajac.as_mut().submatrix_mut(0, s * nz, n, nz);
+                acceleration_jacobian_ad(&self.system, dense, qs, vs, u, jac);
+            }
+            let (done, rest) = rk_dk.as_mut().split_at_col_mut(s * nz);
+            let mut dk = rest.submatrix_mut(0, 0, nx, nz);
+            for j in 0..nz {
+                for i in 0..n {
+                    let carry = if s > 0 {
+                        hs * done[(n + i, (s - 1) * nz + j)]
+                    } else {
+                        0.0
+                    };
+                    dk[(i, j)] = f64::from(j == n + i) + carry;
+                    dk[(n + i, j)] = ajac[(i, s * nz + j)];
+                }
+            }
+            if s > 0 {
+                ddpkit_linalg::gemm(
+                    dk.submatrix_mut(n, 0, n, nz),
+                    ddpkit_linalg::Accum::Add,
+                    ajac.as_ref().submatrix(0, s * nz, n, nx),
+                    done.as_ref().submatrix(0, (s - 1) * nz, nx, nz),
+                    hs,
+                );
+            }
+        }
+    }
+
+    /// RK4's Jacobians by the chain rule through its stages ([`rk4_stages`](Self::rk4_stages)):
+    /// `[f_x f_u] = E + dt/6 · Σ_s w_s·∂k_s/∂z`, `w = (1, 2, 2, 1)`. Four acceleration
+    /// Jacobians (the system's fast path) and three `nq × 2nq × nz` products, instead of `nz`
+    /// dual-number passes through the four stages.
+    fn rk4_jacobians(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        mut fx: MatMut<'_, f64>,
+        mut fu: MatMut<'_, f64>,
+    ) -> bool {
+        let AdWorkspace {
+            real,
+            dual,
+            hyper,
+            dense,
+        } = ws;
+        self.rk4_stages(real, dual, hyper, dense, x, u);
+        let nx = 2 * self.system.nq();
+        let nz = nx + self.system.nu();
+        let c = self.dt / 6.0;
+        let dk = &real.rk_dk;
+        for j in 0..nz {
+            for i in 0..nx {
+                let sum: f64 = (0..4).map(|s| RK4_W[s] * dk[(i, s * nz + j)]).sum();
+                let value = f64::from(i == j) + c * sum;
+                if j < nx {
+                    fx[(i, j)] = value;
+                } else {
+                    fu[(i, j - nx)] = value;
+                }
+            }
+        }
+        true
+    }
+
+    /// RK4's contracted Hessian `∂²(λᵀf)/∂z²` through its stages. The step is linear in the
+    /// slopes `k_s = F(Y_s)`, `F(q, v, u) = (v, a(q, v, u))`, `Y_s = (X_s, u)`, and `X_s` is linear
+    /// in `z` and `k_{s−1}`, so all curvature is the stages':
+    ///
+    /// `∂²(λᵀf)/∂z² = Σ_s G_sᵀ · ∂²(μ_sᵀa)/∂Y² (Y_s) · G_s`, `G_s = ∂Y_s/∂z = [∂X_s/∂z; 0 I]`,
+    ///
+    /// with `μ_s` the velocity half of the stage adjoint `ρ_s = ∂(λᵀf)/∂k_s` (total), from
+    /// `ρ_3 = dt/6·λ`, `ρ_{s−1} = dt/6·w_{s−1}·λ + c_s·dt·F_Xᵀ(X_s)ρ_s`,
+    /// `F_Xᵀρ = (A_qᵀρ_v, ρ_q + A_vᵀρ_v)`. Each stage's `∂²(μ_sᵀa)` is the system's fast path
+    /// ([`SecondOrderSystem::acceleration_contracted_hessian`] with `A_s` and `a_s` given) or its
+    /// AD default.
+    #[allow(clippy::too_many_arguments)]
+    fn rk4_contracted_hessian(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        lambda: &[f64],
+        hxx: MatMut<'_, f64>,
+        hux: MatMut<'_, f64>,
+        huu: MatMut<'_, f64>,
+    ) -> bool {
+        let AdWorkspace {
+            real,
+            dual,
+            hyper,
+            dense,
+        } = ws;
+        self.rk4_stages(real, dual, hyper, dense, x, u);
+        let n = self.system.nq();
+        let m = self.system.nu();
+        let nx = 2 * n;
+        let nz = nx + m;
+        let c = self.dt / 6.0;
+        let DiscretizedData {
+            system: rsys,
+            ajac,
+            ahess,
+            mu,
+            rk_x,
+            rk_acc,
+            rk_dk,
+            rk_g,
+            rk_t,
+            rk_h,
+            rk_rho,
+            rk_tmp,
+            ..
+        } = real;
+        for (r, &l) in rk_rho.iter_mut().zip(lambda) {
+            *r = c * RK4_W[3] * l;
+        }
+        rk_h.fill(0.0);
+        for s in (0..4).rev() {
+            let (qs, vs) = rk_x[s * nx..(s + 1) * nx].split_at(n);
+            mu.copy_from_slice(&rk_rho[n..nx]);
+            let sws = AdWorkspace {
+                real: &mut *rsys,
+                dual: &mut dual.system,
+                hyper: &mut hyper.system,
+                dense: &mut dense.system,
+            };
+            let a_s = ajac.as_ref().submatrix(0, s * nz, n, nz);
+            let acc = &rk_acc[s * n..(s + 1) * n];
+            if !self.system.acceleration_contracted_hessian(
+                sws,
+                qs,
+                vs,
+                u,
+                mu,
+                Some(a_s),
+                Some(acc),
+                ahess.as_mut(),
+            ) {
+                acceleration_hessian_ad(&self.system, hyper, qs, vs, u, mu, ahess.as_mut());
+            }
+            if s == 0 {
+                // G_0 = I.
+                ddpkit_linalg::add_to(rk_h.as_mut(), ahess.as_ref());
+                continue;
+            }
+            let hs = RK4_C[s] * self.dt;
+            for j in 0..nz {
+                for i in 0..nz {
+                    let carry = if i < nx {
+                        hs * rk_dk[(i, (s - 1) * nz + j)]
+                    } else {
+                        0.0
+                    };
+                    rk_g[(i, j)] = f64::from(i == j) + carry;
+                }
+            }
+            ddpkit_linalg::sandwich(
+                rk_h.as_mut(),
+                ddpkit_linalg::Accum::Add,
+                rk_g.as_ref(),
+                ahess.as_ref(),
+                rk_g.as_ref(),
+                rk_t.as_mut(),
+            );
+            for i in 0..n {
+                let (mut gq, mut gv) = (0.0, rk_rho[i]);
+                for r in 0..n {
+                    gq += ajac[(r, s * nz + i)] * rk_rho[n + r];
+                    gv += ajac[(r, s * nz + n + i)] * rk_rho[n + r];
+                }
+                rk_tmp[i] = gq;
+                rk_tmp[n + i] = gv;
+            }
+            for i in 0..nx {
+                rk_rho[i] = c * RK4_W[s - 1] * lambda[i] + hs * rk_tmp[i];
+            }
+        }
+        ddpkit_linalg::symmetrize(rk_h.as_mut());
+        let h = rk_h.as_ref();
+        ddpkit_linalg::copy(hxx, h.submatrix(0, 0, nx, nx));
+        ddpkit_linalg::copy(hux, h.submatrix(nx, 0, m, nx));
+        ddpkit_linalg::copy(huu, h.submatrix(nx, nx, m, m));
         true
     }
 
@@ -555,8 +815,9 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         self.system.nu()
     }
     /// The system's workspace, the stage buffers (`3n + m` values of `T`, and `8n` more for
-    /// RK4) and, for the Euler schemes, `∂a/∂z` (`n × (2n + m)`), `∂²(μᵀa)/∂z²` and `μ` in
-    /// `f64`.
+    /// RK4) and, in `f64`, the structured derivatives' buffers: `∂a/∂z` (`n × (2n + m)`),
+    /// `∂²(μᵀa)/∂z²` and `μ`; for RK4 four stages' `∂a/∂z` and `∂k/∂z` (`2n × 4(2n + m)`),
+    /// three more `(2n + m)²` matrices and `16n` values (stage states, accelerations, adjoint).
     fn data_bytes<T: Scalar>(&self) -> u64 {
         let n = self.system.nq();
         let m = self.system.nu();
@@ -565,7 +826,10 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         let rk = matches!(self.integrator, Integrator::Rk4);
         let stages = if rk { 11 * n + m } else { 3 * n + m } as u64;
         let structured = if rk {
-            0
+            ddpkit_linalg::mat_bytes(n, 4 * nz)
+                + ddpkit_linalg::mat_bytes(2 * n, 4 * nz)
+                + 4 * ddpkit_linalg::mat_bytes(nz, nz)
+                + 8 * (n + 8 * n + 4 * n + 2 * n + 2 * n) as u64
         } else {
             ddpkit_linalg::mat_bytes(n, nz) + ddpkit_linalg::mat_bytes(nz, nz) + 8 * n as u64
         };
@@ -582,9 +846,17 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         let rk = matches!(self.integrator, Integrator::Rk4);
         let zr = || if rk { vec![T::zero(); n] } else { Vec::new() };
         let (ajac, ahess, mu) = if rk {
-            (Mat::zeros(0, 0), Mat::zeros(0, 0), Vec::new())
+            (Mat::zeros(n, 4 * nz), Mat::zeros(nz, nz), vec![0.0; n])
         } else {
             (Mat::zeros(n, nz), Mat::zeros(nz, nz), vec![0.0; n])
+        };
+        let rk_len = |k: usize| if rk { vec![0.0; k] } else { Vec::new() };
+        let rk_mat = |r: usize, c: usize| {
+            if rk {
+                Mat::zeros(r, c)
+            } else {
+                Mat::zeros(0, 0)
+            }
         };
         DiscretizedData {
             system: self.system.create_data(),
@@ -597,13 +869,24 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
             ajac,
             ahess,
             mu,
+            rk_x: rk_len(8 * n),
+            rk_acc: rk_len(4 * n),
+            rk_dk: rk_mat(2 * n, 4 * nz),
+            rk_g: rk_mat(nz, nz),
+            rk_t: rk_mat(nz, nz),
+            rk_h: rk_mat(nz, nz),
+            rk_rho: rk_len(2 * n),
+            rk_tmp: rk_len(2 * n),
         }
     }
 
     /// Euler schemes: from `A = ∂a/∂(q, v, u)` ([`SecondOrderSystem::acceleration_jacobian`],
     /// or its AD default) by the chain rule. Explicit Euler: `f_x = [[I, dt·I], [dt·A_q,
     /// I + dt·A_v]]`, `f_u = [[0], [dt·A_u]]`; semi-implicit Euler: `f_x = [[I + dt²A_q,
-    /// dt·I + dt²A_v], [dt·A_q, I + dt·A_v]]`, `f_u = [[dt²A_u], [dt·A_u]]`. RK4: `false`.
+    /// dt·I + dt²A_v], [dt·A_q, I + dt·A_v]]`, `f_u = [[dt²A_u], [dt·A_u]]`. RK4: the chain
+    /// rule through its four stages, `[f_x f_u] = E + dt/6·Σ_s w_s·∂k_s/∂z` (`E = [I 0]`,
+    /// `w = (1, 2, 2, 1)`, `∂k_s/∂z` from the stages' acceleration Jacobians: see
+    /// `Discretized::rk4_stages`).
     fn jacobians_structured(
         &self,
         ws: DynamicsWorkspace<'_, Self>,
@@ -661,13 +944,17 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     /// Euler schemes: `λᵀf = (terms linear in x) + μᵀa(q, v, u)` (see
     /// [`Integrator`]; `μ = dt·λ_v`, or `dt·λ_v + dt²·λ_q` for semi-implicit Euler), so the
     /// Hessian of `λᵀf` over `z = (x, u)` is `∂²(μᵀa)/∂z²`
-    /// ([`SecondOrderSystem::acceleration_contracted_hessian`] or its AD default). RK4: `false`.
+    /// ([`SecondOrderSystem::acceleration_contracted_hessian`] or its AD default). RK4: below.
     ///
     /// With `first = (f_x, f_u)` the acceleration Jacobian is read back from their velocity
     /// rows (both schemes: `v⁺ = v + dt·a`, so `A_{q,v} = (f_x[v⁺, ·] − [0, I]) / dt`,
     /// `A_u = f_u[v⁺, ·] / dt`, exact up to the rounding of `1 + dt·A_v`) and handed to the
     /// system's Hessian instead of being recomputed; a record of the step (the acceleration)
     /// is handed over as `a` itself.
+    ///
+    /// RK4: `Σ_s G_sᵀ·∂²(μ_sᵀa)/∂Y²(Y_s)·G_s` over its four stages `Y_s = (X_s, u)`,
+    /// `G_s = ∂Y_s/∂z`, with `μ_s` from the adjoint of the stages (`Discretized`'s
+    /// `rk4_contracted_hessian`); `first` and `record` are not used (RK4 keeps no record).
     fn contracted_hessian_structured(
         &self,
         ws: DynamicsWorkspace<'_, Self>,
@@ -681,7 +968,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         huu: MatMut<'_, f64>,
     ) -> bool {
         if matches!(self.integrator, Integrator::Rk4) {
-            return false;
+            return self.rk4_contracted_hessian(ws, x, u, lambda, hxx, hux, huu);
         }
         let n = self.system.nq();
         let nx = 2 * n;

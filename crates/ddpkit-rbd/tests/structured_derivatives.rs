@@ -98,8 +98,10 @@ fn arm_with_damping_matches_reference() {
     check_dynamics(Integrator::SemiImplicitEuler, true);
 }
 
+/// RK4's chain rule through its four stages (each stage's acceleration Jacobian and
+/// contracted Hessian by the RNEA route) against dual-number passes through the whole step.
 #[test]
-fn arm_rk4_uses_reference() {
+fn arm_rk4_matches_reference() {
     check_dynamics(Integrator::Rk4, false);
 }
 
