@@ -387,8 +387,9 @@ const RK4_C: [f64; 4] = [0.0, 0.5, 0.5, 1.0];
 const RK4_W: [f64; 4] = [1.0, 2.0, 2.0, 1.0];
 
 impl<S: SecondOrderSystem> Discretized<S> {
-    /// The step's recorded acceleration, when `record` is one (the Euler schemes' length, not
-    /// empty); records of any other length are ignored.
+    /// The step's recorded acceleration(s), when `record` is one (of [`Dynamics::record_len`]
+    /// values: the Euler schemes' `a`, RK4's four stage accelerations); records of any other
+    /// length are ignored.
     fn recorded_acceleration<'r>(&self, record: &'r [f64]) -> Option<&'r [f64]> {
         (record.len() == self.record_len() && !record.is_empty()).then_some(record)
     }
@@ -405,7 +406,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
         mut fu: MatMut<'_, f64>,
     ) -> bool {
         if matches!(self.integrator, Integrator::Rk4) {
-            return self.rk4_jacobians(ws, x, u, fx, fu);
+            return self.rk4_jacobians(ws, x, u, acc, fx, fu);
         }
         let n = self.system.nq();
         let m = self.system.nu();
@@ -463,6 +464,11 @@ impl<S: SecondOrderSystem> Discretized<S> {
     ///
     /// `∂X_s/∂z = E + c_s·dt·∂k_{s−1}/∂z` (`E = [I 0]`), `∂v_s/∂z` its velocity rows, and
     /// `∂a_s/∂z = A_s·[∂X_s/∂z; 0 I] = A_s + c_s·dt·A_{s,x}·∂k_{s−1}/∂z`.
+    ///
+    /// `recorded`: the step's record (the four accelerations, [`Dynamics::step_recorded`]),
+    /// used instead of the four ABA passes; the stage states are formed from it exactly as the
+    /// step formed them, so the result is the same to the last bit.
+    #[allow(clippy::too_many_arguments)]
     fn rk4_stages(
         &self,
         real: &mut DiscretizedData<S::Data<f64>, f64>,
@@ -471,6 +477,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
         dense: &mut DiscretizedData<S::Data<DenseDualWs>, DenseDualWs>,
         x: &[f64],
         u: &[f64],
+        recorded: Option<&[f64]>,
     ) {
         let n = self.system.nq();
         let nx = 2 * n;
@@ -497,8 +504,11 @@ impl<S: SecondOrderSystem> Discretized<S> {
                 }
             }
             let (qs, vs) = cur.split_at(n);
-            self.system
-                .acceleration(rsys, qs, vs, u, &mut rk_acc[s * n..(s + 1) * n]);
+            let stage_acc = &mut rk_acc[s * n..(s + 1) * n];
+            match recorded {
+                Some(r) => stage_acc.copy_from_slice(&r[s * n..(s + 1) * n]),
+                None => self.system.acceleration(rsys, qs, vs, u, stage_acc),
+            }
             let acc = &rk_acc[s * n..(s + 1) * n];
             let sws = AdWorkspace {
                 real: &mut *rsys,
@@ -548,6 +558,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
         ws: DynamicsWorkspace<'_, Self>,
         x: &[f64],
         u: &[f64],
+        recorded: Option<&[f64]>,
         mut fx: MatMut<'_, f64>,
         mut fu: MatMut<'_, f64>,
     ) -> bool {
@@ -557,7 +568,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
             hyper,
             dense,
         } = ws;
-        self.rk4_stages(real, dual, hyper, dense, x, u);
+        self.rk4_stages(real, dual, hyper, dense, x, u, recorded);
         let nx = 2 * self.system.nq();
         let nz = nx + self.system.nu();
         let c = self.dt / 6.0;
@@ -593,6 +604,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
         ws: DynamicsWorkspace<'_, Self>,
         x: &[f64],
         u: &[f64],
+        recorded: Option<&[f64]>,
         lambda: &[f64],
         hxx: MatMut<'_, f64>,
         hux: MatMut<'_, f64>,
@@ -604,7 +616,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
             hyper,
             dense,
         } = ws;
-        self.rk4_stages(real, dual, hyper, dense, x, u);
+        self.rk4_stages(real, dual, hyper, dense, x, u, recorded);
         let n = self.system.nq();
         let m = self.system.nu();
         let nx = 2 * n;
@@ -904,10 +916,11 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         !matches!(self.integrator, Integrator::Rk4) && self.system.control_affine()
     }
 
-    /// Euler schemes: `a(q, v, u)`, the first (and only) acceleration of the step.
+    /// Euler schemes: `a(q, v, u)`, the first (and only) acceleration of the step; RK4: its
+    /// four stages' accelerations `a_s = a(X_s, u)`, one after the other (`4·nq` values).
     fn record_len(&self) -> usize {
         match self.integrator {
-            Integrator::Rk4 => 0,
+            Integrator::Rk4 => 4 * self.system.nq(),
             Integrator::Euler | Integrator::SemiImplicitEuler => self.system.nq(),
         }
     }
@@ -922,7 +935,16 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     ) {
         self.step(data, x, u, xnext);
         if self.recorded_acceleration(record).is_some() {
-            record.copy_from_slice(&data.acc);
+            match self.integrator {
+                Integrator::Rk4 => {
+                    for (r, a) in record.chunks_exact_mut(self.system.nq()).zip(&data.kv) {
+                        r.copy_from_slice(a);
+                    }
+                }
+                Integrator::Euler | Integrator::SemiImplicitEuler => {
+                    record.copy_from_slice(&data.acc)
+                }
+            }
         }
     }
 
@@ -954,7 +976,8 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     ///
     /// RK4: `Σ_s G_sᵀ·∂²(μ_sᵀa)/∂Y²(Y_s)·G_s` over its four stages `Y_s = (X_s, u)`,
     /// `G_s = ∂Y_s/∂z`, with `μ_s` from the adjoint of the stages (`Discretized`'s
-    /// `rk4_contracted_hessian`); `first` and `record` are not used (RK4 keeps no record).
+    /// `rk4_contracted_hessian`); `first` is not used, a record of the step (the four stages'
+    /// accelerations) replaces the stages' ABA passes.
     fn contracted_hessian_structured(
         &self,
         ws: DynamicsWorkspace<'_, Self>,
@@ -968,7 +991,8 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         huu: MatMut<'_, f64>,
     ) -> bool {
         if matches!(self.integrator, Integrator::Rk4) {
-            return self.rk4_contracted_hessian(ws, x, u, lambda, hxx, hux, huu);
+            let acc = self.recorded_acceleration(record);
+            return self.rk4_contracted_hessian(ws, x, u, acc, lambda, hxx, hux, huu);
         }
         let n = self.system.nq();
         let nx = 2 * n;

@@ -363,10 +363,11 @@ fn damped_panda(integrator: Integrator) -> Discretized<ArmDynamics> {
     Discretized::new(ArmDynamics::new(model), integrator, 0.01).unwrap()
 }
 
-/// The rollout's record (the step's acceleration) lets the Jacobians skip ABA: the step is the
-/// same with and without the record, the record is `a(q, v, τ)`, and `jacobians_recorded`
-/// equals `jacobians` exactly (the same ABA produced both accelerations); a record of the wrong
-/// length is ignored. RK4 keeps no record (its step has four accelerations).
+/// The rollout's record (the step's acceleration; RK4's four stage accelerations) lets the
+/// Jacobians skip ABA: the step is the same with and without the record, the record is
+/// `a(q, v, τ)` (RK4: its four accelerations give the step's `v⁺ = v + dt/6·(a₁ + 2a₂ + 2a₃ +
+/// a₄)`), and `jacobians_recorded` equals `jacobians` exactly (the same ABA passes produced
+/// both); a record of the wrong length is ignored.
 #[test]
 fn recorded_acceleration_gives_identical_jacobians() {
     use ddpkit_ad::Dynamics;
@@ -377,7 +378,7 @@ fn recorded_acceleration_gives_identical_jacobians() {
     ] {
         let dynamics = damped_panda(integrator);
         let len = dynamics.record_len();
-        assert_eq!(len, if integrator == Integrator::Rk4 { 0 } else { 7 });
+        assert_eq!(len, if integrator == Integrator::Rk4 { 28 } else { 7 });
         let mut e = DynamicsDerivatives::new(&dynamics);
         for (x, u, _) in points() {
             let (mut next, mut next_rec) = (vec![0.0; 14], vec![0.0; 14]);
@@ -385,12 +386,21 @@ fn recorded_acceleration_gives_identical_jacobians() {
             e.eval(&dynamics, &x, &u, &mut next);
             e.eval_recorded(&dynamics, &x, &u, &mut next_rec, &mut record);
             assert_eq!(next, next_rec, "{integrator:?}: step with a record");
-            if len > 0 {
-                // v⁺ = v + dt·a for both Euler schemes.
-                for i in 0..7 {
-                    let a = (next[7 + i] - x[7 + i]) / 0.01;
-                    assert!((record[i] - a).abs() <= 1e-9 * a.abs().max(1.0), "a[{i}]");
-                }
+            // v⁺ = v + dt·a for both Euler schemes, v + dt·ā for RK4 with ā the weighted mean
+            // of its stages' accelerations.
+            for i in 0..7 {
+                let a = (next[7 + i] - x[7 + i]) / 0.01;
+                let recorded = match integrator {
+                    Integrator::Rk4 => {
+                        (record[i] + 2.0 * record[7 + i] + 2.0 * record[14 + i] + record[21 + i])
+                            / 6.0
+                    }
+                    _ => record[i],
+                };
+                assert!(
+                    (recorded - a).abs() <= 1e-9 * a.abs().max(1.0),
+                    "{integrator:?}: a[{i}]"
+                );
             }
             let (mut fx, mut fu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
             let (mut gx, mut gu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
@@ -400,12 +410,10 @@ fn recorded_acceleration_gives_identical_jacobians() {
                 fx == gx && fu == gu,
                 "{integrator:?}: recorded Jacobians differ"
             );
-            if len > 0 {
-                // The record is what the Jacobian uses for `a` (∂a/∂q depends on it).
-                let other: Vec<f64> = record.iter().map(|a| a + 1.0).collect();
-                e.jacobians_recorded(&dynamics, &x, &u, &other, gx.as_mut(), gu.as_mut());
-                assert!(fx != gx, "{integrator:?}: the record was not used");
-            }
+            // The record is what the Jacobian uses for `a` (∂a/∂q depends on it).
+            let other: Vec<f64> = record.iter().map(|a| a + 1.0).collect();
+            e.jacobians_recorded(&dynamics, &x, &u, &other, gx.as_mut(), gu.as_mut());
+            assert!(fx != gx, "{integrator:?}: the record was not used");
             let wrong = vec![1e3; len + 1];
             e.jacobians_recorded(&dynamics, &x, &u, &wrong, gx.as_mut(), gu.as_mut());
             assert!(
