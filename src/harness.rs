@@ -409,20 +409,23 @@ pub fn compare_builtin(
     }
 }
 
-/// A cost as the tables print it: ten decimals while `|J| < 10⁷` (at most 18 characters, the
-/// tables' column), else `{:.9e}` (a diverged run's `6.460852123e301` instead of a
-/// 300-digit number); `NaN` and `inf` as Rust writes them. Honours the width and alignment of
-/// the format it is written with.
+/// A cost as the tables print it: ten decimals while that takes at most 18 characters (the
+/// tables' column: `|J| < 10⁷`, or `< 10⁶` for a negative J), else `{:.9e}` (a diverged run's
+/// `6.460852123e301` instead of a 300-digit number); `NaN` and `inf` as Rust writes them.
+/// Honours the width and alignment of the format it is written with.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct CostFmt(pub f64);
 
 impl std::fmt::Display for CostFmt {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let c = self.0;
-        let s = if c.is_finite() && c.abs() < 1e7 {
-            format!("{c:.10}")
-        } else if c.is_finite() {
-            format!("{c:.9e}")
+        let s = if c.is_finite() {
+            let fixed = format!("{c:.10}");
+            if fixed.len() <= 18 {
+                fixed
+            } else {
+                format!("{c:.9e}")
+            }
         } else {
             format!("{c}")
         };
@@ -531,15 +534,18 @@ pub fn exit_code(comparisons: &[Comparison]) -> i32 {
 mod tests {
     use super::CostFmt;
 
-    /// Ten decimals below 10⁷ (at most 18 characters), scientific above, `NaN`/`inf` as Rust
-    /// writes them; the tables' `{:>18}` pads every case to the column.
+    /// Ten decimals while they fit 18 characters (below 10⁷, or 10⁶ for negative costs),
+    /// scientific beyond, `NaN`/`inf` as Rust writes them; the tables' `{:>18}` pads every
+    /// case to the column.
     #[test]
     fn costs_fit_the_tables_column() {
-        let cases: [(f64, &str); 8] = [
+        let cases: [(f64, &str); 10] = [
             (10.574964037, "10.5749640370"),
             (-0.5, "-0.5000000000"),
             (9_999_999.5, "9999999.5000000000"),
             (1e7, "1.000000000e7"),
+            (-999_999.5, "-999999.5000000000"),
+            (-1_234_567.5, "-1.234567500e6"),
             (6.460852122566992e301, "6.460852123e301"),
             (-2.5e-300, "-0.0000000000"),
             (f64::NAN, "NaN"),

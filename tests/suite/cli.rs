@@ -133,21 +133,36 @@ fn solve_problem_file_matches_builtin() {
 
 /// `panda-reach` with RK4 (`examples/problems/panda_reach_rk4.toml`): every solver converges
 /// to the optimum that the reference derivatives (dual-number passes through the whole RK4
-/// step, before RK4 had a structured path) reached, 10.64217815178 (ddp 10.642178151779664,
-/// ilqr 10.642178151792846 at commit d126a4a), to 1e-9.
+/// step, before RK4 had a structured path) reached at commit d126a4a: ilqr 10.642178151792846
+/// in 25 iterations, ddp 10.642178151779664 in 13 (ddp-exact, 91 iterations, printed the same
+/// ten digits), to 1e-12 (the stage-wise derivatives reach them within 1e-15), and in at most
+/// a fifth more iterations. The optimum checks the Jacobians end to end; the contracted
+/// Hessians, which change only the path to it (with the stage adjoint 1 % off, `ddp-exact`
+/// still converged, in 82 iterations), are checked against the reference in
+/// `arm_rk4_matches_reference` (ddpkit-rbd's structured_derivatives).
 #[test]
 fn rk4_problem_file_reaches_the_reference_optimum() {
-    const RK4_OPT: f64 = 10.64217815178;
+    const ILQR_OPT: f64 = 10.642178151792846;
+    const DDP_OPT: f64 = 10.642178151779664;
     let doc = json(&ddpkit(&[
         "solve",
         "examples/problems/panda_reach_rk4.toml",
         "--json",
     ]));
-    for name in ["ilqr", "ddp", "ddp-exact"] {
+    for (name, opt, iterations) in [
+        ("ilqr", ILQR_OPT, 25),
+        ("ddp", DDP_OPT, 13),
+        ("ddp-exact", DDP_OPT, 91),
+    ] {
         let s = solver(&doc, name);
         assert_eq!(s["converged"], true, "{name}");
         let j = s["cost"].as_f64().unwrap();
-        assert!(rel(j, RK4_OPT) <= 1e-9, "{name}: J = {j}");
+        assert!(rel(j, opt) <= 1e-12, "{name}: J = {j}");
+        let it = s["iterations"].as_u64().unwrap();
+        assert!(
+            it * 5 <= iterations * 6,
+            "{name}: {it} iterations, {iterations} with the reference path"
+        );
     }
 }
 

@@ -151,7 +151,7 @@ pub trait Dynamics: Sync {
     /// Optional fast path for the Hessian blocks of the scalar `λᵀf(x, u)`: `hxx = (λᵀf)_xx`
     /// (nx × nx), `hux = (λᵀf)_ux` (nu × nx), `huu = (λᵀf)_uu` (nu × nu). Return `false` (the
     /// default) for generic hyper-dual AD through [`step`](Dynamics::step). [`Discretized`]
-    /// overrides it for the Euler schemes.
+    /// overrides it for all three schemes (RK4 through its stages).
     ///
     /// `first`, when given, holds `(f_x, f_u)` at the same `(x, u)` (computed before by
     /// [`DynamicsDerivatives::jacobians`](crate::DynamicsDerivatives::jacobians)), which a model
@@ -309,8 +309,10 @@ impl Integrator {
     }
 }
 
-/// A [`SecondOrderSystem`] discretized by an [`Integrator`]: itself a [`Dynamics`], so its
-/// derivatives (first and second order) come from AD through the integrator.
+/// A [`SecondOrderSystem`] discretized by an [`Integrator`]: itself a [`Dynamics`], whose
+/// derivatives (first and second order) come from the chain rule through the scheme (RK4
+/// through its four stages) over the system's acceleration derivatives (its fast paths, or AD
+/// of [`SecondOrderSystem::acceleration`]); AD through the whole step stays the reference.
 #[derive(Debug, Clone)]
 pub struct Discretized<S> {
     system: S,

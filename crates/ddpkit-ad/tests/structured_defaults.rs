@@ -1,5 +1,6 @@
 //! A user system with no derivative hooks: the engine's default structured path for the Euler
-//! schemes (acceleration-level AD + chain rule) must equal the generic whole-step reference.
+//! schemes and RK4 (acceleration-level AD + chain rule, RK4 through its stages) must equal the
+//! generic whole-step reference.
 
 use ddpkit_ad::{Discretized, DynamicsDerivatives, Integrator, Scalar, SecondOrderSystem};
 use ddpkit_linalg::Mat;
@@ -93,7 +94,11 @@ impl SecondOrderSystem for Wide {
 
 #[test]
 fn default_structured_path_in_chunks_matches_reference() {
-    for integrator in [Integrator::Euler, Integrator::SemiImplicitEuler] {
+    for integrator in [
+        Integrator::Euler,
+        Integrator::SemiImplicitEuler,
+        Integrator::Rk4,
+    ] {
         let model = Discretized::new(Wide, integrator, 0.05).unwrap();
         let mut e = DynamicsDerivatives::new(&model);
         let x: Vec<f64> = (0..12).map(|i| (i as f64 * 0.83).sin()).collect();

@@ -1,5 +1,6 @@
-//! The structured fast paths (RNEA route for the arm, chain rule through the Euler schemes,
-//! analytic residual Jacobian of the reach cost) against the generic dual-number references.
+//! The structured fast paths (RNEA route for the arm, chain rule through the Euler schemes and
+//! through RK4's stages, analytic residual Jacobian of the reach cost) against the generic
+//! dual-number references.
 
 use ddpkit_ad::{
     Cost, CostDerivatives, CostExpansion, CostHessian, Discretized, DynamicsDerivatives, Integrator,
