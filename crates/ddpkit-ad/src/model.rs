@@ -383,6 +383,23 @@ pub struct DiscretizedData<D, T> {
     rk_tmp: Vec<f64>,
 }
 
+/// The continuous system's four workspaces inside [`Discretized`]'s, for the system's hooks:
+/// `real` is the `f64` one's (borrowed apart from the structured buffers beside it), the
+/// others' are taken whole.
+fn system_workspace<'a, S: SecondOrderSystem>(
+    real: &'a mut S::Data<f64>,
+    dual: &'a mut DiscretizedData<S::Data<Dual64>, Dual64>,
+    hyper: &'a mut DiscretizedData<S::Data<HyperDual64>, HyperDual64>,
+    dense: &'a mut DiscretizedData<S::Data<DenseDualWs>, DenseDualWs>,
+) -> SystemWorkspace<'a, S> {
+    AdWorkspace {
+        real,
+        dual: &mut dual.system,
+        hyper: &mut hyper.system,
+        dense: &mut dense.system,
+    }
+}
+
 /// RK4's stage offsets: stage `s` is evaluated at `X_s = x + RK4_C[s]·dt·k_{s−1}`.
 const RK4_C: [f64; 4] = [0.0, 0.5, 0.5, 1.0];
 /// RK4's weights: `x⁺ = x + dt/6 · Σ_s RK4_W[s]·k_s`.
@@ -421,12 +438,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
             dense,
         } = ws;
         let jac = &mut real.ajac;
-        let sws = AdWorkspace {
-            real: &mut real.system,
-            dual: &mut dual.system,
-            hyper: &mut hyper.system,
-            dense: &mut dense.system,
-        };
+        let sws = system_workspace::<S>(&mut real.system, dual, hyper, dense);
         let structured = match acc {
             Some(a) => self
                 .system
@@ -512,12 +524,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
                 None => self.system.acceleration(rsys, qs, vs, u, stage_acc),
             }
             let acc = &rk_acc[s * n..(s + 1) * n];
-            let sws = AdWorkspace {
-                real: &mut *rsys,
-                dual: &mut dual.system,
-                hyper: &mut hyper.system,
-                dense: &mut dense.system,
-            };
+            let sws = system_workspace::<S>(rsys, dual, hyper, dense);
             let jac = ajac.as_mut().submatrix_mut(0, s * nz, n, nz);
             if !self
                 .system
@@ -646,12 +653,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
         for s in (0..4).rev() {
             let (qs, vs) = rk_x[s * nx..(s + 1) * nx].split_at(n);
             mu.copy_from_slice(&rk_rho[n..nx]);
-            let sws = AdWorkspace {
-                real: &mut *rsys,
-                dual: &mut dual.system,
-                hyper: &mut hyper.system,
-                dense: &mut dense.system,
-            };
+            let sws = system_workspace::<S>(rsys, dual, hyper, dense);
             let a_s = ajac.as_ref().submatrix(0, s * nz, n, nz);
             let acc = &rk_acc[s * n..(s + 1) * n];
             if !self.system.acceleration_contracted_hessian(
@@ -1031,12 +1033,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
             _ => None,
         };
         let acc = self.recorded_acceleration(record);
-        let sws = AdWorkspace {
-            real: &mut real.system,
-            dual: &mut dual.system,
-            hyper: &mut hyper.system,
-            dense: &mut dense.system,
-        };
+        let sws = system_workspace::<S>(&mut real.system, dual, hyper, dense);
         if !self
             .system
             .acceleration_contracted_hessian(sws, q, v, u, mu, acc_jac, acc, h.as_mut())
