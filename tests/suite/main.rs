@@ -10,6 +10,7 @@ mod bad_input;
 mod bounds;
 mod cli;
 mod control_affine;
+mod convergence_order;
 mod hostile_inputs;
 mod iteration_log;
 mod last_knot_cache;

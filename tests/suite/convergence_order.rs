@@ -1,0 +1,200 @@
+//! The local order of convergence, measured: exact DDP converges quadratically near a local
+//! minimum, iLQR (Gauss–Newton) linearly.
+//!
+//! This is the end-to-end check of every second-order term the exact backward pass uses (the
+//! dynamics' `V_x'·f_zz` contraction through each integrator and the cost's exact Hessian):
+//! DDP with exact second-order terms is a Newton-type method on the controls and converges
+//! quadratically near a minimum with a positive definite Hessian (Mayne 1966; Murray &
+//! Yakowitz 1984; Liao & Shoemaker 1992), so one iteration from `ū* + ε·w` leaves the gradient
+//! `g₁(ε) = C·g₀(ε)² + O(g₀³)`. If a second-order term were off by a relative δ, the step would
+//! leave a part `∝ δ·g₀` and the order would fall towards 1. iLQR leaves the curvature of the
+//! dynamics and the residual curvature of the cost out, and converges linearly.
+//!
+//! The estimate: `ū*` is the solution polished to the gradient floor by exact DDP, `w` a fixed
+//! pattern `w_{k,i} = sin(7k + 3i)`, and one iteration with `λ = 0` and a full step (both
+//! asserted) from `ū* + ε·w` for two `ε` a decade apart in the asymptotic range (above the
+//! gradient's rounding floor):
+//!
+//! `p̂ = log(g₁(ε₂)/g₁(ε₁)) / log(g₀(ε₂)/g₀(ε₁))`, asserted within 0.1 of 2 (DDP) and 1 (iLQR).
+//!
+//! Measured (session 18): 2.000–2.001 for DDP on the pendulum, panda-reach with each
+//! integrator and with torque limits, 1.956 on swingup (its rounding floor, about 3·10⁻¹³, is
+//! closest); 1.000–1.019 for iLQR. A 0.1 % error in one second-order term (the semi-implicit
+//! weight `dt²`, RK4's stage adjoint, the reach cost's `r·∇²p`, the dynamics' Q_xx term) moved
+//! DDP's estimate out of [1.9, 2.1] on the problems using it (docs/algorithms.md §5.1).
+
+use ddpkit::ad::{Cost, Dynamics, DynamicsDerivatives, Integrator};
+use ddpkit::ddp::{self, DdpOptions, SecondOrderPath, Strategy};
+use ddpkit::ilqr;
+use ddpkit::ocp::{Problem, Settings, SolveResult};
+use ddpkit::problems::{PendulumSpec, ReachSpec};
+
+fn exact(path: SecondOrderPath) -> DdpOptions {
+    DdpOptions {
+        strategy: Strategy::Exact,
+        path,
+    }
+}
+
+/// The problem's solution, by globalized DDP and then exact DDP with `λ = 0` until the
+/// gradient stops decreasing (the line search fails at the cost's rounding floor).
+fn polished<D: Dynamics, C: Cost, CT: Cost>(
+    problem: &Problem<D, C, CT>,
+    us_init: &[Vec<f64>],
+    path: SecondOrderPath,
+) -> SolveResult
+where
+    DynamicsDerivatives<D>: Send,
+{
+    let first = ddp::solve(problem, Settings::default(), DdpOptions::default(), us_init).unwrap();
+    assert!(first.status.converged(), "{:?}", first.status);
+    let settings = Settings::default()
+        .with_lambda_init(0.0)
+        .with_gradient_tolerance(1e-13)
+        .with_reduction_tolerance(0.0)
+        .with_max_iterations(8);
+    let polished = ddp::solve(problem, settings, exact(path), &first.us).unwrap();
+    assert!(
+        polished.gradient_norm <= 1e-9,
+        "polished gradient {:e}",
+        polished.gradient_norm
+    );
+    polished
+}
+
+/// `(g₀, g₁)` of one iteration from `us` with `λ = 0`, which must take the full step.
+fn one_step<D: Dynamics, C: Cost, CT: Cost>(
+    name: &str,
+    problem: &Problem<D, C, CT>,
+    us: &[Vec<f64>],
+    ddp_path: Option<SecondOrderPath>,
+) -> (f64, f64)
+where
+    DynamicsDerivatives<D>: Send,
+{
+    let settings = Settings::default()
+        .with_lambda_init(0.0)
+        .with_gradient_tolerance(0.0)
+        .with_reduction_tolerance(0.0)
+        .with_max_iterations(1);
+    let r = match ddp_path {
+        Some(path) => ddp::solve(problem, settings, exact(path), us).unwrap(),
+        None => ilqr::solve(problem, settings, us).unwrap(),
+    };
+    assert_eq!(r.log.len(), 1, "{name}: {:?}", r.status);
+    let it = &r.log[0];
+    assert!(
+        it.accepted && it.alpha == 1.0 && it.lambda == 0.0,
+        "{name}: not a full, unregularized step: {it:?}"
+    );
+    (it.gradient_norm, r.gradient_norm)
+}
+
+/// `p̂` of exact DDP and of iLQR from `ū* + ε·w`, `ε ∈ {eps, eps/10}`; `free` chooses the
+/// controls that are perturbed (the others keep their value, e.g. at a bound).
+fn orders<D: Dynamics, C: Cost, CT: Cost>(
+    name: &str,
+    problem: &Problem<D, C, CT>,
+    us_init: &[Vec<f64>],
+    path: SecondOrderPath,
+    eps: f64,
+    free: impl Fn(usize, f64) -> bool,
+) -> (f64, f64)
+where
+    DynamicsDerivatives<D>: Send,
+{
+    let star = polished(problem, us_init, path);
+    let start = |e: f64| -> Vec<Vec<f64>> {
+        star.us
+            .iter()
+            .enumerate()
+            .map(|(k, u)| {
+                u.iter()
+                    .enumerate()
+                    .map(|(i, &v)| {
+                        if free(i, v) {
+                            v + e * ((7 * k + 3 * i) as f64).sin()
+                        } else {
+                            v
+                        }
+                    })
+                    .collect()
+            })
+            .collect()
+    };
+    let (a, b) = (start(eps), start(eps / 10.0));
+    let order = |solver: Option<SecondOrderPath>| {
+        let (g0a, g1a) = one_step(name, problem, &a, solver);
+        let (g0b, g1b) = one_step(name, problem, &b, solver);
+        (g1b / g1a).ln() / (g0b / g0a).ln()
+    };
+    let p = (order(Some(path)), order(None));
+    eprintln!("{name}: order DDP {:.4}, iLQR {:.4}", p.0, p.1);
+    p
+}
+
+fn assert_orders(name: &str, (ddp, ilqr): (f64, f64)) {
+    assert!(
+        (ddp - 2.0).abs() <= 0.1,
+        "{name}: exact DDP's order {ddp} (quadratic: 2)"
+    );
+    assert!(
+        (ilqr - 1.0).abs() <= 0.1,
+        "{name}: iLQR's order {ilqr} (linear: 1)"
+    );
+}
+
+#[test]
+fn pendulum_exact_ddp_converges_quadratically() {
+    let b = PendulumSpec::lesson().built().unwrap();
+    for path in [SecondOrderPath::Contracted, SecondOrderPath::Tensor] {
+        let name = format!("pendulum ({path:?})");
+        let p = orders(&name, &b.problem, &b.us_init, path, 1e-2, |_, _| true);
+        assert_orders(&name, p);
+    }
+}
+
+#[test]
+fn swingup_exact_ddp_converges_quadratically() {
+    let b = PendulumSpec::swingup().built().unwrap();
+    let path = SecondOrderPath::Contracted;
+    let p = orders("swingup", &b.problem, &b.us_init, path, 3e-5, |_, _| true);
+    assert_orders("swingup", p);
+}
+
+#[test]
+fn panda_reach_exact_ddp_converges_quadratically_with_each_integrator() {
+    for integrator in [
+        Integrator::SemiImplicitEuler,
+        Integrator::Euler,
+        Integrator::Rk4,
+    ] {
+        let mut spec = ReachSpec::panda();
+        spec.integrator = integrator;
+        let b = spec.build().unwrap();
+        let name = format!("panda-reach ({integrator:?})");
+        let path = SecondOrderPath::Contracted;
+        let p = orders(&name, &b.problem, &b.us_init, path, 1e-5, |_, _| true);
+        assert_orders(&name, p);
+    }
+}
+
+/// With torque limits (box-QP backward pass) the controls at a bound stay there, the others
+/// are perturbed: on the free set the step is a Newton step again.
+#[test]
+fn torque_limited_panda_reach_exact_ddp_converges_quadratically() {
+    const LIMITS: [f64; 7] = [25.0, 25.0, 25.0, 25.0, 6.0, 6.0, 6.0];
+    let mut spec = ReachSpec::panda();
+    spec.torque_limits = Some(LIMITS.to_vec());
+    let b = spec.build().unwrap();
+    let name = "panda-reach, torque-limited";
+    let free = |i: usize, v: f64| v.abs() < LIMITS[i] - 1e-3;
+    let path = SecondOrderPath::Contracted;
+    let star = polished(&b.problem, &b.us_init, path);
+    let at_bound = (star.us.iter())
+        .flat_map(|u| u.iter().enumerate().filter(|&(i, &v)| !free(i, v)))
+        .count();
+    assert!(at_bound >= 10, "only {at_bound} controls at a bound");
+    let p = orders(name, &b.problem, &b.us_init, path, 1e-5, free);
+    assert_orders(name, p);
+}
