@@ -210,7 +210,7 @@ pub fn check_workspaces<D: Dynamics>(
     cost_engines: u64,
 ) -> Result<(), Error> {
     let (nx, nu) = (dynamics.nx(), dynamics.nu());
-    let record = dynamics.record_len();
+    let (record, cache) = (dynamics.record_len(), dynamics.derivative_cache_len());
     let kept_per_run = result_bytes(nx, nu, 1).saturating_add(EE_PATH_BYTES_PER_KNOT);
     // What `check_workspace_for` counts once without growing with N, for the other copies:
     // the dynamics engines (with their structs) and the solver's own buffers.
@@ -221,7 +221,7 @@ pub fn check_workspaces<D: Dynamics>(
         let own = options.map_or(0, |o| ddpkit_ddp::workspace_bytes_per_knot(nx, nu, o.path));
         // `copies` solvers per knot: one counted by `check_workspace_for` itself, the rest here.
         let others =
-            workspace_bytes(nx, nu, record, 1, own).saturating_mul(copies.saturating_sub(1));
+            workspace_bytes(nx, nu, record, cache, 1, own).saturating_mul(copies.saturating_sub(1));
         let kept = kept_per_run.saturating_mul(i as u64);
         let extra = own.saturating_add(others).saturating_add(kept);
         // The same for the engines: `check_workspace_for` counts one copy's dynamics engines.

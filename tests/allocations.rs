@@ -10,6 +10,7 @@
 //! between two MPC steps). Before each check, `main` also waits for the threads of an earlier
 //! check's rayon pool to exit.
 
+use ddpkit::ad::Dynamics;
 use ddpkit::ddp::{self, DdpOptions, SecondOrderPath, Strategy};
 use ddpkit::ilqr;
 use ddpkit::ocp::{Curvature, IterationRecord, Observer, Settings};
@@ -244,15 +245,36 @@ fn workspace_estimate_covers_the_allocations() {
     let tensor_extra =
         ddp::SecondOrder::new(arm.problem.dynamics(), 1, tensor).workspace_bytes_per_knot();
     assert!(tensor_extra > 0);
-    for (name, options, extra) in [
-        ("ilqr", None, 0u64),
-        ("ddp-exact, contracted", Some(EXACT), 0),
-        ("ddp-exact, tensor", Some(tensor), tensor_extra),
+    // RK4: records of its four stage accelerations and a derivative cache of their Jacobians.
+    let rk4 = panda_rk4();
+    let rk4_dynamics = rk4.dynamics().unwrap();
+    let (rk4_record, rk4_cache) = (
+        rk4_dynamics.record_len(),
+        rk4_dynamics.derivative_cache_len(),
+    );
+    assert_eq!((rk4_record, rk4_cache), (28, 4 * 7 * 21));
+    for (name, spec, options, (record, cache), extra) in [
+        ("ilqr", &spec, None, (7, 0), 0u64),
+        ("ddp-exact, contracted", &spec, Some(EXACT), (7, 0), 0),
+        (
+            "ddp-exact, tensor",
+            &spec,
+            Some(tensor),
+            (7, 0),
+            tensor_extra,
+        ),
+        (
+            "ddp-exact, rk4",
+            &rk4,
+            Some(EXACT),
+            (rk4_record, rk4_cache),
+            0,
+        ),
     ] {
-        let measured = (live_solver_bytes(&spec, 200, options)
-            - live_solver_bytes(&spec, 100, options)) as f64
+        let measured = (live_solver_bytes(spec, 200, options)
+            - live_solver_bytes(spec, 100, options)) as f64
             / 100.0;
-        let estimate = ddpkit::ocp::workspace_bytes(14, 7, 7, 1, extra) as f64;
+        let estimate = ddpkit::ocp::workspace_bytes(14, 7, record, cache, 1, extra) as f64;
         println!("{name}: {measured} bytes per knot allocated, {estimate} estimated");
         assert!(
             estimate >= measured && estimate <= 1.25 * measured,
@@ -415,7 +437,7 @@ fn engine_estimates_are_the_allocations() {
     let estimate = |threads: usize| {
         let workers = ddpkit::ocp::workers(threads, n);
         assert_eq!(workers, threads);
-        ddpkit::ocp::workspace_bytes(nx, nu, record, n, 0)
+        ddpkit::ocp::workspace_bytes(nx, nu, record, 0, n, 0)
             + ddpkit::ocp::solver_fixed_bytes(nx, nu, iterations)
             + ddpkit::ocp::dynamics_engine_bytes(b.problem.dynamics(), workers)
             + ddpkit::ocp::cost_engine_bytes(b.problem.running(), b.problem.terminal(), workers)
@@ -540,7 +562,7 @@ fn kept_results_are_in_the_estimate() {
     let (peak_200, problem_200) = peak_and_problem(200);
     let measured = ((peak_200 - problem_200) - (peak_100 - problem_100)) as f64 / 100.0;
     let kept = ddpkit::ocp::result_bytes(14, 7, 1) + 24;
-    let estimate = (ddpkit::ocp::workspace_bytes(14, 7, 7, 1, 0) + 2 * kept) as f64;
+    let estimate = (ddpkit::ocp::workspace_bytes(14, 7, 7, 0, 1, 0) + 2 * kept) as f64;
     let problem = (problem_200 - problem_100) as f64 / 100.0;
     println!(
         "three solvers: peak {measured} bytes per knot besides the problem's {problem}, {estimate} estimated"

@@ -15,6 +15,7 @@ struct Knot {
     fx: Mat<f64>,
     fu: Mat<f64>,
     record: Vec<f64>,
+    cache: Vec<f64>,
 }
 
 fn knot<D: Dynamics>(f: &D, ad: &mut DynamicsDerivatives<D>, x: Vec<f64>, u: Vec<f64>) -> Knot {
@@ -23,13 +24,15 @@ fn knot<D: Dynamics>(f: &D, ad: &mut DynamicsDerivatives<D>, x: Vec<f64>, u: Vec
     let mut xnext = vec![0.0; nx];
     ad.eval_recorded(f, &x, &u, &mut xnext, &mut record);
     let (mut fx, mut fu) = (Mat::zeros(nx, nx), Mat::zeros(nx, nu));
-    ad.jacobians_recorded(f, &x, &u, &record, fx.as_mut(), fu.as_mut());
+    let mut cache = vec![0.0; f.derivative_cache_len()];
+    ad.jacobians_cached(f, &x, &u, &record, &mut cache, fx.as_mut(), fu.as_mut());
     Knot {
         x,
         u,
         fx,
         fu,
         record,
+        cache,
     }
 }
 
@@ -54,7 +57,8 @@ fn through_curvature<D: Dynamics>(
 ) -> [Vec<f64>; 3] {
     blocks(f.nx(), f.nu(), |qxx, qux, quu| {
         let (fx, fu) = (kn.fx.as_ref(), kn.fu.as_ref());
-        c.add_dynamics_terms(k, f, &kn.x, &kn.u, fx, fu, &kn.record, vx, qxx, qux, quu)
+        let (rec, cache) = (&kn.record[..], &kn.cache[..]);
+        c.add_dynamics_terms(k, f, &kn.x, &kn.u, fx, fu, rec, cache, vx, qxx, qux, quu)
     })
 }
 

@@ -210,7 +210,26 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         fx: MatMut<'_, f64>,
         fu: MatMut<'_, f64>,
     ) {
-        self.jacobians_with(model, x, u, Some(record), fx, fu);
+        self.jacobians_with(model, x, u, Some(record), None, fx, fu);
+    }
+
+    /// [`jacobians_recorded`](Self::jacobians_recorded) that also writes the model's derivative
+    /// cache ([`Dynamics::jacobians_cached`], [`Dynamics::derivative_cache_len`] values) for
+    /// [`contracted_hessian_cached`](Self::contracted_hessian_cached) at the same point (the
+    /// solvers keep one per knot). Same `f_x`, `f_u`. Where the model has no structured path
+    /// the cache is filled with NaN, so that a model's Hessian never reads a stale one.
+    #[allow(clippy::too_many_arguments)]
+    pub fn jacobians_cached(
+        &mut self,
+        model: &D,
+        x: &[f64],
+        u: &[f64],
+        record: &[f64],
+        cache: &mut [f64],
+        fx: MatMut<'_, f64>,
+        fu: MatMut<'_, f64>,
+    ) {
+        self.jacobians_with(model, x, u, Some(record), Some(cache), fx, fu);
     }
 
     /// `f_x = ∂f/∂x` (nx × nx) and `f_u = ∂f/∂u` (nx × nu): the model's structured fast path
@@ -226,15 +245,17 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         fx: MatMut<'_, f64>,
         fu: MatMut<'_, f64>,
     ) {
-        self.jacobians_with(model, x, u, None, fx, fu);
+        self.jacobians_with(model, x, u, None, None, fx, fu);
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn jacobians_with(
         &mut self,
         model: &D,
         x: &[f64],
         u: &[f64],
         record: Option<&[f64]>,
+        cache: Option<&mut [f64]>,
         mut fx: MatMut<'_, f64>,
         mut fu: MatMut<'_, f64>,
     ) {
@@ -244,9 +265,16 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
             hyper: &mut self.d2,
             dense: &mut self.d3,
         };
-        let structured = match record {
-            Some(r) => model.jacobians_recorded(ws, x, u, r, fx.as_mut(), fu.as_mut()),
-            None => model.jacobians_structured(ws, x, u, fx.as_mut(), fu.as_mut()),
+        let structured = match (record, cache) {
+            (Some(r), Some(c)) => {
+                let done = model.jacobians_cached(ws, x, u, r, c, fx.as_mut(), fu.as_mut());
+                if !done {
+                    c.fill(f64::NAN);
+                }
+                done
+            }
+            (Some(r), None) => model.jacobians_recorded(ws, x, u, r, fx.as_mut(), fu.as_mut()),
+            (None, _) => model.jacobians_structured(ws, x, u, fx.as_mut(), fu.as_mut()),
         };
         if !structured {
             self.jacobians_reference(model, x, u, fx, fu);
@@ -305,7 +333,7 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         hux: MatMut<'_, f64>,
         huu: MatMut<'_, f64>,
     ) {
-        self.contracted_hessian_with(model, x, u, None, &[], lambda, hxx, hux, huu);
+        self.contracted_hessian_with(model, x, u, None, &[], &[], lambda, hxx, hux, huu);
     }
 
     /// [`contracted_hessian`](Self::contracted_hessian) at a point where `f_x`, `f_u` are
@@ -325,7 +353,8 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         hux: MatMut<'_, f64>,
         huu: MatMut<'_, f64>,
     ) {
-        self.contracted_hessian_with(model, x, u, Some((fx, fu)), &[], lambda, hxx, hux, huu);
+        let first = Some((fx, fu));
+        self.contracted_hessian_with(model, x, u, first, &[], &[], lambda, hxx, hux, huu);
     }
 
     /// [`contracted_hessian_given`](Self::contracted_hessian_given) at a point whose
@@ -346,7 +375,31 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         hux: MatMut<'_, f64>,
         huu: MatMut<'_, f64>,
     ) {
-        self.contracted_hessian_with(model, x, u, Some((fx, fu)), record, lambda, hxx, hux, huu);
+        let first = Some((fx, fu));
+        self.contracted_hessian_with(model, x, u, first, record, &[], lambda, hxx, hux, huu);
+    }
+
+    /// [`contracted_hessian_recorded`](Self::contracted_hessian_recorded) at a point where
+    /// [`jacobians_cached`](Self::jacobians_cached) wrote `cache`
+    /// ([`Dynamics::contracted_hessian_cached`]: RK4 then reuses its stage Jacobians). Same
+    /// result; a cache of the wrong length is ignored.
+    #[allow(clippy::too_many_arguments)]
+    pub fn contracted_hessian_cached(
+        &mut self,
+        model: &D,
+        x: &[f64],
+        u: &[f64],
+        fx: MatRef<'_, f64>,
+        fu: MatRef<'_, f64>,
+        record: &[f64],
+        cache: &[f64],
+        lambda: &[f64],
+        hxx: MatMut<'_, f64>,
+        hux: MatMut<'_, f64>,
+        huu: MatMut<'_, f64>,
+    ) {
+        let first = Some((fx, fu));
+        self.contracted_hessian_with(model, x, u, first, record, cache, lambda, hxx, hux, huu);
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -357,6 +410,7 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         u: &[f64],
         first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
         record: &[f64],
+        cache: &[f64],
         lambda: &[f64],
         mut hxx: MatMut<'_, f64>,
         mut hux: MatMut<'_, f64>,
@@ -368,13 +422,14 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
             hyper: &mut self.d2,
             dense: &mut self.d3,
         };
-        if !model.contracted_hessian_structured(
+        if !model.contracted_hessian_cached(
             ws,
             x,
             u,
             lambda,
             first,
             record,
+            cache,
             hxx.as_mut(),
             hux.as_mut(),
             huu.as_mut(),

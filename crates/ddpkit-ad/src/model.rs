@@ -148,6 +148,61 @@ pub trait Dynamics: Sync {
         self.jacobians_structured(ws, x, u, fx, fu)
     }
 
+    /// Length of the per-knot derivative cache (default 0: none): what
+    /// [`jacobians_cached`](Dynamics::jacobians_cached) keeps at a point for
+    /// [`contracted_hessian_cached`](Dynamics::contracted_hessian_cached) at the same point, e.g.
+    /// RK4's four stage acceleration Jacobians in [`Discretized`]. The solvers keep one cache
+    /// per knot, written with the nominal's Jacobians and read by every backward pass at that
+    /// nominal.
+    fn derivative_cache_len(&self) -> usize {
+        0
+    }
+
+    /// [`jacobians_recorded`](Dynamics::jacobians_recorded) that may also write `cache`
+    /// ([`derivative_cache_len`](Dynamics::derivative_cache_len) values; a model ignores a
+    /// cache of another length). Same contract and result. A model may rely on its cache in
+    /// [`contracted_hessian_cached`](Dynamics::contracted_hessian_cached) only where this
+    /// returned `true` at the same `(x, u)`. Default: `jacobians_recorded`, cache untouched.
+    #[allow(clippy::too_many_arguments)]
+    fn jacobians_cached(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        record: &[f64],
+        _cache: &mut [f64],
+        fx: MatMut<'_, f64>,
+        fu: MatMut<'_, f64>,
+    ) -> bool
+    where
+        Self: Sized,
+    {
+        self.jacobians_recorded(ws, x, u, record, fx, fu)
+    }
+
+    /// [`contracted_hessian_structured`](Dynamics::contracted_hessian_structured) at a point
+    /// where [`jacobians_cached`](Dynamics::jacobians_cached) wrote `cache` (empty: none); same
+    /// contract and result. Default: `contracted_hessian_structured`, cache ignored.
+    #[allow(clippy::too_many_arguments)]
+    fn contracted_hessian_cached(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        lambda: &[f64],
+        first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
+        record: &[f64],
+        _cache: &[f64],
+        hxx: MatMut<'_, f64>,
+        hux: MatMut<'_, f64>,
+        huu: MatMut<'_, f64>,
+    ) -> bool
+    where
+        Self: Sized,
+    {
+        self.contracted_hessian_structured(ws, x, u, lambda, first, record, hxx, hux, huu)
+    }
+
     /// Optional fast path for the Hessian blocks of the scalar `λᵀf(x, u)`: `hxx = (λᵀf)_xx`
     /// (nx × nx), `hux = (λᵀf)_ux` (nu × nx), `huu = (λᵀf)_uu` (nu × nu). Return `false` (the
     /// default) for generic hyper-dual AD through [`step`](Dynamics::step). [`Discretized`]
@@ -413,19 +468,30 @@ impl<S: SecondOrderSystem> Discretized<S> {
         (record.len() == self.record_len() && !record.is_empty()).then_some(record)
     }
 
-    /// The chain rule of [`Dynamics::jacobians_structured`] for the Euler schemes, with the
-    /// step's acceleration when known; RK4's by [`rk4_jacobians`](Self::rk4_jacobians).
-    fn euler_jacobians(
+    /// RK4's derivative cache when `cache` is one ([`Dynamics::derivative_cache_len`] values:
+    /// the four stage acceleration Jacobians `A_s`, `ajac`'s `nq × 4nz` column-major); `None`
+    /// for the Euler schemes and for a cache of any other length.
+    fn stage_jacobian_cache<'c>(&self, cache: &'c [f64]) -> Option<&'c [f64]> {
+        let len = self.derivative_cache_len();
+        (len > 0 && cache.len() == len).then_some(cache)
+    }
+
+    /// The chain rule of [`Dynamics::jacobians_structured`], with the step's record (its
+    /// acceleration(s)) when known: the Euler schemes' here, RK4's by
+    /// [`rk4_jacobians`](Self::rk4_jacobians), which also fills `cache` when given.
+    #[allow(clippy::too_many_arguments)]
+    fn structured_jacobians(
         &self,
         ws: DynamicsWorkspace<'_, Self>,
         x: &[f64],
         u: &[f64],
         acc: Option<&[f64]>,
+        cache: Option<&mut [f64]>,
         mut fx: MatMut<'_, f64>,
         mut fu: MatMut<'_, f64>,
     ) -> bool {
         if matches!(self.integrator, Integrator::Rk4) {
-            return self.rk4_jacobians(ws, x, u, acc, fx, fu);
+            return self.rk4_jacobians(ws, x, u, acc, cache, fx, fu);
         }
         let n = self.system.nq();
         let m = self.system.nu();
@@ -481,7 +547,9 @@ impl<S: SecondOrderSystem> Discretized<S> {
     ///
     /// `recorded`: the step's record (the four accelerations, [`Dynamics::step_recorded`]),
     /// used instead of the four ABA passes; the stage states are formed from it exactly as the
-    /// step formed them, so the result is the same to the last bit.
+    /// step formed them, so the result is the same to the last bit. `cached`: the four `A_s`
+    /// as [`rk4_jacobians`](Self::rk4_jacobians) kept them at the same point
+    /// ([`Dynamics::derivative_cache_len`]), copied instead of recomputed (the same bits).
     #[allow(clippy::too_many_arguments)]
     fn rk4_stages(
         &self,
@@ -492,6 +560,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
         x: &[f64],
         u: &[f64],
         recorded: Option<&[f64]>,
+        cached: Option<&[f64]>,
     ) {
         let n = self.system.nq();
         let nx = 2 * n;
@@ -524,14 +593,20 @@ impl<S: SecondOrderSystem> Discretized<S> {
                 None => self.system.acceleration(rsys, qs, vs, u, stage_acc),
             }
             let acc = &rk_acc[s * n..(s + 1) * n];
-            let sws = system_workspace::<S>(rsys, dual, hyper, dense);
-            let jac = ajac.as_mut().submatrix_mut(0, s * nz, n, nz);
-            if !self
-                .system
-                .acceleration_jacobian_at(sws, qs, vs, u, acc, jac)
-            {
+            if let Some(c) = cached {
+                let block = s * nz * n..(s + 1) * nz * n;
+                let src = MatRef::from_column_major_slice(&c[block], n, nz);
+                ddpkit_linalg::copy(ajac.as_mut().submatrix_mut(0, s * nz, n, nz), src);
+            } else {
+                let sws = system_workspace::<S>(rsys, dual, hyper, dense);
                 let jac = ajac.as_mut().submatrix_mut(0, s * nz, n, nz);
-                acceleration_jacobian_ad(&self.system, dense, qs, vs, u, jac);
+                if !self
+                    .system
+                    .acceleration_jacobian_at(sws, qs, vs, u, acc, jac)
+                {
+                    let jac = ajac.as_mut().submatrix_mut(0, s * nz, n, nz);
+                    acceleration_jacobian_ad(&self.system, dense, qs, vs, u, jac);
+                }
             }
             let (done, rest) = rk_dk.as_mut().split_at_col_mut(s * nz);
             let mut dk = rest.submatrix_mut(0, 0, nx, nz);
@@ -561,13 +636,17 @@ impl<S: SecondOrderSystem> Discretized<S> {
     /// RK4's Jacobians by the chain rule through its stages ([`rk4_stages`](Self::rk4_stages)):
     /// `[f_x f_u] = E + dt/6 · Σ_s w_s·∂k_s/∂z`, `w = (1, 2, 2, 1)`. Four acceleration
     /// Jacobians (the system's fast path) and three `nq × 2nq × nz` products, instead of `nz`
-    /// dual-number passes through the four stages.
+    /// dual-number passes through the four stages. With `cache` (of
+    /// [`Dynamics::derivative_cache_len`] values) the four `A_s` are kept there for
+    /// [`rk4_contracted_hessian`](Self::rk4_contracted_hessian) at the same point.
+    #[allow(clippy::too_many_arguments)]
     fn rk4_jacobians(
         &self,
         ws: DynamicsWorkspace<'_, Self>,
         x: &[f64],
         u: &[f64],
         recorded: Option<&[f64]>,
+        cache: Option<&mut [f64]>,
         mut fx: MatMut<'_, f64>,
         mut fu: MatMut<'_, f64>,
     ) -> bool {
@@ -577,9 +656,14 @@ impl<S: SecondOrderSystem> Discretized<S> {
             hyper,
             dense,
         } = ws;
-        self.rk4_stages(real, dual, hyper, dense, x, u, recorded);
-        let nx = 2 * self.system.nq();
+        self.rk4_stages(real, dual, hyper, dense, x, u, recorded, None);
+        let n = self.system.nq();
+        let nx = 2 * n;
         let nz = nx + self.system.nu();
+        if let Some(c) = cache.filter(|c| c.len() == self.derivative_cache_len()) {
+            let dst = MatMut::from_column_major_slice_mut(c, n, 4 * nz);
+            ddpkit_linalg::copy(dst, real.ajac.as_ref());
+        }
         let c = self.dt / 6.0;
         let dk = &real.rk_dk;
         for j in 0..nz {
@@ -606,7 +690,8 @@ impl<S: SecondOrderSystem> Discretized<S> {
     /// `ρ_3 = dt/6·λ`, `ρ_{s−1} = dt/6·w_{s−1}·λ + c_s·dt·F_Xᵀ(X_s)ρ_s`,
     /// `F_Xᵀρ = (A_qᵀρ_v, ρ_q + A_vᵀρ_v)`. Each stage's `∂²(μ_sᵀa)` is the system's fast path
     /// ([`SecondOrderSystem::acceleration_contracted_hessian`] with `A_s` and `a_s` given) or its
-    /// AD default.
+    /// AD default. `cached`: the four `A_s` kept by [`rk4_jacobians`](Self::rk4_jacobians) at
+    /// the same point, used instead of recomputing them.
     #[allow(clippy::too_many_arguments)]
     fn rk4_contracted_hessian(
         &self,
@@ -614,6 +699,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
         x: &[f64],
         u: &[f64],
         recorded: Option<&[f64]>,
+        cached: Option<&[f64]>,
         lambda: &[f64],
         hxx: MatMut<'_, f64>,
         hux: MatMut<'_, f64>,
@@ -625,7 +711,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
             hyper,
             dense,
         } = ws;
-        self.rk4_stages(real, dual, hyper, dense, x, u, recorded);
+        self.rk4_stages(real, dual, hyper, dense, x, u, recorded, cached);
         let n = self.system.nq();
         let m = self.system.nu();
         let nx = 2 * n;
@@ -911,7 +997,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         fx: MatMut<'_, f64>,
         fu: MatMut<'_, f64>,
     ) -> bool {
-        self.euler_jacobians(ws, x, u, None, fx, fu)
+        self.structured_jacobians(ws, x, u, None, None, fx, fu)
     }
 
     /// Euler schemes: affine in `u` when the acceleration is (`v⁺ = v + dt·a`, and `q⁺` is
@@ -964,7 +1050,66 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         fu: MatMut<'_, f64>,
     ) -> bool {
         let acc = self.recorded_acceleration(record);
-        self.euler_jacobians(ws, x, u, acc, fx, fu)
+        self.structured_jacobians(ws, x, u, acc, None, fx, fu)
+    }
+
+    /// RK4: its four stage acceleration Jacobians `A_s = ∂a/∂(q, v, u)(X_s, u)`, `nq × nz`
+    /// each, side by side column-major (`4·nq·(2nq + nu)` values), which its contracted
+    /// Hessian needs again at every backward pass; the Euler schemes read theirs back from
+    /// `f_x`, `f_u` instead (0).
+    fn derivative_cache_len(&self) -> usize {
+        match self.integrator {
+            Integrator::Rk4 => {
+                let n = self.system.nq();
+                4 * n * (2 * n + self.system.nu())
+            }
+            Integrator::Euler | Integrator::SemiImplicitEuler => 0,
+        }
+    }
+
+    /// [`jacobians_recorded`](Dynamics::jacobians_recorded); RK4 also keeps its four `A_s` in
+    /// `cache` ([`derivative_cache_len`](Dynamics::derivative_cache_len)).
+    fn jacobians_cached(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        record: &[f64],
+        cache: &mut [f64],
+        fx: MatMut<'_, f64>,
+        fu: MatMut<'_, f64>,
+    ) -> bool {
+        let acc = self.recorded_acceleration(record);
+        self.structured_jacobians(ws, x, u, acc, Some(cache), fx, fu)
+    }
+
+    /// [`contracted_hessian_structured`](Dynamics::contracted_hessian_structured); RK4 takes its
+    /// four `A_s` from `cache` (written by [`jacobians_cached`](Dynamics::jacobians_cached) at
+    /// the same point) instead of recomputing them: bitwise the same blocks, and 14 % fewer
+    /// instructions per exact-DDP solve of panda-reach with RK4 (docs/benchmarks.md,
+    /// "panda-reach with RK4").
+    fn contracted_hessian_cached(
+        &self,
+        ws: DynamicsWorkspace<'_, Self>,
+        x: &[f64],
+        u: &[f64],
+        lambda: &[f64],
+        first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
+        record: &[f64],
+        cache: &[f64],
+        hxx: MatMut<'_, f64>,
+        hux: MatMut<'_, f64>,
+        huu: MatMut<'_, f64>,
+    ) -> bool {
+        match self.stage_jacobian_cache(cache) {
+            Some(c) => {
+                let acc = self.recorded_acceleration(record);
+                self.rk4_contracted_hessian(ws, x, u, acc, Some(c), lambda, hxx, hux, huu)
+            }
+            None => {
+                self.contracted_hessian_structured(ws, x, u, lambda, first, record, hxx, hux, huu)
+            }
+        }
     }
 
     /// Euler schemes: `λᵀf = (terms linear in x) + μᵀa(q, v, u)` (see
@@ -996,7 +1141,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     ) -> bool {
         if matches!(self.integrator, Integrator::Rk4) {
             let acc = self.recorded_acceleration(record);
-            return self.rk4_contracted_hessian(ws, x, u, acc, lambda, hxx, hux, huu);
+            return self.rk4_contracted_hessian(ws, x, u, acc, None, lambda, hxx, hux, huu);
         }
         let n = self.system.nq();
         let nx = 2 * n;

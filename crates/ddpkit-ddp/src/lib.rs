@@ -363,6 +363,7 @@ where
         fx: MatRef<'_, f64>,
         fu: MatRef<'_, f64>,
         record: &[f64],
+        cache: &[f64],
         vx_next: &[f64],
         qxx: MatMut<'_, f64>,
         qux: MatMut<'_, f64>,
@@ -378,13 +379,14 @@ where
                 return;
             }
             SecondOrderPath::Contracted => {
-                w.engine.contracted_hessian_recorded(
+                w.engine.contracted_hessian_cached(
                     dynamics,
                     x,
                     u,
                     fx,
                     fu,
                     record,
+                    cache,
                     vx_next,
                     w.hxx.as_mut(),
                     w.hux.as_mut(),

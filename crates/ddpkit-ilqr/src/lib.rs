@@ -30,6 +30,7 @@ impl<D: Dynamics> Curvature<D> for GaussNewton {
         _fx: MatRef<'_, f64>,
         _fu: MatRef<'_, f64>,
         _record: &[f64],
+        _cache: &[f64],
         _vx_next: &[f64],
         _qxx: MatMut<'_, f64>,
         _qux: MatMut<'_, f64>,

@@ -27,28 +27,32 @@ pub const LOG_CAPACITY: usize = 100_000;
 const BLOCK_OVERHEAD: u64 = 64;
 
 /// An estimate, in bytes, of the per-knot storage of a [`Solver`] and of a solve's
-/// [`SolveResult`](crate::SolveResult) for `horizon` knots, `nx` states, `nu` controls and
-/// rollout records of `record_len` values, plus `extra_per_knot` bytes per knot (a
-/// [`Curvature`]'s own, [`Curvature::workspace_bytes_per_knot`]). With `p(r) = ⌈r/8⌉·8` the
-/// rows faer stores per column ([`ddpkit_linalg::stored_rows`]):
+/// [`SolveResult`](crate::SolveResult) for `horizon` knots, `nx` states, `nu` controls,
+/// rollout records of `record_len` values ([`Dynamics::record_len`]) and derivative caches of
+/// `cache_len` values ([`Dynamics::derivative_cache_len`]), plus `extra_per_knot` bytes per
+/// knot (a [`Curvature`]'s own, [`Curvature::workspace_bytes_per_knot`]). With
+/// `p(r) = ⌈r/8⌉·8` the rows faer stores per column ([`ddpkit_linalg::stored_rows`]):
 ///
-/// `B = N·(8·(3p(n_x)n_x + 2p(n_x)n_u + 4p(n_u)n_x + p(n_u)n_u + 4n_x + 6n_u + 2r) + 22·64 + e)`,
+/// `B = N·(8·(3p(n_x)n_x + 2p(n_x)n_u + 4p(n_u)n_x + p(n_u)n_u + 4n_x + 6n_u + 2r + c) + b·64 + e)`,
 ///
 /// from the knot's `f_x`, `f_u`, their transposes, the cost expansion, `k`, `K` and `Kᵀ`, the
-/// nominal and trial trajectories and records, and the result's `x`, `u`, `k`, `K` (22 heap
-/// blocks, 64 bytes each for the allocator and the structs that hold them). The Panda
-/// (`n_x = 14`, `n_u = 7`, `r = 7`) takes 13.5 KB per knot (tests/allocations.rs: 4 % above
-/// the bytes allocated). Saturates at `u64::MAX` instead of overflowing.
+/// nominal and trial trajectories and records, the knot's derivative cache, and the result's
+/// `x`, `u`, `k`, `K` (`b` = 22 heap blocks, 23 with a cache, 64 bytes each for the allocator
+/// and the structs that hold them). The Panda (`n_x = 14`, `n_u = 7`, `r = 7`, `c = 0`)
+/// takes 13.5 KB per knot (tests/allocations.rs: 4 % above the bytes allocated); with RK4
+/// (`r = 28`, `c = 588`) 18.6 KB. Saturates at `u64::MAX` instead of overflowing.
 pub fn workspace_bytes(
     nx: usize,
     nu: usize,
     record_len: usize,
+    cache_len: usize,
     horizon: usize,
     extra_per_knot: u64,
 ) -> u64 {
     let p = |r: usize| ddpkit_linalg::stored_rows(r) as u64;
     let (px, pu) = (p(nx), p(nu));
-    let (nx, nu, r) = (nx as u64, nu as u64, record_len as u64);
+    let (nx, nu, r, c) = (nx as u64, nu as u64, record_len as u64, cache_len as u64);
+    let blocks = if c > 0 { 23 } else { 22 };
     let values = [
         px.saturating_mul(nx).saturating_mul(3),
         px.saturating_mul(nu).saturating_mul(2),
@@ -57,12 +61,13 @@ pub fn workspace_bytes(
         nx.saturating_mul(4),
         nu.saturating_mul(6),
         r.saturating_mul(2),
+        c,
     ]
     .into_iter()
     .fold(0u64, u64::saturating_add);
     values
         .saturating_mul(8)
-        .saturating_add(22 * BLOCK_OVERHEAD)
+        .saturating_add(blocks * BLOCK_OVERHEAD)
         .saturating_add(extra_per_knot)
         .saturating_mul(horizon as u64)
 }
@@ -195,8 +200,9 @@ pub fn check_workspace_for<D: Dynamics>(
     let fixed_bytes = dynamics_engine_bytes(dynamics, workers)
         .saturating_add(solver_fixed_bytes(nx, nu, settings.max_iterations))
         .saturating_add(extra_fixed);
-    let bytes = workspace_bytes(nx, nu, dynamics.record_len(), horizon, extra_per_knot)
-        .saturating_add(fixed_bytes);
+    let (record, cache) = (dynamics.record_len(), dynamics.derivative_cache_len());
+    let bytes =
+        workspace_bytes(nx, nu, record, cache, horizon, extra_per_knot).saturating_add(fixed_bytes);
     if bytes > settings.max_workspace_bytes {
         return Err(ProblemError::WorkspaceTooLarge {
             horizon,
@@ -252,8 +258,9 @@ pub trait Curvature<D: Dynamics>: Send {
     fn prepare(&mut self, _dynamics: &D, _xs: &[Vec<f64>], _us: &[Vec<f64>]) {}
     /// Add the dynamics' second-order terms at knot `k`, with `vx_next = V_{x,k+1}`, the
     /// knot's first derivatives `fx`, `fu` (already computed at `(x, u)`, so that a model can
-    /// reuse them) and the record of the rollout's step at `(x, u)`
-    /// ([`Dynamics::step_recorded`]). Only called in [`Phase::Exact`]. For
+    /// reuse them), the record of the rollout's step at `(x, u)`
+    /// ([`Dynamics::step_recorded`]) and the derivative cache written with `fx`, `fu`
+    /// ([`Dynamics::jacobians_cached`]). Only called in [`Phase::Exact`]. For
     /// [`Dynamics::control_affine`] dynamics the solver calls it after `Q_uu + λI` passed its
     /// check (not at all at the knot where a pass fails), with a scratch matrix as `quu`.
     #[allow(clippy::too_many_arguments)]
@@ -266,6 +273,7 @@ pub trait Curvature<D: Dynamics>: Send {
         fx: MatRef<'_, f64>,
         fu: MatRef<'_, f64>,
         record: &[f64],
+        cache: &[f64],
         vx_next: &[f64],
         qxx: MatMut<'_, f64>,
         qux: MatMut<'_, f64>,
@@ -318,6 +326,9 @@ struct Knot {
     gain: Mat<f64>,
     /// `Kᵀ`, for the same reason (the `V_xx` update).
     gain_t: Mat<f64>,
+    /// The dynamics' derivative cache at this knot ([`Dynamics::derivative_cache_len`],
+    /// written with `f_x`, `f_u`, read by the backward passes' second-order terms).
+    cache: Vec<f64>,
     finite: bool,
 }
 
@@ -407,6 +418,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         } else {
             None
         };
+        let cache_len = problem.dynamics().derivative_cache_len();
         let knots = (0..n)
             .map(|_| Knot {
                 fx: Mat::zeros(nx, nx),
@@ -417,6 +429,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 k: vec![0.0; nu],
                 gain: Mat::zeros(nu, nx),
                 gain_t: Mat::zeros(nx, nu),
+                cache: vec![0.0; cache_len],
                 finite: true,
             })
             .collect();
@@ -821,11 +834,12 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         let work = |k: usize, kn: &mut Knot, eng: &mut Engine<D, C>| {
             let (x, u) = (&xs[k], &us[k]);
             if dynamics {
-                eng.dyn_ad.jacobians_recorded(
+                eng.dyn_ad.jacobians_cached(
                     problem.dynamics(),
                     x,
                     u,
                     &recs[k],
+                    &mut kn.cache,
                     kn.fx.as_mut(),
                     kn.fu.as_mut(),
                 );
@@ -979,7 +993,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             );
             // tmp_xx still holds V_xx' f_x from the Q_xx product: Q_ux += f_uᵀ (V_xx' f_x).
             // The dynamics' second-order terms, added into Q_xx, Q_ux and the given Q_uu target.
-            let (fx, fu) = (kn.fx.as_ref(), kn.fu.as_ref());
+            let (fx, fu, cache) = (kn.fx.as_ref(), kn.fu.as_ref(), &kn.cache[..]);
             let (curvature, problem) = (&mut self.curvature, self.problem);
             let (x, u, rec, vx_next) = (&self.xs[k], &self.us[k], &self.recs[k], &self.vx_next);
             let (qxx, qux) = (&mut self.qxx, &mut self.qux);
@@ -992,6 +1006,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                     fx,
                     fu,
                     rec,
+                    cache,
                     vx_next,
                     qxx.as_mut(),
                     qux.as_mut(),

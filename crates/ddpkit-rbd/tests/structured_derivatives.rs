@@ -357,6 +357,89 @@ fn recorded_acceleration_gives_identical_contracted_hessian() {
     }
 }
 
+/// RK4's derivative cache (its four stage acceleration Jacobians, kept by `jacobians_cached`)
+/// lets the contracted Hessian skip them: `contracted_hessian_cached` equals
+/// `contracted_hessian_recorded` bitwise, `jacobians_cached` gives the same `f_x, f_u` as
+/// `jacobians_recorded`, the cache is what the Hessian uses, and one of the wrong length is
+/// ignored. The Euler schemes keep no cache (they read `A` back from `f_x, f_u`).
+#[test]
+fn derivative_cache_gives_identical_contracted_hessian() {
+    use ddpkit_ad::Dynamics;
+    for integrator in [
+        Integrator::SemiImplicitEuler,
+        Integrator::Euler,
+        Integrator::Rk4,
+    ] {
+        let dynamics = damped_panda(integrator);
+        let len = dynamics.derivative_cache_len();
+        let rk4 = matches!(integrator, Integrator::Rk4);
+        assert_eq!(len, if rk4 { 4 * 7 * 21 } else { 0 }, "{integrator:?}");
+        let mut e = DynamicsDerivatives::new(&dynamics);
+        let blocks = || [Mat::zeros(14, 14), Mat::zeros(7, 14), Mat::zeros(7, 7)];
+        for (s, (x, u, _)) in points().into_iter().enumerate() {
+            let lambda: Vec<f64> = (0..14).map(|i| ((i + 3 * s) as f64 * 0.37).cos()).collect();
+            let mut next = vec![0.0; 14];
+            let mut record = vec![f64::NAN; dynamics.record_len()];
+            let mut ej = DynamicsDerivatives::new(&dynamics);
+            ej.eval_recorded(&dynamics, &x, &u, &mut next, &mut record);
+            let (mut fx, mut fu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
+            ej.jacobians_recorded(&dynamics, &x, &u, &record, fx.as_mut(), fu.as_mut());
+            // The cache from `e`, last used at the previous point.
+            let mut cache = vec![f64::NAN; len];
+            let (mut gx, mut gu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
+            let r = &record;
+            e.jacobians_cached(&dynamics, &x, &u, r, &mut cache, gx.as_mut(), gu.as_mut());
+            assert!(
+                gx == fx && gu == fu,
+                "{integrator:?}: cached Jacobians differ"
+            );
+            assert!(
+                cache.iter().all(|c| c.is_finite()),
+                "{integrator:?}: cache not written"
+            );
+            let (fx, fu) = (fx.as_ref(), fu.as_ref());
+            let hessian = |e: &mut DynamicsDerivatives<_>, cache: &[f64]| {
+                let mut out = blocks();
+                let [a, b, c] = &mut out;
+                let (a, b, c) = (a.as_mut(), b.as_mut(), c.as_mut());
+                e.contracted_hessian_cached(&dynamics, &x, &u, fx, fu, r, cache, &lambda, a, b, c);
+                out
+            };
+            let mut reference = blocks();
+            let [a, b, c] = &mut reference;
+            DynamicsDerivatives::new(&dynamics).contracted_hessian_recorded(
+                &dynamics,
+                &x,
+                &u,
+                fx,
+                fu,
+                r,
+                &lambda,
+                a.as_mut(),
+                b.as_mut(),
+                c.as_mut(),
+            );
+            assert!(
+                hessian(&mut e, &cache) == reference,
+                "{integrator:?}: the cache changed the Hessian"
+            );
+            if rk4 {
+                // The cache is what the Hessian uses for the stage Jacobians.
+                let other: Vec<f64> = cache.iter().map(|c| c * 1.001).collect();
+                assert!(
+                    hessian(&mut e, &other)[0] != reference[0],
+                    "the cache was not used"
+                );
+            }
+            let wrong = vec![1e3; len + 1];
+            assert!(
+                hessian(&mut e, &wrong) == reference,
+                "{integrator:?}: a wrong-length cache was used"
+            );
+        }
+    }
+}
+
 /// The Panda with joint damping, discretized with `integrator` at dt = 0.01.
 fn damped_panda(integrator: Integrator) -> Discretized<ArmDynamics> {
     let mut model = Model::panda();
