@@ -437,7 +437,8 @@ fn engine_estimates_are_the_allocations() {
     let estimate = |threads: usize| {
         let workers = ddpkit::ocp::workers(threads, n);
         assert_eq!(workers, threads);
-        ddpkit::ocp::workspace_bytes(nx, nu, record, 0, n, 0)
+        let cache = b.problem.dynamics().derivative_cache_len();
+        ddpkit::ocp::workspace_bytes(nx, nu, record, cache, n, 0)
             + ddpkit::ocp::solver_fixed_bytes(nx, nu, iterations)
             + ddpkit::ocp::dynamics_engine_bytes(b.problem.dynamics(), workers)
             + ddpkit::ocp::cost_engine_bytes(b.problem.running(), b.problem.terminal(), workers)

@@ -214,3 +214,52 @@ fn checking_quu_first_changes_no_iterate() {
         }
     }
 }
+
+/// RK4's derivative cache (the four stage acceleration Jacobians kept per knot with `f_x, f_u`)
+/// changes no iterate of exact DDP: against the same dynamics behind `NotAffine`, which does
+/// not pass the cache on (its Hessian recomputes them at every pass), bitwise equal
+/// iterates, λ and pass counts, with one thread and with two (chunked knots).
+#[test]
+fn rk4_derivative_cache_changes_no_iterate() {
+    let mut spec = ReachSpec::panda();
+    spec.integrator = Integrator::Rk4;
+    let built = spec.build().unwrap();
+    let p = &built.problem;
+    assert_eq!(p.dynamics().derivative_cache_len(), 4 * 7 * 21);
+    let exact = DdpOptions {
+        strategy: Strategy::Exact,
+        ..Default::default()
+    };
+    let hidden = Problem::new(
+        NotAffine {
+            inner: p.dynamics().clone(),
+            records: true,
+        },
+        p.running().clone(),
+        p.terminal().clone(),
+        p.x0().to_vec(),
+        p.horizon(),
+    )
+    .unwrap();
+    assert_eq!(hidden.dynamics().derivative_cache_len(), 0);
+    for threads in [1, 2] {
+        let s = Settings::default()
+            .with_max_iterations(4)
+            .with_threads(threads);
+        let a = ddp::solve(p, s.clone(), exact, &built.us_init).unwrap();
+        let b = ddp::solve(&hidden, s, exact, &built.us_init).unwrap();
+        assert!(a.log[0].backward_passes > 1, "the first iteration raises λ");
+        assert_eq!(a.log.len(), b.log.len(), "threads {threads}");
+        for (x, y) in a.log.iter().zip(&b.log) {
+            assert_eq!(x.backward_passes, y.backward_passes, "threads {threads}");
+            assert_eq!(
+                x.cost, y.cost,
+                "threads {threads}: iteration {}",
+                x.iteration
+            );
+            assert_eq!(x.lambda, y.lambda, "threads {threads}");
+        }
+        assert_eq!(a.xs, b.xs, "threads {threads}");
+        assert_eq!(a.us, b.us, "threads {threads}");
+    }
+}

@@ -15,13 +15,16 @@
 //! asserted) from `ū* + ε·w` for two `ε` a decade apart in the asymptotic range (above the
 //! gradient's rounding floor):
 //!
-//! `p̂ = log(g₁(ε₂)/g₁(ε₁)) / log(g₀(ε₂)/g₀(ε₁))`, asserted within 0.1 of 2 (DDP) and 1 (iLQR).
+//! `p̂ = log(g₁(ε₂)/g₁(ε₁)) / log(g₀(ε₂)/g₀(ε₁))`, asserted within 0.02 of 2 (DDP) and 1 (iLQR),
+//! 0.1 on swingup, with `g₀(ε₂)/g₀(ε₁)` within 1 % of 1/10 (the start is in the linear range of
+//! `g₀(ε)`, so the base was polished enough).
 //!
 //! Measured (session 18): 2.000–2.001 for DDP on the pendulum, panda-reach with each
 //! integrator and with torque limits, 1.956 on swingup (its rounding floor, about 3·10⁻¹³, is
 //! closest); 1.000–1.019 for iLQR. A 0.1 % error in one second-order term (the semi-implicit
 //! weight `dt²`, RK4's stage adjoint, the reach cost's `r·∇²p`, the dynamics' Q_xx term) moved
-//! DDP's estimate out of [1.9, 2.1] on the problems using it (docs/algorithms.md §5.1).
+//! DDP's estimate to 2.33, 1.89, 0.93 and 0.95–1.70 on the problems using it
+//! (docs/algorithms.md §5.1).
 
 use ddpkit::ad::{Cost, Dynamics, DynamicsDerivatives, Integrator};
 use ddpkit::ddp::{self, DdpOptions, SecondOrderPath, Strategy};
@@ -72,11 +75,13 @@ fn one_step<D: Dynamics, C: Cost, CT: Cost>(
 where
     DynamicsDerivatives<D>: Send,
 {
+    // g₁ is the gradient at the returned trajectory (`final_gradient`).
     let settings = Settings::default()
         .with_lambda_init(0.0)
         .with_gradient_tolerance(0.0)
         .with_reduction_tolerance(0.0)
-        .with_max_iterations(1);
+        .with_max_iterations(1)
+        .with_final_gradient(true);
     let r = match ddp_path {
         Some(path) => ddp::solve(problem, settings, exact(path), us).unwrap(),
         None => ilqr::solve(problem, settings, us).unwrap(),
@@ -90,12 +95,13 @@ where
     (it.gradient_norm, r.gradient_norm)
 }
 
-/// `p̂` of exact DDP and of iLQR from `ū* + ε·w`, `ε ∈ {eps, eps/10}`; `free` chooses the
-/// controls that are perturbed (the others keep their value, e.g. at a bound).
+/// `p̂` of exact DDP and of iLQR from `ū* + ε·w`, `ε ∈ {eps, eps/10}`, `ū* = star` (from
+/// [`polished`]); `free` chooses the controls that are perturbed (the others keep their value,
+/// e.g. at a bound).
 fn orders<D: Dynamics, C: Cost, CT: Cost>(
     name: &str,
     problem: &Problem<D, C, CT>,
-    us_init: &[Vec<f64>],
+    star: &SolveResult,
     path: SecondOrderPath,
     eps: f64,
     free: impl Fn(usize, f64) -> bool,
@@ -103,7 +109,6 @@ fn orders<D: Dynamics, C: Cost, CT: Cost>(
 where
     DynamicsDerivatives<D>: Send,
 {
-    let star = polished(problem, us_init, path);
     let start = |e: f64| -> Vec<Vec<f64>> {
         star.us
             .iter()
@@ -126,21 +131,27 @@ where
     let order = |solver: Option<SecondOrderPath>| {
         let (g0a, g1a) = one_step(name, problem, &a, solver);
         let (g0b, g1b) = one_step(name, problem, &b, solver);
-        (g1b / g1a).ln() / (g0b / g0a).ln()
+        let linear = g0b / g0a;
+        assert!(
+            (linear - 0.1).abs() <= 1e-3,
+            "{name}: g₀ is not linear in ε: g₀(ε/10)/g₀(ε) = {linear}"
+        );
+        (g1b / g1a).ln() / linear.ln()
     };
     let p = (order(Some(path)), order(None));
     eprintln!("{name}: order DDP {:.4}, iLQR {:.4}", p.0, p.1);
     p
 }
 
-fn assert_orders(name: &str, (ddp, ilqr): (f64, f64)) {
+/// `p̂` within `tol` of 2 (exact DDP) and of 1 (iLQR).
+fn assert_orders(name: &str, (ddp, ilqr): (f64, f64), tol: f64) {
     assert!(
-        (ddp - 2.0).abs() <= 0.1,
-        "{name}: exact DDP's order {ddp} (quadratic: 2)"
+        (ddp - 2.0).abs() <= tol,
+        "{name}: exact DDP's order {ddp} (quadratic: 2 ± {tol})"
     );
     assert!(
-        (ilqr - 1.0).abs() <= 0.1,
-        "{name}: iLQR's order {ilqr} (linear: 1)"
+        (ilqr - 1.0).abs() <= tol,
+        "{name}: iLQR's order {ilqr} (linear: 1 ± {tol})"
     );
 }
 
@@ -149,8 +160,9 @@ fn pendulum_exact_ddp_converges_quadratically() {
     let b = PendulumSpec::lesson().built().unwrap();
     for path in [SecondOrderPath::Contracted, SecondOrderPath::Tensor] {
         let name = format!("pendulum ({path:?})");
-        let p = orders(&name, &b.problem, &b.us_init, path, 1e-2, |_, _| true);
-        assert_orders(&name, p);
+        let star = polished(&b.problem, &b.us_init, path);
+        let p = orders(&name, &b.problem, &star, path, 1e-2, |_, _| true);
+        assert_orders(&name, p, 0.02);
     }
 }
 
@@ -158,8 +170,10 @@ fn pendulum_exact_ddp_converges_quadratically() {
 fn swingup_exact_ddp_converges_quadratically() {
     let b = PendulumSpec::swingup().built().unwrap();
     let path = SecondOrderPath::Contracted;
-    let p = orders("swingup", &b.problem, &b.us_init, path, 3e-5, |_, _| true);
-    assert_orders("swingup", p);
+    let star = polished(&b.problem, &b.us_init, path);
+    // Its rounding floor is closest to g₁: the wider band.
+    let p = orders("swingup", &b.problem, &star, path, 3e-5, |_, _| true);
+    assert_orders("swingup", p, 0.1);
 }
 
 #[test]
@@ -174,8 +188,9 @@ fn panda_reach_exact_ddp_converges_quadratically_with_each_integrator() {
         let b = spec.build().unwrap();
         let name = format!("panda-reach ({integrator:?})");
         let path = SecondOrderPath::Contracted;
-        let p = orders(&name, &b.problem, &b.us_init, path, 1e-5, |_, _| true);
-        assert_orders(&name, p);
+        let star = polished(&b.problem, &b.us_init, path);
+        let p = orders(&name, &b.problem, &star, path, 1e-5, |_, _| true);
+        assert_orders(&name, p, 0.02);
     }
 }
 
@@ -195,6 +210,6 @@ fn torque_limited_panda_reach_exact_ddp_converges_quadratically() {
         .flat_map(|u| u.iter().enumerate().filter(|&(i, &v)| !free(i, v)))
         .count();
     assert!(at_bound >= 10, "only {at_bound} controls at a bound");
-    let p = orders(name, &b.problem, &b.us_init, path, 1e-5, free);
-    assert_orders(name, p);
+    let p = orders(name, &b.problem, &star, path, 1e-5, free);
+    assert_orders(name, p, 0.02);
 }

@@ -216,8 +216,9 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
     /// [`jacobians_recorded`](Self::jacobians_recorded) that also writes the model's derivative
     /// cache ([`Dynamics::jacobians_cached`], [`Dynamics::derivative_cache_len`] values) for
     /// [`contracted_hessian_cached`](Self::contracted_hessian_cached) at the same point (the
-    /// solvers keep one per knot). Same `f_x`, `f_u`. Where the model has no structured path
-    /// the cache is filled with NaN, so that a model's Hessian never reads a stale one.
+    /// solvers keep one per knot). Same `f_x`, `f_u`. The cache is filled with NaN first, so
+    /// that what the model does not write (all of it where the model has no structured path)
+    /// can never be read back as a stale value: a Hessian made from it is NaN, not wrong.
     #[allow(clippy::too_many_arguments)]
     pub fn jacobians_cached(
         &mut self,
@@ -267,6 +268,7 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         };
         let structured = match (record, cache) {
             (Some(r), Some(c)) => {
+                c.fill(f64::NAN);
                 let done = model.jacobians_cached(ws, x, u, r, c, fx.as_mut(), fu.as_mut());
                 if !done {
                     c.fill(f64::NAN);
@@ -382,7 +384,8 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
     /// [`contracted_hessian_recorded`](Self::contracted_hessian_recorded) at a point where
     /// [`jacobians_cached`](Self::jacobians_cached) wrote `cache`
     /// ([`Dynamics::contracted_hessian_cached`]: RK4 then reuses its stage Jacobians). Same
-    /// result; a cache of the wrong length is ignored.
+    /// result (a [`Discretized`](crate::Discretized) model ignores a cache of the wrong
+    /// length).
     #[allow(clippy::too_many_arguments)]
     pub fn contracted_hessian_cached(
         &mut self,

@@ -153,7 +153,8 @@ pub trait Dynamics: Sync {
     /// [`contracted_hessian_cached`](Dynamics::contracted_hessian_cached) at the same point, e.g.
     /// RK4's four stage acceleration Jacobians in [`Discretized`]. The solvers keep one cache
     /// per knot, written with the nominal's Jacobians and read by every backward pass at that
-    /// nominal.
+    /// nominal. A model that keeps one overrides all three methods together: the default
+    /// `jacobians_cached` writes nothing (and the engine leaves the cache NaN).
     fn derivative_cache_len(&self) -> usize {
         0
     }

@@ -429,7 +429,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 k: vec![0.0; nu],
                 gain: Mat::zeros(nu, nx),
                 gain_t: Mat::zeros(nx, nu),
-                cache: vec![0.0; cache_len],
+                // NaN until the first derivatives write it (never read before them).
+                cache: vec![f64::NAN; cache_len],
                 finite: true,
             })
             .collect();
