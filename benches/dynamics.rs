@@ -89,7 +89,7 @@ fn knot_derivatives(c: &mut Criterion) {
     ad.eval_recorded(f, &x, &u, &mut xnext, &mut record);
     g.bench_function(
         "jacobians, acceleration recorded by the rollout (the solver's path)",
-        |b| b.iter(|| ad.jacobians_recorded(f, &x, &u, &record, fx.as_mut(), fu.as_mut())),
+        |b| b.iter(|| ad.jacobians_at_knot(f, &x, &u, &record, &mut [], fx.as_mut(), fu.as_mut())),
     );
     g.bench_function("jacobians reference (21 Dual64 passes of the step)", |b| {
         b.iter(|| ad.jacobians_reference(f, &x, &u, fx.as_mut(), fu.as_mut()))
@@ -119,13 +119,14 @@ fn knot_derivatives(c: &mut Criterion) {
         "contracted hessian, f_x/f_u given, acceleration recorded (the solver's path)",
         |b| {
             b.iter(|| {
-                ad.contracted_hessian_recorded(
+                ad.contracted_hessian_at_knot(
                     f,
                     &x,
                     &u,
                     fx.as_ref(),
                     fu.as_ref(),
                     &record,
+                    &[],
                     &lambda,
                     hxx.as_mut(),
                     hux.as_mut(),

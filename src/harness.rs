@@ -6,7 +6,7 @@ use crate::Error;
 use ddpkit_ad::{Cost, Dynamics, DynamicsDerivatives};
 use ddpkit_ddp::{DdpOptions, SecondOrderPath, Strategy};
 use ddpkit_ocp::{
-    check_workspace_for, cost_engine_bytes, dynamics_engine_bytes, result_bytes,
+    check_workspace_for, cost_engine_bytes, dynamics_engine_bytes, knot_cache_len, result_bytes,
     solver_fixed_bytes, workers, workspace_bytes, IterationRecord, Problem, Settings, SolveResult,
 };
 use ddpkit_rbd::ocp::ReachCost;
@@ -210,7 +210,7 @@ pub fn check_workspaces<D: Dynamics>(
     cost_engines: u64,
 ) -> Result<(), Error> {
     let (nx, nu) = (dynamics.nx(), dynamics.nu());
-    let (record, cache) = (dynamics.record_len(), dynamics.derivative_cache_len());
+    let record = dynamics.record_len();
     let kept_per_run = result_bytes(nx, nu, 1).saturating_add(EE_PATH_BYTES_PER_KNOT);
     // What `check_workspace_for` counts once without growing with N, for the other copies:
     // the dynamics engines (with their structs) and the solver's own buffers.
@@ -219,6 +219,9 @@ pub fn check_workspaces<D: Dynamics>(
     for (i, &kind) in solvers.iter().enumerate() {
         let options = kind.ddp_options_with(tuning);
         let own = options.map_or(0, |o| ddpkit_ddp::workspace_bytes_per_knot(nx, nu, o.path));
+        // Only a DDP solver on the contracted path keeps the dynamics' derivative caches.
+        let reads_cache = options.is_some_and(|o| ddpkit_ddp::reads_derivative_cache(o.path));
+        let cache = knot_cache_len(dynamics, reads_cache);
         // `copies` solvers per knot: one counted by `check_workspace_for` itself, the rest here.
         let others =
             workspace_bytes(nx, nu, record, cache, 1, own).saturating_mul(copies.saturating_sub(1));
@@ -231,7 +234,7 @@ pub fn check_workspaces<D: Dynamics>(
         let fixed = per_copy
             .saturating_mul(copies)
             .saturating_add(dynamics_engines.saturating_mul(copies.saturating_sub(1)));
-        check_workspace_for(dynamics, horizon, settings, extra, fixed)?;
+        check_workspace_for(dynamics, horizon, settings, reads_cache, extra, fixed)?;
     }
     Ok(())
 }

@@ -245,7 +245,8 @@ fn workspace_estimate_covers_the_allocations() {
     let tensor_extra =
         ddp::SecondOrder::new(arm.problem.dynamics(), 1, tensor).workspace_bytes_per_knot();
     assert!(tensor_extra > 0);
-    // RK4: records of its four stage accelerations and a derivative cache of their Jacobians.
+    // RK4: records of its four stage accelerations and, for exact DDP, a derivative cache of
+    // their Jacobians.
     let rk4 = panda_rk4();
     let rk4_dynamics = rk4.dynamics().unwrap();
     let (rk4_record, rk4_cache) = (
@@ -270,6 +271,8 @@ fn workspace_estimate_covers_the_allocations() {
             (rk4_record, rk4_cache),
             0,
         ),
+        // iLQR adds no second-order terms: its knots keep no derivative cache.
+        ("ilqr, rk4", &rk4, None, (rk4_record, 0), 0),
     ] {
         let measured = (live_solver_bytes(spec, 200, options)
             - live_solver_bytes(spec, 100, options)) as f64

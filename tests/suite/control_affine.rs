@@ -32,15 +32,22 @@ impl<D: Dynamics> Dynamics for NotAffine<D> {
     fn step<T: Scalar>(&self, d: &mut Self::Data<T>, x: &[T], u: &[T], xnext: &mut [T]) {
         self.inner.step(d, x, u, xnext)
     }
+    // The solver hands this model records of its own `record_len` and caches of its own
+    // `derivative_cache_len` (0): with `records: false` and always for the cache, empty slices,
+    // which the inner model ignores.
+    #[allow(clippy::too_many_arguments)]
     fn jacobians_structured(
         &self,
         ws: DynamicsWorkspace<'_, Self>,
         x: &[f64],
         u: &[f64],
+        record: &[f64],
+        cache: &mut [f64],
         fx: MatMut<'_, f64>,
         fu: MatMut<'_, f64>,
     ) -> bool {
-        self.inner.jacobians_structured(ws, x, u, fx, fu)
+        self.inner
+            .jacobians_structured(ws, x, u, record, cache, fx, fu)
     }
     fn record_len(&self) -> usize {
         if self.records {
@@ -59,17 +66,6 @@ impl<D: Dynamics> Dynamics for NotAffine<D> {
     ) {
         self.inner.step_recorded(d, x, u, xnext, record)
     }
-    fn jacobians_recorded(
-        &self,
-        ws: DynamicsWorkspace<'_, Self>,
-        x: &[f64],
-        u: &[f64],
-        record: &[f64],
-        fx: MatMut<'_, f64>,
-        fu: MatMut<'_, f64>,
-    ) -> bool {
-        self.inner.jacobians_recorded(ws, x, u, record, fx, fu)
-    }
     fn contracted_hessian_structured(
         &self,
         ws: DynamicsWorkspace<'_, Self>,
@@ -78,12 +74,13 @@ impl<D: Dynamics> Dynamics for NotAffine<D> {
         lambda: &[f64],
         first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
         record: &[f64],
+        cache: &[f64],
         hxx: MatMut<'_, f64>,
         hux: MatMut<'_, f64>,
         huu: MatMut<'_, f64>,
     ) -> bool {
         self.inner
-            .contracted_hessian_structured(ws, x, u, lambda, first, record, hxx, hux, huu)
+            .contracted_hessian_structured(ws, x, u, lambda, first, record, cache, hxx, hux, huu)
     }
 }
 

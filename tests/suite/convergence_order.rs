@@ -65,13 +65,14 @@ where
     polished
 }
 
-/// `(g₀, g₁)` of one iteration from `us` with `λ = 0`, which must take the full step.
+/// `(g₀, g₁)` of one iteration from `us` with `λ = 0`, which must take the full step, and the
+/// controls it returns.
 fn one_step<D: Dynamics, C: Cost, CT: Cost>(
     name: &str,
     problem: &Problem<D, C, CT>,
     us: &[Vec<f64>],
     ddp_path: Option<SecondOrderPath>,
-) -> (f64, f64)
+) -> (f64, f64, Vec<Vec<f64>>)
 where
     DynamicsDerivatives<D>: Send,
 {
@@ -92,12 +93,15 @@ where
         it.accepted && it.alpha == 1.0 && it.lambda == 0.0,
         "{name}: not a full, unregularized step: {it:?}"
     );
-    (it.gradient_norm, r.gradient_norm)
+    (it.gradient_norm, r.gradient_norm, r.us)
 }
 
 /// `p̂` of exact DDP and of iLQR from `ū* + ε·w`, `ε ∈ {eps, eps/10}`, `ū* = star` (from
 /// [`polished`]); `free` chooses the controls that are perturbed (the others keep their value,
-/// e.g. at a bound).
+/// e.g. at a bound). Each step must keep that choice: a control free at `ū*` is free after the
+/// step and one held (at a bound) is held, so that the two steps of an estimate solve the same
+/// equality-constrained problem (an active set that changes between them would make `p̂`
+/// meaningless).
 fn orders<D: Dynamics, C: Cost, CT: Cost>(
     name: &str,
     problem: &Problem<D, C, CT>,
@@ -128,9 +132,23 @@ where
             .collect()
     };
     let (a, b) = (start(eps), start(eps / 10.0));
+    let same_set = |us: &[Vec<f64>], what: &str| {
+        for (k, (u, s)) in us.iter().zip(&star.us).enumerate() {
+            for (i, (&v, &w)) in u.iter().zip(s).enumerate() {
+                assert_eq!(
+                    free(i, v),
+                    free(i, w),
+                    "{name}, {what}: u[{k}][{i}] = {v} after the step, {w} at the optimum"
+                );
+            }
+        }
+    };
     let order = |solver: Option<SecondOrderPath>| {
-        let (g0a, g1a) = one_step(name, problem, &a, solver);
-        let (g0b, g1b) = one_step(name, problem, &b, solver);
+        let what = if solver.is_some() { "DDP" } else { "iLQR" };
+        let (g0a, g1a, ua) = one_step(name, problem, &a, solver);
+        let (g0b, g1b, ub) = one_step(name, problem, &b, solver);
+        same_set(&ua, what);
+        same_set(&ub, what);
         let linear = g0b / g0a;
         assert!(
             (linear - 0.1).abs() <= 1e-3,

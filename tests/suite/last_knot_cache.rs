@@ -25,7 +25,7 @@ fn knot<D: Dynamics>(f: &D, ad: &mut DynamicsDerivatives<D>, x: Vec<f64>, u: Vec
     ad.eval_recorded(f, &x, &u, &mut xnext, &mut record);
     let (mut fx, mut fu) = (Mat::zeros(nx, nx), Mat::zeros(nx, nu));
     let mut cache = vec![0.0; f.derivative_cache_len()];
-    ad.jacobians_cached(f, &x, &u, &record, &mut cache, fx.as_mut(), fu.as_mut());
+    ad.jacobians_at_knot(f, &x, &u, &record, &mut cache, fx.as_mut(), fu.as_mut());
     Knot {
         x,
         u,
@@ -71,7 +71,7 @@ fn fresh<D: Dynamics>(
 ) -> [Vec<f64>; 3] {
     let h = blocks(f.nx(), f.nu(), |hxx, hux, huu| {
         let (fx, fu) = (kn.fx.as_ref(), kn.fu.as_ref());
-        ad.contracted_hessian_recorded(f, &kn.x, &kn.u, fx, fu, &kn.record, vx, hxx, hux, huu)
+        ad.contracted_hessian_at_knot(f, &kn.x, &kn.u, fx, fu, &kn.record, &[], vx, hxx, hux, huu)
     });
     // As added to zero matrices (`0 + (−0) = +0`).
     h.map(|b| b.into_iter().map(|x| 0.0 + x).collect())

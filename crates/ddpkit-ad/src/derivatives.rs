@@ -198,29 +198,17 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         model.step_recorded(&mut self.d0, x, u, xnext, record);
     }
 
-    /// [`jacobians`](Self::jacobians) at a point whose [`eval_recorded`](Self::eval_recorded)
-    /// wrote `record` ([`Dynamics::jacobians_recorded`]; a record of the wrong length is
-    /// ignored). Same result as [`jacobians`](Self::jacobians).
-    pub fn jacobians_recorded(
-        &mut self,
-        model: &D,
-        x: &[f64],
-        u: &[f64],
-        record: &[f64],
-        fx: MatMut<'_, f64>,
-        fu: MatMut<'_, f64>,
-    ) {
-        self.jacobians_with(model, x, u, Some(record), None, fx, fu);
-    }
-
-    /// [`jacobians_recorded`](Self::jacobians_recorded) that also writes the model's derivative
-    /// cache ([`Dynamics::jacobians_cached`], [`Dynamics::derivative_cache_len`] values) for
-    /// [`contracted_hessian_cached`](Self::contracted_hessian_cached) at the same point (the
-    /// solvers keep one per knot). Same `f_x`, `f_u`. The cache is filled with NaN first, so
-    /// that what the model does not write (all of it where the model has no structured path)
-    /// can never be read back as a stale value: a Hessian made from it is NaN, not wrong.
+    /// [`jacobians`](Self::jacobians) at a knot: at a point whose
+    /// [`eval_recorded`](Self::eval_recorded) wrote `record`, filling the knot's derivative
+    /// `cache` ([`Dynamics::derivative_cache_len`] values, or empty for none) for
+    /// [`contracted_hessian_at_knot`](Self::contracted_hessian_at_knot) at the same point
+    /// ([`Dynamics::jacobians_structured`]; a record or cache of the wrong length is ignored).
+    /// Same `f_x`, `f_u` as [`jacobians`](Self::jacobians). The cache is filled with NaN
+    /// first, so that what the model does not write (all of it where the model has no
+    /// structured path) can never be read back as a stale value: a Hessian made from it is
+    /// NaN, not wrong.
     #[allow(clippy::too_many_arguments)]
-    pub fn jacobians_cached(
+    pub fn jacobians_at_knot(
         &mut self,
         model: &D,
         x: &[f64],
@@ -230,7 +218,7 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         fx: MatMut<'_, f64>,
         fu: MatMut<'_, f64>,
     ) {
-        self.jacobians_with(model, x, u, Some(record), Some(cache), fx, fu);
+        self.jacobians_with(model, x, u, record, cache, fx, fu);
     }
 
     /// `f_x = ∂f/∂x` (nx × nx) and `f_u = ∂f/∂u` (nx × nu): the model's structured fast path
@@ -246,7 +234,7 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         fx: MatMut<'_, f64>,
         fu: MatMut<'_, f64>,
     ) {
-        self.jacobians_with(model, x, u, None, None, fx, fu);
+        self.jacobians_with(model, x, u, &[], &mut [], fx, fu);
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -255,8 +243,8 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         model: &D,
         x: &[f64],
         u: &[f64],
-        record: Option<&[f64]>,
-        cache: Option<&mut [f64]>,
+        record: &[f64],
+        cache: &mut [f64],
         mut fx: MatMut<'_, f64>,
         mut fu: MatMut<'_, f64>,
     ) {
@@ -266,19 +254,11 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
             hyper: &mut self.d2,
             dense: &mut self.d3,
         };
-        let structured = match (record, cache) {
-            (Some(r), Some(c)) => {
-                c.fill(f64::NAN);
-                let done = model.jacobians_cached(ws, x, u, r, c, fx.as_mut(), fu.as_mut());
-                if !done {
-                    c.fill(f64::NAN);
-                }
-                done
-            }
-            (Some(r), None) => model.jacobians_recorded(ws, x, u, r, fx.as_mut(), fu.as_mut()),
-            (None, _) => model.jacobians_structured(ws, x, u, fx.as_mut(), fu.as_mut()),
-        };
+        cache.fill(f64::NAN);
+        let structured =
+            model.jacobians_structured(ws, x, u, record, cache, fx.as_mut(), fu.as_mut());
         if !structured {
+            cache.fill(f64::NAN);
             self.jacobians_reference(model, x, u, fx, fu);
         }
     }
@@ -359,35 +339,14 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         self.contracted_hessian_with(model, x, u, first, &[], &[], lambda, hxx, hux, huu);
     }
 
-    /// [`contracted_hessian_given`](Self::contracted_hessian_given) at a point whose
-    /// [`eval_recorded`](Self::eval_recorded) wrote `record` (the solvers keep one per knot):
-    /// the model may reuse it (the arm then skips its ABA pass for `a`). Same result; a record
-    /// of the wrong length is ignored.
-    #[allow(clippy::too_many_arguments)]
-    pub fn contracted_hessian_recorded(
-        &mut self,
-        model: &D,
-        x: &[f64],
-        u: &[f64],
-        fx: MatRef<'_, f64>,
-        fu: MatRef<'_, f64>,
-        record: &[f64],
-        lambda: &[f64],
-        hxx: MatMut<'_, f64>,
-        hux: MatMut<'_, f64>,
-        huu: MatMut<'_, f64>,
-    ) {
-        let first = Some((fx, fu));
-        self.contracted_hessian_with(model, x, u, first, record, &[], lambda, hxx, hux, huu);
-    }
-
-    /// [`contracted_hessian_recorded`](Self::contracted_hessian_recorded) at a point where
-    /// [`jacobians_cached`](Self::jacobians_cached) wrote `cache`
-    /// ([`Dynamics::contracted_hessian_cached`]: RK4 then reuses its stage Jacobians). Same
-    /// result (a [`Discretized`](crate::Discretized) model ignores a cache of the wrong
+    /// [`contracted_hessian_given`](Self::contracted_hessian_given) at a knot: at a point
+    /// whose [`eval_recorded`](Self::eval_recorded) wrote `record` (the arm then skips its ABA
+    /// pass for `a`) and where [`jacobians_at_knot`](Self::jacobians_at_knot) filled `cache`
+    /// (RK4 then reuses its stage Jacobians); either may be empty. Same result (a
+    /// [`Discretized`](crate::Discretized) model ignores a record or cache of the wrong
     /// length).
     #[allow(clippy::too_many_arguments)]
-    pub fn contracted_hessian_cached(
+    pub fn contracted_hessian_at_knot(
         &mut self,
         model: &D,
         x: &[f64],
@@ -425,7 +384,7 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
             hyper: &mut self.d2,
             dense: &mut self.d3,
         };
-        if !model.contracted_hessian_cached(
+        if !model.contracted_hessian_structured(
             ws,
             x,
             u,

@@ -85,11 +85,26 @@ pub trait Dynamics: Sync {
     /// [`DynamicsDerivatives::jacobians`](crate::DynamicsDerivatives::jacobians) fall back to
     /// generic dual-number AD through [`step`](Dynamics::step); an override must return the
     /// same matrices (to rounding) when it returns `true`. [`Discretized`] overrides it.
+    ///
+    /// What the solvers keep at a knot comes with the point, each possibly empty (a model
+    /// ignores a slice of a length other than its own):
+    /// * `record`: what [`step_recorded`](Dynamics::step_recorded) wrote at `(x, u)`
+    ///   ([`record_len`](Dynamics::record_len) values), e.g. the acceleration, which the
+    ///   model may reuse instead of recomputing it;
+    /// * `cache`: the knot's derivative cache
+    ///   ([`derivative_cache_len`](Dynamics::derivative_cache_len) values), which the model may
+    ///   fill with what [`contracted_hessian_structured`](Dynamics::contracted_hessian_structured)
+    ///   at the same `(x, u)` needs again (RK4's stage Jacobians). A model may rely on its cache
+    ///   there only where this method returned `true` at that point; the solvers pass an empty
+    ///   cache when no second-order terms will follow (iLQR).
+    #[allow(clippy::too_many_arguments)]
     fn jacobians_structured(
         &self,
         _ws: DynamicsWorkspace<'_, Self>,
         _x: &[f64],
         _u: &[f64],
+        _record: &[f64],
+        _cache: &mut [f64],
         _fx: MatMut<'_, f64>,
         _fu: MatMut<'_, f64>,
     ) -> bool
@@ -100,7 +115,7 @@ pub trait Dynamics: Sync {
     }
 
     /// Length of the per-knot record that [`step_recorded`](Dynamics::step_recorded) writes
-    /// for [`jacobians_recorded`](Dynamics::jacobians_recorded) (default 0: no record).
+    /// for the structured derivatives (default 0: no record).
     fn record_len(&self) -> usize {
         0
     }
@@ -130,78 +145,15 @@ pub trait Dynamics: Sync {
         self.step(data, x, u, xnext);
     }
 
-    /// [`jacobians_structured`](Dynamics::jacobians_structured) at a point `(x, u)` whose
-    /// [`step_recorded`](Dynamics::step_recorded) wrote `record`; same contract and result
-    /// (to rounding). Default: ignores the record.
-    fn jacobians_recorded(
-        &self,
-        ws: DynamicsWorkspace<'_, Self>,
-        x: &[f64],
-        u: &[f64],
-        _record: &[f64],
-        fx: MatMut<'_, f64>,
-        fu: MatMut<'_, f64>,
-    ) -> bool
-    where
-        Self: Sized,
-    {
-        self.jacobians_structured(ws, x, u, fx, fu)
-    }
-
-    /// Length of the per-knot derivative cache (default 0: none): what
-    /// [`jacobians_cached`](Dynamics::jacobians_cached) keeps at a point for
-    /// [`contracted_hessian_cached`](Dynamics::contracted_hessian_cached) at the same point, e.g.
-    /// RK4's four stage acceleration Jacobians in [`Discretized`]. The solvers keep one cache
-    /// per knot, written with the nominal's Jacobians and read by every backward pass at that
-    /// nominal. A model that keeps one overrides all three methods together: the default
-    /// `jacobians_cached` writes nothing (and the engine leaves the cache NaN).
+    /// Length of the per-knot derivative cache (default 0: none), which
+    /// [`jacobians_structured`](Dynamics::jacobians_structured) fills at a point for
+    /// [`contracted_hessian_structured`](Dynamics::contracted_hessian_structured) at the same
+    /// point, e.g. RK4's four stage acceleration Jacobians in [`Discretized`]. The exact-DDP
+    /// solver keeps one cache per knot, written with the nominal's Jacobians and read by every
+    /// backward pass at that nominal (the engine fills it with NaN before the model writes it,
+    /// so that what the model leaves unwritten is never read as a stale value).
     fn derivative_cache_len(&self) -> usize {
         0
-    }
-
-    /// [`jacobians_recorded`](Dynamics::jacobians_recorded) that may also write `cache`
-    /// ([`derivative_cache_len`](Dynamics::derivative_cache_len) values; a model ignores a
-    /// cache of another length). Same contract and result. A model may rely on its cache in
-    /// [`contracted_hessian_cached`](Dynamics::contracted_hessian_cached) only where this
-    /// returned `true` at the same `(x, u)`. Default: `jacobians_recorded`, cache untouched.
-    #[allow(clippy::too_many_arguments)]
-    fn jacobians_cached(
-        &self,
-        ws: DynamicsWorkspace<'_, Self>,
-        x: &[f64],
-        u: &[f64],
-        record: &[f64],
-        _cache: &mut [f64],
-        fx: MatMut<'_, f64>,
-        fu: MatMut<'_, f64>,
-    ) -> bool
-    where
-        Self: Sized,
-    {
-        self.jacobians_recorded(ws, x, u, record, fx, fu)
-    }
-
-    /// [`contracted_hessian_structured`](Dynamics::contracted_hessian_structured) at a point
-    /// where [`jacobians_cached`](Dynamics::jacobians_cached) wrote `cache` (empty: none); same
-    /// contract and result. Default: `contracted_hessian_structured`, cache ignored.
-    #[allow(clippy::too_many_arguments)]
-    fn contracted_hessian_cached(
-        &self,
-        ws: DynamicsWorkspace<'_, Self>,
-        x: &[f64],
-        u: &[f64],
-        lambda: &[f64],
-        first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
-        record: &[f64],
-        _cache: &[f64],
-        hxx: MatMut<'_, f64>,
-        hux: MatMut<'_, f64>,
-        huu: MatMut<'_, f64>,
-    ) -> bool
-    where
-        Self: Sized,
-    {
-        self.contracted_hessian_structured(ws, x, u, lambda, first, record, hxx, hux, huu)
     }
 
     /// Optional fast path for the Hessian blocks of the scalar `λᵀf(x, u)`: `hxx = (λᵀf)_xx`
@@ -209,11 +161,13 @@ pub trait Dynamics: Sync {
     /// default) for generic hyper-dual AD through [`step`](Dynamics::step). [`Discretized`]
     /// overrides it for all three schemes (RK4 through its stages).
     ///
-    /// `first`, when given, holds `(f_x, f_u)` at the same `(x, u)` (computed before by
-    /// [`DynamicsDerivatives::jacobians`](crate::DynamicsDerivatives::jacobians)), which a model
-    /// may reuse instead of recomputing first derivatives; `record`, when not empty, is what
-    /// [`step_recorded`](Dynamics::step_recorded) wrote at `(x, u)` (a model ignores a record
-    /// of the wrong length).
+    /// What the caller knows at `(x, u)` comes with it, each possibly absent or empty (a model
+    /// ignores a slice of a length other than its own):
+    /// * `first`: `(f_x, f_u)` at the same point (from
+    ///   [`DynamicsDerivatives::jacobians`](crate::DynamicsDerivatives::jacobians)), which a
+    ///   model may reuse instead of recomputing first derivatives;
+    /// * `record`: what [`step_recorded`](Dynamics::step_recorded) wrote at `(x, u)`;
+    /// * `cache`: what [`jacobians_structured`](Dynamics::jacobians_structured) kept at `(x, u)`.
     #[allow(clippy::too_many_arguments)]
     fn contracted_hessian_structured(
         &self,
@@ -223,6 +177,7 @@ pub trait Dynamics: Sync {
         _lambda: &[f64],
         _first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
         _record: &[f64],
+        _cache: &[f64],
         _hxx: MatMut<'_, f64>,
         _hux: MatMut<'_, f64>,
         _huu: MatMut<'_, f64>,
@@ -990,15 +945,24 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     /// rule through its four stages, `[f_x f_u] = E + dt/6·Σ_s w_s·∂k_s/∂z` (`E = [I 0]`,
     /// `w = (1, 2, 2, 1)`, `∂k_s/∂z` from the stages' acceleration Jacobians: see
     /// `Discretized::rk4_stages`).
+    ///
+    /// A record of the step (its acceleration, or RK4's four) is handed to
+    /// [`SecondOrderSystem::acceleration_jacobian_at`] instead of being recomputed. RK4 also
+    /// keeps its four stage acceleration Jacobians in `cache` when it is one
+    /// ([`derivative_cache_len`](Dynamics::derivative_cache_len) values).
+    #[allow(clippy::too_many_arguments)]
     fn jacobians_structured(
         &self,
         ws: DynamicsWorkspace<'_, Self>,
         x: &[f64],
         u: &[f64],
+        record: &[f64],
+        cache: &mut [f64],
         fx: MatMut<'_, f64>,
         fu: MatMut<'_, f64>,
     ) -> bool {
-        self.structured_jacobians(ws, x, u, None, None, fx, fu)
+        let acc = self.recorded_acceleration(record);
+        self.structured_jacobians(ws, x, u, acc, Some(cache), fx, fu)
     }
 
     /// Euler schemes: affine in `u` when the acceleration is (`v⁺ = v + dt·a`, and `q⁺` is
@@ -1039,21 +1003,6 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         }
     }
 
-    /// [`jacobians_structured`](Dynamics::jacobians_structured) with the recorded acceleration
-    /// handed to [`SecondOrderSystem::acceleration_jacobian_at`].
-    fn jacobians_recorded(
-        &self,
-        ws: DynamicsWorkspace<'_, Self>,
-        x: &[f64],
-        u: &[f64],
-        record: &[f64],
-        fx: MatMut<'_, f64>,
-        fu: MatMut<'_, f64>,
-    ) -> bool {
-        let acc = self.recorded_acceleration(record);
-        self.structured_jacobians(ws, x, u, acc, None, fx, fu)
-    }
-
     /// RK4: its four stage acceleration Jacobians `A_s = ∂a/∂(q, v, u)(X_s, u)`, `nq × nz`
     /// each, side by side column-major (`4·nq·(2nq + nu)` values), which its contracted
     /// Hessian needs again at every backward pass; the Euler schemes read theirs back from
@@ -1065,51 +1014,6 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
                 4 * n * (2 * n + self.system.nu())
             }
             Integrator::Euler | Integrator::SemiImplicitEuler => 0,
-        }
-    }
-
-    /// [`jacobians_recorded`](Dynamics::jacobians_recorded); RK4 also keeps its four `A_s` in
-    /// `cache` ([`derivative_cache_len`](Dynamics::derivative_cache_len)).
-    fn jacobians_cached(
-        &self,
-        ws: DynamicsWorkspace<'_, Self>,
-        x: &[f64],
-        u: &[f64],
-        record: &[f64],
-        cache: &mut [f64],
-        fx: MatMut<'_, f64>,
-        fu: MatMut<'_, f64>,
-    ) -> bool {
-        let acc = self.recorded_acceleration(record);
-        self.structured_jacobians(ws, x, u, acc, Some(cache), fx, fu)
-    }
-
-    /// [`contracted_hessian_structured`](Dynamics::contracted_hessian_structured); RK4 takes its
-    /// four `A_s` from `cache` (written by [`jacobians_cached`](Dynamics::jacobians_cached) at
-    /// the same point) instead of recomputing them: bitwise the same blocks, and 14 % fewer
-    /// instructions per exact-DDP solve of panda-reach with RK4 (docs/benchmarks.md,
-    /// "panda-reach with RK4").
-    fn contracted_hessian_cached(
-        &self,
-        ws: DynamicsWorkspace<'_, Self>,
-        x: &[f64],
-        u: &[f64],
-        lambda: &[f64],
-        first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
-        record: &[f64],
-        cache: &[f64],
-        hxx: MatMut<'_, f64>,
-        hux: MatMut<'_, f64>,
-        huu: MatMut<'_, f64>,
-    ) -> bool {
-        match self.stage_jacobian_cache(cache) {
-            Some(c) => {
-                let acc = self.recorded_acceleration(record);
-                self.rk4_contracted_hessian(ws, x, u, acc, Some(c), lambda, hxx, hux, huu)
-            }
-            None => {
-                self.contracted_hessian_structured(ws, x, u, lambda, first, record, hxx, hux, huu)
-            }
         }
     }
 
@@ -1127,7 +1031,12 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     /// RK4: `Σ_s G_sᵀ·∂²(μ_sᵀa)/∂Y²(Y_s)·G_s` over its four stages `Y_s = (X_s, u)`,
     /// `G_s = ∂Y_s/∂z`, with `μ_s` from the adjoint of the stages (`Discretized`'s
     /// `rk4_contracted_hessian`); `first` is not used, a record of the step (the four stages'
-    /// accelerations) replaces the stages' ABA passes.
+    /// accelerations) replaces the stages' ABA passes, and a cache that
+    /// [`jacobians_structured`](Dynamics::jacobians_structured) filled at the same point (the
+    /// four `A_s`) replaces their recomputation: bitwise the same blocks, and 14 % fewer
+    /// instructions per exact-DDP solve of panda-reach with RK4 (docs/benchmarks.md,
+    /// "panda-reach with RK4").
+    #[allow(clippy::too_many_arguments)]
     fn contracted_hessian_structured(
         &self,
         ws: DynamicsWorkspace<'_, Self>,
@@ -1136,13 +1045,15 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
         lambda: &[f64],
         first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
         record: &[f64],
+        cache: &[f64],
         hxx: MatMut<'_, f64>,
         hux: MatMut<'_, f64>,
         huu: MatMut<'_, f64>,
     ) -> bool {
         if matches!(self.integrator, Integrator::Rk4) {
             let acc = self.recorded_acceleration(record);
-            return self.rk4_contracted_hessian(ws, x, u, acc, None, lambda, hxx, hux, huu);
+            let stages = self.stage_jacobian_cache(cache);
+            return self.rk4_contracted_hessian(ws, x, u, acc, stages, lambda, hxx, hux, huu);
         }
         let n = self.system.nq();
         let nx = 2 * n;

@@ -177,6 +177,14 @@ impl LastKnot {
     }
 }
 
+/// Whether a [`SecondOrder`] on `path` reads the knots' derivative caches
+/// ([`Curvature::derivative_cache`]): the contracted path hands them to the model's Hessian
+/// (RK4's stage Jacobians, `ddpkit_ad::Dynamics::derivative_cache_len`); the tensor path forms
+/// its tensors without them.
+pub fn reads_derivative_cache(path: SecondOrderPath) -> bool {
+    path == SecondOrderPath::Contracted
+}
+
 /// Bytes per knot that a [`SecondOrder`] on `path` keeps on top of the solver's own workspace
 /// (the `extra_per_knot` of [`check_workspace`](ddpkit_ocp::check_workspace)): the
 /// [`SecondOrderPath::Tensor`] path's tensors `f_xx`, `f_ux`, `f_uu`,
@@ -285,6 +293,11 @@ where
         workspace_bytes_fixed(dynamics)
     }
 
+    /// [`reads_derivative_cache`]`(path)`: `true` on the contracted path.
+    fn derivative_cache(&self) -> bool {
+        reads_derivative_cache(self.options.path)
+    }
+
     /// The options ([`DdpOptions::validate`]) and the sizes and horizon this curvature was
     /// made for ([`SecondOrder::new`]) against the solver's problem: the state and control
     /// sizes must be the problem's, and the [`SecondOrderPath::Tensor`] path's per-knot
@@ -379,7 +392,7 @@ where
                 return;
             }
             SecondOrderPath::Contracted => {
-                w.engine.contracted_hessian_cached(
+                w.engine.contracted_hessian_at_knot(
                     dynamics,
                     x,
                     u,

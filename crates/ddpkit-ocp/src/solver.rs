@@ -29,7 +29,8 @@ const BLOCK_OVERHEAD: u64 = 64;
 /// An estimate, in bytes, of the per-knot storage of a [`Solver`] and of a solve's
 /// [`SolveResult`](crate::SolveResult) for `horizon` knots, `nx` states, `nu` controls,
 /// rollout records of `record_len` values ([`Dynamics::record_len`]) and derivative caches of
-/// `cache_len` values ([`Dynamics::derivative_cache_len`]), plus `extra_per_knot` bytes per
+/// `cache_len` values ([`knot_cache_len`]: [`Dynamics::derivative_cache_len`] for a curvature
+/// that reads them, else 0), plus `extra_per_knot` bytes per
 /// knot (a [`Curvature`]'s own, [`Curvature::workspace_bytes_per_knot`]). With
 /// `p(r) = ⌈r/8⌉·8` the rows faer stores per column ([`ddpkit_linalg::stored_rows`]):
 ///
@@ -40,7 +41,7 @@ const BLOCK_OVERHEAD: u64 = 64;
 /// `x`, `u`, `k`, `K` (`b` = 22 heap blocks, 23 with a cache, 64 bytes each for the allocator
 /// and the structs that hold them). The Panda (`n_x = 14`, `n_u = 7`, `r = 7`, `c = 0`)
 /// takes 13.5 KB per knot (tests/allocations.rs: 4 % above the bytes allocated); with RK4
-/// (`r = 28`, `c = 588`) 18.6 KB. Saturates at `u64::MAX` instead of overflowing.
+/// (`r = 28`) 18.6 KB for exact DDP (`c = 588`) and 13.8 KB for iLQR (`c = 0`). Saturates at `u64::MAX` instead of overflowing.
 pub fn workspace_bytes(
     nx: usize,
     nu: usize,
@@ -159,11 +160,14 @@ pub fn cost_engine_bytes<C: Cost, CT: Cost>(running: &C, terminal: &CT, workers:
 /// curvature's `extra_per_knot` bytes per knot), the derivative engines of its
 /// [`workers`]`(threads, N)` workers for the dynamics and both costs
 /// ([`cost_engine_bytes`]), and `extra_fixed` bytes more (a curvature's own engines,
-/// [`Curvature::workspace_bytes_fixed`]). [`Solver::new`] calls it before allocating the
-/// workspace and the curvature's storage ([`Curvature::allocate`]).
+/// [`Curvature::workspace_bytes_fixed`]). With `derivative_cache` (a curvature that reads
+/// it, [`Curvature::derivative_cache`]) each knot keeps the dynamics' derivative cache
+/// ([`Dynamics::derivative_cache_len`] values), else none. [`Solver::new`] calls it before
+/// allocating the workspace and the curvature's storage ([`Curvature::allocate`]).
 pub fn check_workspace<D: Dynamics, C: Cost, CT: Cost>(
     problem: &Problem<D, C, CT>,
     settings: &Settings,
+    derivative_cache: bool,
     extra_per_knot: u64,
     extra_fixed: u64,
 ) -> Result<(), ProblemError> {
@@ -173,9 +177,22 @@ pub fn check_workspace<D: Dynamics, C: Cost, CT: Cost>(
         problem.dynamics(),
         problem.horizon(),
         settings,
+        derivative_cache,
         extra_per_knot,
         extra_fixed.saturating_add(costs),
     )
+}
+
+/// The length of the derivative cache a [`Solver`] keeps per knot: the dynamics'
+/// [`Dynamics::derivative_cache_len`] for a curvature that reads it
+/// ([`Curvature::derivative_cache`]), else 0 (iLQR: the Jacobians are then computed without
+/// keeping anything for second-order terms that never come).
+pub fn knot_cache_len<D: Dynamics>(dynamics: &D, derivative_cache: bool) -> usize {
+    if derivative_cache {
+        dynamics.derivative_cache_len()
+    } else {
+        0
+    }
 }
 
 /// [`check_workspace`] from the dynamics and the horizon alone, before a problem is built:
@@ -185,13 +202,14 @@ pub fn check_workspace<D: Dynamics, C: Cost, CT: Cost>(
 /// dynamics' engines of [`workers`]`(settings.threads, horizon)` workers
 /// ([`dynamics_engine_bytes`]) and `extra_fixed` bytes (the costs'
 /// engines, [`cost_engine_bytes`], are the caller's to add: this function does not see the
-/// costs). For the Panda a worker's dynamics and running-cost engines take 0.9 MB; an arm's
+/// costs); `derivative_cache` as in [`check_workspace`]. For the Panda a worker's dynamics and running-cost engines take 0.9 MB; an arm's
 /// grow with the square of its joint count (a 2500-joint chain's part that does not grow with
 /// `N` is 26 GB with one worker: tests/allocations.rs).
 pub fn check_workspace_for<D: Dynamics>(
     dynamics: &D,
     horizon: usize,
     settings: &Settings,
+    derivative_cache: bool,
     extra_per_knot: u64,
     extra_fixed: u64,
 ) -> Result<(), ProblemError> {
@@ -200,7 +218,10 @@ pub fn check_workspace_for<D: Dynamics>(
     let fixed_bytes = dynamics_engine_bytes(dynamics, workers)
         .saturating_add(solver_fixed_bytes(nx, nu, settings.max_iterations))
         .saturating_add(extra_fixed);
-    let (record, cache) = (dynamics.record_len(), dynamics.derivative_cache_len());
+    let (record, cache) = (
+        dynamics.record_len(),
+        knot_cache_len(dynamics, derivative_cache),
+    );
     let bytes =
         workspace_bytes(nx, nu, record, cache, horizon, extra_per_knot).saturating_add(fixed_bytes);
     if bytes > settings.max_workspace_bytes {
@@ -246,6 +267,14 @@ pub trait Curvature<D: Dynamics>: Send {
     fn workspace_bytes_fixed(&self, _dynamics: &D) -> u64 {
         0
     }
+    /// Whether [`add_dynamics_terms`](Curvature::add_dynamics_terms) reads the knots'
+    /// derivative caches ([`Dynamics::derivative_cache_len`]). Only then does [`Solver::new`]
+    /// keep one per knot (counted by [`check_workspace`]) and hand it to the Jacobians to fill;
+    /// otherwise the caches are empty. Default `false` (iLQR, which adds no second-order
+    /// terms).
+    fn derivative_cache(&self) -> bool {
+        false
+    }
     /// The expansion the next derivatives and backward pass use.
     fn phase(&self) -> Phase;
     /// Called at the start of every solve: return to the initial phase (a solver may be reused,
@@ -260,7 +289,8 @@ pub trait Curvature<D: Dynamics>: Send {
     /// knot's first derivatives `fx`, `fu` (already computed at `(x, u)`, so that a model can
     /// reuse them), the record of the rollout's step at `(x, u)`
     /// ([`Dynamics::step_recorded`]) and the derivative cache written with `fx`, `fu`
-    /// ([`Dynamics::jacobians_cached`]). Only called in [`Phase::Exact`]. For
+    /// ([`Dynamics::jacobians_structured`]; empty unless
+    /// [`derivative_cache`](Curvature::derivative_cache) is `true`). Only called in [`Phase::Exact`]. For
     /// [`Dynamics::control_affine`] dynamics the solver calls it after `Q_uu + λI` passed its
     /// check (not at all at the knot where a pass fails), with a scratch matrix as `quu`.
     #[allow(clippy::too_many_arguments)]
@@ -396,9 +426,11 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         settings.validate()?;
         let (nx, nu, n) = (problem.nx(), problem.nu(), problem.horizon());
         curvature.check(problem.dynamics(), n)?;
+        let derivative_cache = curvature.derivative_cache();
         check_workspace(
             problem,
             &settings,
+            derivative_cache,
             curvature.workspace_bytes_per_knot(),
             curvature.workspace_bytes_fixed(problem.dynamics()),
         )?;
@@ -418,7 +450,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         } else {
             None
         };
-        let cache_len = problem.dynamics().derivative_cache_len();
+        let cache_len = knot_cache_len(problem.dynamics(), derivative_cache);
         let knots = (0..n)
             .map(|_| Knot {
                 fx: Mat::zeros(nx, nx),
@@ -835,7 +867,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         let work = |k: usize, kn: &mut Knot, eng: &mut Engine<D, C>| {
             let (x, u) = (&xs[k], &us[k]);
             if dynamics {
-                eng.dyn_ad.jacobians_cached(
+                eng.dyn_ad.jacobians_at_knot(
                     problem.dynamics(),
                     x,
                     u,

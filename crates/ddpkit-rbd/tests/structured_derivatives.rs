@@ -256,7 +256,7 @@ fn reach_cost_with_joint_limits_matches_reference() {
     );
 }
 
-/// The record also lets DDP's contracted Hessian skip ABA: `contracted_hessian_recorded`
+/// The record also lets DDP's contracted Hessian skip ABA: `contracted_hessian_at_knot`
 /// equals `contracted_hessian_given` bitwise (the reference from a fresh engine, the recorded
 /// blocks from one last used at another point, so neither leans on the other's workspace
 /// state), uses the record, and ignores one of the wrong length.
@@ -281,7 +281,15 @@ fn recorded_acceleration_gives_identical_contracted_hessian() {
             let mut ej = DynamicsDerivatives::new(&dynamics);
             ej.eval_recorded(&dynamics, &x, &u, &mut next, &mut record);
             let (mut fx, mut fu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
-            ej.jacobians_recorded(&dynamics, &x, &u, &record, fx.as_mut(), fu.as_mut());
+            ej.jacobians_at_knot(
+                &dynamics,
+                &x,
+                &u,
+                &record,
+                &mut [],
+                fx.as_mut(),
+                fu.as_mut(),
+            );
             let (fx, fu) = (fx.as_ref(), fu.as_ref());
             let (mut given, mut recorded) = (blocks(), blocks());
             let [a, b, c] = &mut given;
@@ -297,13 +305,14 @@ fn recorded_acceleration_gives_identical_contracted_hessian() {
                 c.as_mut(),
             );
             let [a, b, c] = &mut recorded;
-            e.contracted_hessian_recorded(
+            e.contracted_hessian_at_knot(
                 &dynamics,
                 &x,
                 &u,
                 fx,
                 fu,
                 &record,
+                &[],
                 &lambda,
                 a.as_mut(),
                 b.as_mut(),
@@ -318,13 +327,14 @@ fn recorded_acceleration_gives_identical_contracted_hessian() {
                 // The record is what the Hessian uses for `a` (H_qq depends on it).
                 let other: Vec<f64> = record.iter().map(|a| a + 1.0).collect();
                 let [a, b, c] = &mut recorded;
-                e.contracted_hessian_recorded(
+                e.contracted_hessian_at_knot(
                     &dynamics,
                     &x,
                     &u,
                     fx,
                     fu,
                     &other,
+                    &[],
                     &lambda,
                     a.as_mut(),
                     b.as_mut(),
@@ -337,13 +347,14 @@ fn recorded_acceleration_gives_identical_contracted_hessian() {
             }
             let wrong = vec![1e3; len + 1];
             let [a, b, c] = &mut recorded;
-            e.contracted_hessian_recorded(
+            e.contracted_hessian_at_knot(
                 &dynamics,
                 &x,
                 &u,
                 fx,
                 fu,
                 &wrong,
+                &[],
                 &lambda,
                 a.as_mut(),
                 b.as_mut(),
@@ -357,10 +368,10 @@ fn recorded_acceleration_gives_identical_contracted_hessian() {
     }
 }
 
-/// RK4's derivative cache (its four stage acceleration Jacobians, kept by `jacobians_cached`)
-/// lets the contracted Hessian skip them: `contracted_hessian_cached` equals
-/// `contracted_hessian_recorded` bitwise, `jacobians_cached` gives the same `f_x, f_u` as
-/// `jacobians_recorded`, the cache is what the Hessian uses, and one of the wrong length is
+/// RK4's derivative cache (its four stage acceleration Jacobians, kept by `jacobians_at_knot`)
+/// lets the contracted Hessian skip them: `contracted_hessian_at_knot` with the cache equals
+/// it without one bitwise, `jacobians_at_knot` gives the same `f_x, f_u` with and without a
+/// cache, the cache is what the Hessian uses, and one of the wrong length is
 /// ignored. The Euler schemes keep no cache (they read `A` back from `f_x, f_u`).
 #[test]
 fn derivative_cache_gives_identical_contracted_hessian() {
@@ -383,12 +394,20 @@ fn derivative_cache_gives_identical_contracted_hessian() {
             let mut ej = DynamicsDerivatives::new(&dynamics);
             ej.eval_recorded(&dynamics, &x, &u, &mut next, &mut record);
             let (mut fx, mut fu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
-            ej.jacobians_recorded(&dynamics, &x, &u, &record, fx.as_mut(), fu.as_mut());
+            ej.jacobians_at_knot(
+                &dynamics,
+                &x,
+                &u,
+                &record,
+                &mut [],
+                fx.as_mut(),
+                fu.as_mut(),
+            );
             // The cache from `e`, last used at the previous point.
             let mut cache = vec![f64::NAN; len];
             let (mut gx, mut gu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
             let r = &record;
-            e.jacobians_cached(&dynamics, &x, &u, r, &mut cache, gx.as_mut(), gu.as_mut());
+            e.jacobians_at_knot(&dynamics, &x, &u, r, &mut cache, gx.as_mut(), gu.as_mut());
             assert!(
                 gx == fx && gu == fu,
                 "{integrator:?}: cached Jacobians differ"
@@ -402,18 +421,19 @@ fn derivative_cache_gives_identical_contracted_hessian() {
                 let mut out = blocks();
                 let [a, b, c] = &mut out;
                 let (a, b, c) = (a.as_mut(), b.as_mut(), c.as_mut());
-                e.contracted_hessian_cached(&dynamics, &x, &u, fx, fu, r, cache, &lambda, a, b, c);
+                e.contracted_hessian_at_knot(&dynamics, &x, &u, fx, fu, r, cache, &lambda, a, b, c);
                 out
             };
             let mut reference = blocks();
             let [a, b, c] = &mut reference;
-            DynamicsDerivatives::new(&dynamics).contracted_hessian_recorded(
+            DynamicsDerivatives::new(&dynamics).contracted_hessian_at_knot(
                 &dynamics,
                 &x,
                 &u,
                 fx,
                 fu,
                 r,
+                &[],
                 &lambda,
                 a.as_mut(),
                 b.as_mut(),
@@ -450,7 +470,7 @@ fn damped_panda(integrator: Integrator) -> Discretized<ArmDynamics> {
 /// The rollout's record (the step's acceleration; RK4's four stage accelerations) lets the
 /// Jacobians skip ABA: the step is the same with and without the record, the record is
 /// `a(q, v, τ)` (RK4: its four accelerations give the step's `v⁺ = v + dt/6·(a₁ + 2a₂ + 2a₃ +
-/// a₄)`), and `jacobians_recorded` equals `jacobians` exactly (the same ABA passes produced
+/// a₄)`), and `jacobians_at_knot` equals `jacobians` exactly (the same ABA passes produced
 /// both); a record of the wrong length is ignored.
 #[test]
 fn recorded_acceleration_gives_identical_jacobians() {
@@ -489,17 +509,25 @@ fn recorded_acceleration_gives_identical_jacobians() {
             let (mut fx, mut fu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
             let (mut gx, mut gu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
             e.jacobians(&dynamics, &x, &u, fx.as_mut(), fu.as_mut());
-            e.jacobians_recorded(&dynamics, &x, &u, &record, gx.as_mut(), gu.as_mut());
+            e.jacobians_at_knot(
+                &dynamics,
+                &x,
+                &u,
+                &record,
+                &mut [],
+                gx.as_mut(),
+                gu.as_mut(),
+            );
             assert!(
                 fx == gx && fu == gu,
                 "{integrator:?}: recorded Jacobians differ"
             );
             // The record is what the Jacobian uses for `a` (∂a/∂q depends on it).
             let other: Vec<f64> = record.iter().map(|a| a + 1.0).collect();
-            e.jacobians_recorded(&dynamics, &x, &u, &other, gx.as_mut(), gu.as_mut());
+            e.jacobians_at_knot(&dynamics, &x, &u, &other, &mut [], gx.as_mut(), gu.as_mut());
             assert!(fx != gx, "{integrator:?}: the record was not used");
             let wrong = vec![1e3; len + 1];
-            e.jacobians_recorded(&dynamics, &x, &u, &wrong, gx.as_mut(), gu.as_mut());
+            e.jacobians_at_knot(&dynamics, &x, &u, &wrong, &mut [], gx.as_mut(), gu.as_mut());
             assert!(
                 fx == gx && fu == gu,
                 "{integrator:?}: a wrong-length record was used"
