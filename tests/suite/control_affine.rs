@@ -213,8 +213,9 @@ fn checking_quu_first_changes_no_iterate() {
 }
 
 /// RK4's derivative cache (the four stage acceleration Jacobians kept per knot with `f_x, f_u`)
-/// changes no iterate of exact DDP: against the same dynamics behind `NotAffine`, which does
-/// not pass the cache on (its Hessian recomputes them at every pass), bitwise equal
+/// changes no iterate of exact DDP: against the same dynamics behind `NotAffine`, whose
+/// `derivative_cache_len` is 0, so the solver keeps no cache and the inner model gets empty
+/// ones (its Hessian recomputes the stage Jacobians at every pass), bitwise equal
 /// iterates, λ and pass counts, with one thread and with two (chunked knots).
 #[test]
 fn rk4_derivative_cache_changes_no_iterate() {

@@ -221,13 +221,26 @@ fn torque_limited_panda_reach_exact_ddp_converges_quadratically() {
     spec.torque_limits = Some(LIMITS.to_vec());
     let b = spec.build().unwrap();
     let name = "panda-reach, torque-limited";
-    let free = |i: usize, v: f64| v.abs() < LIMITS[i] - 1e-3;
+    // The forward pass clamps exactly, so a control at a bound is ±L to the last bit: "held"
+    // means exactly at it, and an active set that changed by a step of size O(ε) is seen.
+    let free = |i: usize, v: f64| v.abs() != LIMITS[i];
     let path = SecondOrderPath::Contracted;
     let star = polished(&b.problem, &b.us_init, path);
     let at_bound = (star.us.iter())
         .flat_map(|u| u.iter().enumerate().filter(|&(i, &v)| !free(i, v)))
         .count();
     assert!(at_bound >= 10, "only {at_bound} controls at a bound");
+    // No free control within 10³ε of its bound: the perturbed start stays inside the box, and
+    // the classification is unambiguous.
+    for (k, u) in star.us.iter().enumerate() {
+        for (i, &v) in u.iter().enumerate() {
+            assert!(
+                !free(i, v) || v.abs() < LIMITS[i] - 1e-2,
+                "u*[{k}][{i}] = {v} is {:e} from its bound",
+                LIMITS[i] - v.abs()
+            );
+        }
+    }
     let p = orders(name, &b.problem, &star, path, 1e-5, free);
     assert_orders(name, p, 0.02);
 }

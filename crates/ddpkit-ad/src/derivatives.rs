@@ -202,11 +202,11 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
     /// [`eval_recorded`](Self::eval_recorded) wrote `record`, filling the knot's derivative
     /// `cache` ([`Dynamics::derivative_cache_len`] values, or empty for none) for
     /// [`contracted_hessian_at_knot`](Self::contracted_hessian_at_knot) at the same point
-    /// ([`Dynamics::jacobians_structured`]; a record or cache of the wrong length is ignored).
-    /// Same `f_x`, `f_u` as [`jacobians`](Self::jacobians). The cache is filled with NaN
-    /// first, so that what the model does not write (all of it where the model has no
-    /// structured path) can never be read back as a stale value: a Hessian made from it is
-    /// NaN, not wrong.
+    /// ([`Dynamics::jacobians_structured`]; the model ignores a record or cache of the wrong
+    /// length). Same `f_x`, `f_u` as [`jacobians`](Self::jacobians). The cache is filled with
+    /// NaN first (whatever its length), so that what the model does not write (all of it
+    /// where the model has no structured path) can never be read back as a stale value: a
+    /// Hessian made from it is NaN, not wrong.
     #[allow(clippy::too_many_arguments)]
     pub fn jacobians_at_knot(
         &mut self,

@@ -96,7 +96,7 @@ pub trait Dynamics: Sync {
     ///   fill with what [`contracted_hessian_structured`](Dynamics::contracted_hessian_structured)
     ///   at the same `(x, u)` needs again (RK4's stage Jacobians). A model may rely on its cache
     ///   there only where this method returned `true` at that point; the solvers pass an empty
-    ///   cache when no second-order terms will follow (iLQR).
+    ///   cache when no second-order terms will read it (iLQR, and DDP's tensor path).
     #[allow(clippy::too_many_arguments)]
     fn jacobians_structured(
         &self,
@@ -148,10 +148,11 @@ pub trait Dynamics: Sync {
     /// Length of the per-knot derivative cache (default 0: none), which
     /// [`jacobians_structured`](Dynamics::jacobians_structured) fills at a point for
     /// [`contracted_hessian_structured`](Dynamics::contracted_hessian_structured) at the same
-    /// point, e.g. RK4's four stage acceleration Jacobians in [`Discretized`]. The exact-DDP
-    /// solver keeps one cache per knot, written with the nominal's Jacobians and read by every
-    /// backward pass at that nominal (the engine fills it with NaN before the model writes it,
-    /// so that what the model leaves unwritten is never read as a stale value).
+    /// point, e.g. RK4's four stage acceleration Jacobians in [`Discretized`]. DDP on its
+    /// contracted path (`ddpkit_ddp`'s default, for both strategies) keeps one cache per
+    /// knot, written with the nominal's Jacobians and read by every backward pass at that
+    /// nominal (the engine fills it with NaN before the model writes it, so that what the
+    /// model leaves unwritten is never read as a stale value).
     fn derivative_cache_len(&self) -> usize {
         0
     }
@@ -227,36 +228,22 @@ pub trait SecondOrderSystem: Sync {
     /// (nq × (2·nq + nu), columns ordered `q`, `v`, `u`). Return `false` (the default) to get
     /// generic [`DenseDualWs`] AD through [`acceleration`](SecondOrderSystem::acceleration),
     /// [`DENSE_WIDTH`] input directions per pass; an override must agree with it to rounding.
+    /// `acc`, when given, is `a(q, v, u)` itself (computed by the step that produced the
+    /// point), which a system may use instead of recomputing it (the result must not change
+    /// beyond rounding).
     fn acceleration_jacobian(
         &self,
         _ws: SystemWorkspace<'_, Self>,
         _q: &[f64],
         _v: &[f64],
         _u: &[f64],
+        _acc: Option<&[f64]>,
         _jac: MatMut<'_, f64>,
     ) -> bool
     where
         Self: Sized,
     {
         false
-    }
-
-    /// [`acceleration_jacobian`](SecondOrderSystem::acceleration_jacobian) when `acc = a(q, v, u)`
-    /// is already known (computed by the step that produced the point), which a system may use
-    /// instead of recomputing it; same contract and result. Default: ignores `acc`.
-    fn acceleration_jacobian_at(
-        &self,
-        ws: SystemWorkspace<'_, Self>,
-        q: &[f64],
-        v: &[f64],
-        u: &[f64],
-        _acc: &[f64],
-        jac: MatMut<'_, f64>,
-    ) -> bool
-    where
-        Self: Sized,
-    {
-        self.acceleration_jacobian(ws, q, v, u, jac)
     }
 
     /// Optional fast path for the contracted acceleration Hessian
@@ -461,14 +448,9 @@ impl<S: SecondOrderSystem> Discretized<S> {
         } = ws;
         let jac = &mut real.ajac;
         let sws = system_workspace::<S>(&mut real.system, dual, hyper, dense);
-        let structured = match acc {
-            Some(a) => self
-                .system
-                .acceleration_jacobian_at(sws, q, v, u, a, jac.as_mut()),
-            None => self
-                .system
-                .acceleration_jacobian(sws, q, v, u, jac.as_mut()),
-        };
+        let structured = self
+            .system
+            .acceleration_jacobian(sws, q, v, u, acc, jac.as_mut());
         if !structured {
             acceleration_jacobian_ad(&self.system, dense, q, v, u, jac.as_mut());
         }
@@ -558,7 +540,7 @@ impl<S: SecondOrderSystem> Discretized<S> {
                 let jac = ajac.as_mut().submatrix_mut(0, s * nz, n, nz);
                 if !self
                     .system
-                    .acceleration_jacobian_at(sws, qs, vs, u, acc, jac)
+                    .acceleration_jacobian(sws, qs, vs, u, Some(acc), jac)
                 {
                     let jac = ajac.as_mut().submatrix_mut(0, s * nz, n, nz);
                     acceleration_jacobian_ad(&self.system, dense, qs, vs, u, jac);
@@ -947,7 +929,7 @@ impl<S: SecondOrderSystem> Dynamics for Discretized<S> {
     /// `Discretized::rk4_stages`).
     ///
     /// A record of the step (its acceleration, or RK4's four) is handed to
-    /// [`SecondOrderSystem::acceleration_jacobian_at`] instead of being recomputed. RK4 also
+    /// [`SecondOrderSystem::acceleration_jacobian`] instead of being recomputed. RK4 also
     /// keeps its four stage acceleration Jacobians in `cache` when it is one
     /// ([`derivative_cache_len`](Dynamics::derivative_cache_len) values).
     #[allow(clippy::too_many_arguments)]

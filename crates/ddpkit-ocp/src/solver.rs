@@ -41,7 +41,8 @@ const BLOCK_OVERHEAD: u64 = 64;
 /// `x`, `u`, `k`, `K` (`b` = 22 heap blocks, 23 with a cache, 64 bytes each for the allocator
 /// and the structs that hold them). The Panda (`n_x = 14`, `n_u = 7`, `r = 7`, `c = 0`)
 /// takes 13.5 KB per knot (tests/allocations.rs: 4 % above the bytes allocated); with RK4
-/// (`r = 28`) 18.6 KB for exact DDP (`c = 588`) and 13.8 KB for iLQR (`c = 0`). Saturates at `u64::MAX` instead of overflowing.
+/// (`r = 28`) 18.6 KB for DDP on the contracted path (`c = 588`) and 13.8 KB for iLQR
+/// (`c = 0`). Saturates at `u64::MAX` instead of overflowing.
 pub fn workspace_bytes(
     nx: usize,
     nu: usize,
@@ -356,8 +357,9 @@ struct Knot {
     gain: Mat<f64>,
     /// `Kᵀ`, for the same reason (the `V_xx` update).
     gain_t: Mat<f64>,
-    /// The dynamics' derivative cache at this knot ([`Dynamics::derivative_cache_len`],
-    /// written with `f_x`, `f_u`, read by the backward passes' second-order terms).
+    /// The dynamics' derivative cache at this knot ([`knot_cache_len`] values: empty unless
+    /// the curvature reads it, [`Curvature::derivative_cache`]), written with `f_x`, `f_u`,
+    /// read by the backward passes' second-order terms.
     cache: Vec<f64>,
     finite: bool,
 }

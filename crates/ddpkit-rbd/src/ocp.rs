@@ -88,31 +88,19 @@ impl SecondOrderSystem for ArmDynamics {
     /// 8 rows beyond), `M` factored once (Cholesky) for the solves. The reference with one
     /// [`Dual64`] pass per direction (and `M` by CRBA) is
     /// [`ArmDynamics::acceleration_jacobian_reference`].
+    ///
+    /// With `acc` given the ABA pass for `a` is skipped (the rollout that produced the knot
+    /// computed `a` by the same ABA, so the result is identical).
     fn acceleration_jacobian(
         &self,
         ws: SystemWorkspace<'_, Self>,
         q: &[f64],
         v: &[f64],
         u: &[f64],
+        acc: Option<&[f64]>,
         jac: MatMut<'_, f64>,
     ) -> bool {
-        self.reverse_jacobian(ws.real, q, v, u, None, jac);
-        true
-    }
-
-    /// [`acceleration_jacobian`](SecondOrderSystem::acceleration_jacobian) with `a` given:
-    /// the ABA pass is skipped (the rollout that produced the knot computed `a` by the same
-    /// ABA, so the result is identical).
-    fn acceleration_jacobian_at(
-        &self,
-        ws: SystemWorkspace<'_, Self>,
-        q: &[f64],
-        v: &[f64],
-        u: &[f64],
-        acc: &[f64],
-        jac: MatMut<'_, f64>,
-    ) -> bool {
-        self.reverse_jacobian(ws.real, q, v, u, Some(acc), jac);
+        self.reverse_jacobian(ws.real, q, v, u, acc, jac);
         true
     }
 

@@ -134,7 +134,7 @@ fn check_fast_path(model: Model) {
             hyper: &mut d2,
             dense: &mut dd,
         };
-        assert!(arm.acceleration_jacobian(ws, &q, &v, &tau, fast.as_mut()));
+        assert!(arm.acceleration_jacobian(ws, &q, &v, &tau, None, fast.as_mut()));
         let ws = AdWorkspace {
             real: &mut d0,
             dual: &mut d1,

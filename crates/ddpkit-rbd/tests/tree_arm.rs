@@ -502,7 +502,7 @@ fn reverse_acceleration_jacobian_matches_reference_on_tree_arm() {
             hyper: &mut d2,
             dense: &mut d3,
         };
-        assert!(arm.acceleration_jacobian(ws, &q, &v, &tau, fast.as_mut()));
+        assert!(arm.acceleration_jacobian(ws, &q, &v, &tau, None, fast.as_mut()));
         let ws = AdWorkspace {
             real: &mut d0,
             dual: &mut d1,
