@@ -274,22 +274,9 @@ fn recorded_acceleration_gives_identical_contracted_hessian() {
         let blocks = || [Mat::zeros(14, 14), Mat::zeros(7, 14), Mat::zeros(7, 7)];
         for (s, (x, u, _)) in points().into_iter().enumerate() {
             let lambda: Vec<f64> = (0..14).map(|i| ((i + 3 * s) as f64 * 0.37).cos()).collect();
-            let mut next = vec![0.0; 14];
-            let mut record = vec![f64::NAN; len];
             // `f_x, f_u` and the reference blocks from fresh engines; the recorded blocks from
             // `e`, whose workspaces were last used at the previous point.
-            let mut ej = DynamicsDerivatives::new(&dynamics);
-            ej.eval_recorded(&dynamics, &x, &u, &mut next, &mut record);
-            let (mut fx, mut fu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
-            ej.jacobians_at_knot(
-                &dynamics,
-                &x,
-                &u,
-                &record,
-                &mut [],
-                fx.as_mut(),
-                fu.as_mut(),
-            );
+            let (record, fx, fu) = recorded_knot(&dynamics, &x, &u);
             let (fx, fu) = (fx.as_ref(), fu.as_ref());
             let (mut given, mut recorded) = (blocks(), blocks());
             let [a, b, c] = &mut given;
@@ -389,20 +376,7 @@ fn derivative_cache_gives_identical_contracted_hessian() {
         let blocks = || [Mat::zeros(14, 14), Mat::zeros(7, 14), Mat::zeros(7, 7)];
         for (s, (x, u, _)) in points().into_iter().enumerate() {
             let lambda: Vec<f64> = (0..14).map(|i| ((i + 3 * s) as f64 * 0.37).cos()).collect();
-            let mut next = vec![0.0; 14];
-            let mut record = vec![f64::NAN; dynamics.record_len()];
-            let mut ej = DynamicsDerivatives::new(&dynamics);
-            ej.eval_recorded(&dynamics, &x, &u, &mut next, &mut record);
-            let (mut fx, mut fu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
-            ej.jacobians_at_knot(
-                &dynamics,
-                &x,
-                &u,
-                &record,
-                &mut [],
-                fx.as_mut(),
-                fu.as_mut(),
-            );
+            let (record, fx, fu) = recorded_knot(&dynamics, &x, &u);
             // The cache from `e`, last used at the previous point.
             let mut cache = vec![f64::NAN; len];
             let (mut gx, mut gu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
@@ -458,6 +432,23 @@ fn derivative_cache_gives_identical_contracted_hessian() {
             );
         }
     }
+}
+
+/// A knot as the solver makes it, by a fresh engine: the step's record at `(x, u)` and the
+/// Jacobians from it (no derivative cache).
+fn recorded_knot(
+    dynamics: &Discretized<ArmDynamics>,
+    x: &[f64],
+    u: &[f64],
+) -> (Vec<f64>, Mat<f64>, Mat<f64>) {
+    use ddpkit_ad::Dynamics;
+    let mut e = DynamicsDerivatives::new(dynamics);
+    let mut next = vec![0.0; 14];
+    let mut record = vec![f64::NAN; dynamics.record_len()];
+    e.eval_recorded(dynamics, x, u, &mut next, &mut record);
+    let (mut fx, mut fu) = (Mat::zeros(14, 14), Mat::zeros(14, 7));
+    e.jacobians_at_knot(dynamics, x, u, &record, &mut [], fx.as_mut(), fu.as_mut());
+    (record, fx, fu)
 }
 
 /// The Panda with joint damping, discretized with `integrator` at dt = 0.01.
