@@ -160,3 +160,134 @@ fn invalid_bounds_are_errors() {
     spec.torque_limits = Some(vec![-1.0; 7]);
     assert!(spec.build().is_err());
 }
+
+/// A scalar model `x⁺ = a x + b u + 0.1 sin(0.3 x)` and a cost that is not convex in `u`
+/// (`½w_x(x − ½)² + ½w_u u² − ½c u² + d u + u⁴/20`, terminal `½w_N(x − ½)²`), found by a
+/// random search over such problems: with `|u| ≤ lim` both controls end at the upper bound,
+/// the second one as `ū + (lim − ū)`, which rounds to an ulp below `lim`. The projected
+/// gradient must still count it as at the bound (session 19; before, the solve converged
+/// and reported ‖∇J‖ = 0.28 from the gradient pointing out of the box there).
+mod rounding_at_a_bound {
+    use ddpkit::ad::{Cost, Dynamics, Scalar};
+    use ddpkit::ddp::{self, DdpOptions, Strategy};
+    use ddpkit::ilqr;
+    use ddpkit::ocp::{ControlBounds, Problem, Settings};
+
+    struct Scalar1 {
+        a: f64,
+        b: f64,
+    }
+    impl Dynamics for Scalar1 {
+        type Data<T: Scalar> = ();
+        fn nx(&self) -> usize {
+            1
+        }
+        fn nu(&self) -> usize {
+            1
+        }
+        fn create_data<T: Scalar>(&self) {}
+        fn step<T: Scalar>(&self, _: &mut (), x: &[T], u: &[T], xn: &mut [T]) {
+            xn[0] = x[0] * T::from(self.a)
+                + u[0] * T::from(self.b)
+                + (x[0] * T::from(0.3)).sin() * T::from(0.1);
+        }
+    }
+
+    struct Bumpy {
+        nu: usize,
+        w: Vec<f64>,
+        c: f64,
+        d: f64,
+    }
+    impl Cost for Bumpy {
+        type Data<T: Scalar> = ();
+        fn nx(&self) -> usize {
+            1
+        }
+        fn nu(&self) -> usize {
+            self.nu
+        }
+        fn create_data<T: Scalar>(&self) {}
+        fn n_residuals(&self) -> usize {
+            1 + self.nu
+        }
+        fn weights(&self) -> &[f64] {
+            &self.w
+        }
+        fn residuals<T: Scalar>(&self, _: &mut (), _k: usize, x: &[T], u: &[T], r: &mut [T]) {
+            r[0] = x[0] - T::from(0.5);
+            if self.nu == 1 {
+                r[1] = u[0];
+            }
+        }
+        fn has_scalar(&self) -> bool {
+            self.nu == 1
+        }
+        fn scalar<T: Scalar>(&self, _: &mut (), _k: usize, _x: &[T], u: &[T]) -> T {
+            let u = u[0];
+            u * u * T::from(-0.5 * self.c) + u * T::from(self.d) + u * u * u * u * T::from(0.05)
+        }
+    }
+
+    #[test]
+    fn controls_an_ulp_inside_a_bound_count_as_at_it() {
+        let lim = 0.4447222196486621;
+        let problem = Problem::new(
+            Scalar1 {
+                a: 0.7184056280485256,
+                b: -0.2856868878118426,
+            },
+            Bumpy {
+                nu: 1,
+                w: vec![1.3119848670276175, 0.13088390575358047],
+                c: 0.5984890973245616,
+                d: -0.544719034829962,
+            },
+            Bumpy {
+                nu: 0,
+                w: vec![2.7010087202096407],
+                c: 0.0,
+                d: 0.0,
+            },
+            vec![0.2432893761351056],
+            2,
+        )
+        .unwrap()
+        .with_control_bounds(ControlBounds::uniform(vec![-lim], vec![lim], 2).unwrap())
+        .unwrap();
+        let guess = vec![vec![0.16617768792405896], vec![-0.4256790796480575]];
+        let exact = DdpOptions {
+            strategy: Strategy::Exact,
+            ..Default::default()
+        };
+        for (name, r) in [
+            (
+                "ilqr",
+                ilqr::solve(&problem, Settings::default(), &guess).unwrap(),
+            ),
+            (
+                "ddp-exact",
+                ddp::solve(&problem, Settings::default(), exact, &guess).unwrap(),
+            ),
+        ] {
+            assert!(r.status.converged(), "{name}: {:?}", r.status);
+            // The case itself: the second control an ulp below the bound (≤ 4 ulps: at it).
+            assert!(r.us[0][0] == lim, "{name}: u[0] = {}", r.us[0][0]);
+            assert!(
+                r.us[1][0] < lim && lim - r.us[1][0] <= 4.0 * f64::EPSILON * lim,
+                "{name}: u[1] = {} is not within rounding below {lim}",
+                r.us[1][0]
+            );
+            // The gradient pushes both out of the box: the projected gradient is zero.
+            assert!(
+                r.gradient_norm <= 1e-12,
+                "{name}: projected gradient {:e} at the bound",
+                r.gradient_norm
+            );
+            assert!(
+                r.log.iter().all(|it| it.expected_reduction >= 0.0),
+                "{name}: a step predicted an increase"
+            );
+        }
+    }
+}

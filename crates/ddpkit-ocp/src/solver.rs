@@ -19,6 +19,10 @@ use rayon::ThreadPool;
 use std::sync::Arc;
 use std::time::Instant;
 
+/// How close (relative to `|u| + |bound|`) a control counts as at its bound in the projected
+/// gradient: a few rounding errors of the step `ū + δu` that the box-QP clamped to the bound.
+const AT_BOUND: f64 = 4.0 * f64::EPSILON;
+
 /// Most iterations a [`SolveResult::log`](crate::SolveResult) keeps (the first ones).
 pub const LOG_CAPACITY: usize = 100_000;
 
@@ -951,10 +955,13 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             );
             for (i, g) in self.tmp_u.iter().enumerate() {
                 // With bounds, the projected gradient: a control at a bound with the gradient
-                // pointing out of the box is stationary in that component.
+                // pointing out of the box is stationary in that component. "At" allows for the
+                // rounding of ū + (bound − ū), which can land an ulp inside a bound the box-QP
+                // clamped the step to.
                 let blocked = bounds.is_some_and(|b| {
-                    let u = self.us[k][i];
-                    (u <= b.lower(k)[i] && *g > 0.0) || (u >= b.upper(k)[i] && *g < 0.0)
+                    let (u, lo, hi) = (self.us[k][i], b.lower(k)[i], b.upper(k)[i]);
+                    let at = |bound: f64| (u - bound).abs() <= AT_BOUND * (u.abs() + bound.abs());
+                    ((u <= lo || at(lo)) && *g > 0.0) || ((u >= hi || at(hi)) && *g < 0.0)
                 });
                 if !blocked {
                     gmax = gmax.max(g.abs());
@@ -1080,10 +1087,33 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 let quu = &self.quu;
                 let h = |i: usize, j: usize| quu[(i, j)] + if i == j { lambda } else { 0.0 };
                 let status = self.boxqp.solve(&h, &self.qu, &self.lo, &self.hi, &kn.k);
-                // Validated bounds and the solver's own sizes: never invalid input here.
+                // Validated bounds and the solver's own sizes: never invalid input here (and
+                // were it ever, the pass fails rather than reading a stale solution).
                 debug_assert_ne!(status, BoxQpStatus::InvalidInput);
-                if status == BoxQpStatus::NotPositiveDefinite {
+                if matches!(
+                    status,
+                    BoxQpStatus::NotPositiveDefinite | BoxQpStatus::InvalidInput
+                ) {
                     return Err(k);
+                }
+                // The box-QP descends from its warm start (the previous k), and only its free
+                // block is factored: where Q_uu + λI is indefinite along clamped directions it
+                // can stop at a local minimum above the value 0 of δu = 0, a step that predicts
+                // an increase (its share of d₁ + d₂ positive). δu = 0 is feasible (ū is in the
+                // box), so the QP is then solved again from there: its descent keeps the value
+                // at most 0.
+                let step = self.boxqp.solution();
+                if model_value(step, self.quu.as_ref(), &self.qu, lambda, &mut self.tmp_u) > 0.0 {
+                    self.tmp_u.iter_mut().for_each(|v| *v = 0.0);
+                    let status = self
+                        .boxqp
+                        .solve(&h, &self.qu, &self.lo, &self.hi, &self.tmp_u);
+                    if matches!(
+                        status,
+                        BoxQpStatus::NotPositiveDefinite | BoxQpStatus::InvalidInput
+                    ) {
+                        return Err(k);
+                    }
                 }
                 add_deferred_terms();
                 kn.k.copy_from_slice(self.boxqp.solution());
@@ -1214,6 +1244,18 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             f64::INFINITY
         }
     }
+}
+
+/// The box-QP's objective at `step`, `δuᵀQ_u + ½δuᵀ(Q_uu + λI)δu` (`hd` is scratch of the
+/// control size).
+fn model_value(step: &[f64], quu: MatRef<'_, f64>, qu: &[f64], lambda: f64, hd: &mut [f64]) -> f64 {
+    hd.iter_mut().for_each(|v| *v = 0.0);
+    gemv(hd, Accum::Add, quu, step, 1.0);
+    step.iter()
+        .zip(qu)
+        .zip(hd.iter())
+        .map(|((d, q), h)| d * q + 0.5 * d * (h + lambda * d))
+        .sum()
 }
 
 /// Whether every entry is finite. A sum of the entries is finite when they all are (a NaN or
