@@ -356,8 +356,24 @@ fn run(cli: Cli) -> Result<u8, Error> {
                     r.max_speed_excess,
                     plot.display()
                 );
+                if r.failed_solves > 0 {
+                    outln!(
+                        "{} of {} window solves ended in regularization-limit or numerical-failure",
+                        r.failed_solves,
+                        r.steps + usize::from(r.diverged_at_step.is_some())
+                    );
+                }
+                if let Some(k) = r.diverged_at_step {
+                    outln!(
+                        "the simulated state is not finite after control step {k} (t = {:?} s): the run stopped there",
+                        (k + 1) as f64 * r.period_ms * 1e-3
+                    );
+                }
             }
-            Ok(0)
+            // 1 when a window solve failed or the plant diverged, as for `solve`'s statuses.
+            Ok(u8::from(
+                r.failed_solves > 0 || r.diverged_at_step.is_some(),
+            ))
         }
         Command::Solve {
             file,

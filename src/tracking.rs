@@ -6,7 +6,7 @@ use crate::problems::torque_bounds;
 use crate::problems::ReachSpec;
 use crate::Error;
 use ddpkit_ad::Dynamics;
-use ddpkit_ocp::{Mpc, Problem, Settings};
+use ddpkit_ocp::{Mpc, Problem, Settings, Status};
 use ddpkit_rbd::ocp::{ReachCost, ReachWeights};
 use ddpkit_rbd::{forward_kinematics, frame_placement, gravity_torque};
 use serde::Serialize;
@@ -77,8 +77,16 @@ impl CircleTracking {
 pub struct TrackingReport {
     /// Solver.
     pub solver: &'static str,
-    /// Control steps simulated.
+    /// Control steps simulated: `round(duration / dt)`, or fewer when the simulated state
+    /// diverged ([`diverged_at_step`](TrackingReport::diverged_at_step)).
     pub steps: usize,
+    /// Window solves that ended in `regularization-limit` or `numerical-failure` (their first
+    /// control, the nominal's, was applied all the same). Iteration limits are the normal
+    /// end of an MPC window's solve and are not counted.
+    pub failed_solves: usize,
+    /// The control step after which the simulated plant's state was no longer finite (the run
+    /// stops there; its figures cover the steps before), or `None`.
+    pub diverged_at_step: Option<usize>,
     /// Control period (ms).
     pub period_ms: f64,
     /// Median solve time per step (ms).
@@ -239,21 +247,35 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
         })
     };
     let (mut max_pos, mut max_speed) = excess(&x);
+    let mut failed_solves = 0;
+    let mut diverged_at_step = None;
     macro_rules! run_loop {
         ($mpc:expr) => {{
             let mut mpc = $mpc;
             // The whole loop on a pool thread (with `threads > 1`): the steps then hand
             // nothing to the pool (`Mpc::in_pool`).
             mpc.in_pool(|mpc| -> Result<(), Error> {
-                for _ in 0..steps {
+                for step in 0..steps {
                     let s = mpc.step(&x)?;
                     solve_ms.push(s.solve_time.as_secs_f64() * 1e3);
+                    if matches!(
+                        s.status,
+                        Status::RegularizationLimit | Status::NumericalFailure { .. }
+                    ) {
+                        failed_solves += 1;
+                    }
                     if let Some(lim) = &limits {
                         for (ui, li) in s.u.iter().zip(lim) {
                             max_ratio = max_ratio.max(ui.abs() / li);
                         }
                     }
                     problem.dynamics().step(&mut plant, &x, &s.u, &mut xn);
+                    if xn.iter().any(|v| !v.is_finite()) {
+                        // The plant blew up (e.g. semi-implicit Euler at a large dt on a fast
+                        // arm): stop, and report the steps before.
+                        diverged_at_step = Some(step);
+                        break;
+                    }
                     std::mem::swap(&mut x, &mut xn);
                     path.push(ee(&x[..nq])?);
                     let (p, v) = excess(&x);
@@ -288,9 +310,13 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
     let after = ((1.0 / dt).round() as usize).min(errors.len() - 1);
     let mut sorted = solve_ms.clone();
     let median = crate::bench::median(&mut sorted);
+    // The steps simulated: one path point per step after the initial one.
+    let steps = path.len() - 1;
     Ok(TrackingReport {
         solver: spec.solver.name(),
         steps,
+        failed_solves,
+        diverged_at_step,
         period_ms: dt * 1e3,
         solve_ms_median: median,
         solve_ms_max: solve_ms.iter().copied().fold(0.0, f64::max),

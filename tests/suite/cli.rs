@@ -314,7 +314,8 @@ fn a_model_too_large_for_its_derivative_workspaces_is_refused() {
 /// Extreme but finite inputs that the checks pass: `bench` whose full solve fails exits with
 /// 1 (as `solve` does) and says so in its JSON (`converged`); `mpc` on a circle of radius
 /// 1e308 m reports finite tracking errors (their squares overflowed to an RMS of inf) and
-/// prints them in metres where millimetres would overflow.
+/// prints them in metres where millimetres would overflow, and since its window solves fail
+/// (the cost overflows), it says so and exits with 1 (session 19; it exited with 0 before).
 #[test]
 fn extreme_finite_inputs_give_finite_reports_and_honest_exit_codes() {
     let failing_bench = |extra: &[&str]| {
@@ -359,13 +360,25 @@ fn extreme_finite_inputs_give_finite_reports_and_honest_exit_codes() {
         }
         ddpkit(&a)
     };
-    let report = json(&args(true));
+    let out = args(true);
+    assert_eq!(out.status.code(), Some(1));
+    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
     let rms = report["error_rms"].as_f64().unwrap();
     assert!(rms.is_finite() && rms > 0.99e308, "{rms}");
+    let steps = report["steps"].as_u64().unwrap();
+    assert_eq!(
+        report["failed_solves"].as_u64(),
+        Some(steps),
+        "every window fails"
+    );
     let out = args(false);
-    assert!(out.status.success());
+    assert_eq!(out.status.code(), Some(1));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("tracking error RMS 1.000e308 m"), "{text}");
+    assert!(
+        text.contains(&format!("{steps} of {steps} window solves ended in")),
+        "{text}"
+    );
     assert!(!text.contains("inf"), "{text}");
 }
 
@@ -1011,6 +1024,35 @@ fn mpc_problem_file_uses_its_solver_settings() {
         &format!("{text}\n[solver]\narmijo = 2.0\n"),
         &["mpc_bad.toml", "field 'solver.armijo'", "armijo = 2"],
     );
+}
+
+/// A run whose simulated plant diverges (100 rad/s on the first joint at the start) is a run
+/// outcome, exit code 1 with the step named on stdout and in the JSON, not bad input (it once
+/// ended as `error: x0[0] = NaN is not finite`, exit 2).
+#[test]
+fn mpc_diverging_plant_exits_1() {
+    let text = example_file("panda_mpc.toml").replace(
+        "guess = \"gravity\"",
+        "guess = \"gravity\"\nv0 = [100.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
+    );
+    assert!(text.contains("v0 = [100.0"));
+    let p = write_problem("mpc_diverging.toml", &text);
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("mpc_diverging_out");
+    let (p, dir) = (p.to_str().unwrap(), dir.to_str().unwrap());
+    let out = ddpkit(&["mpc", p, "--duration", "1", "--out", dir]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}");
+    assert!(
+        stdout.contains("the simulated state is not finite after control step"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("window solves ended in"), "{stdout}");
+    let out = ddpkit(&["mpc", p, "--duration", "1", "--out", dir, "--json"]);
+    assert_eq!(out.status.code(), Some(1));
+    let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let k = doc["diverged_at_step"].as_u64().expect("a step number");
+    assert_eq!(doc["steps"].as_u64(), Some(k));
+    assert!(doc["failed_solves"].as_u64().unwrap() >= 1);
 }
 
 /// `weights.position_limits` turns on the joint-limit penalty: both solvers converge to the

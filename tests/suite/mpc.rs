@@ -34,6 +34,33 @@ fn short_circle_tracking_run() {
     assert!(r.solve_ms_median.is_finite() && r.solve_ms_max >= r.solve_ms_median);
 }
 
+/// A plant that blows up (the circle run started at 100 rad/s on the first joint: the
+/// semi-implicit Euler step at dt = 10 ms diverges within a few steps) is a run outcome, not
+/// bad input: the run stops at the first non-finite state and says where, counts the window
+/// solves that failed, and its figures cover the steps before (finite path, one point per
+/// step). The nominal run reports neither.
+#[test]
+fn diverging_plant_is_reported_not_an_error() {
+    let mut spec = CircleTracking::panda();
+    spec.duration = 1.0;
+    spec.reach.v0[0] = 100.0;
+    let r = tracking::run(&spec).unwrap();
+    let k = r.diverged_at_step.expect("the plant diverges");
+    assert!(k < 100, "diverged at step {k}");
+    assert_eq!(r.steps, k, "the steps before the divergence");
+    assert_eq!(r.ee_path.len(), k + 1);
+    assert!(r.ee_path.iter().flatten().all(|c| c.is_finite()));
+    assert!(
+        r.failed_solves >= 1 && r.failed_solves <= k + 1,
+        "{} failed solves",
+        r.failed_solves
+    );
+    let mut nominal = CircleTracking::panda();
+    nominal.duration = 0.3;
+    let n = tracking::run(&nominal).unwrap();
+    assert_eq!((n.diverged_at_step, n.failed_solves), (None, 0));
+}
+
 /// The window's cost carries the limit penalties of the spec: the default circle run drives
 /// a joint far past its URDF speed limit in the approach (16.6 rad/s over it when measured on
 /// 2026-12-16), the same run with `w_velocity_limits = 1e3` stays within 1 rad/s of the

@@ -19,6 +19,11 @@ pub struct MpcStep {
     /// The feedback gain `K_0` of the window's first knot: between solves apply
     /// `u = ū_0 + K_0 (x − x̄_0)` ([`MpcStep::policy`]).
     pub gain: Mat<f64>,
+    /// The control bounds at the window's first knot (`−∞` and `+∞` without bounds), which
+    /// [`MpcStep::policy`] clamps to, as the solver's forward pass does.
+    pub u_lower: Vec<f64>,
+    /// See [`u_lower`](MpcStep::u_lower).
+    pub u_upper: Vec<f64>,
     /// Solver status of the window (usually the iteration limit: MPC runs few iterations).
     pub status: Status,
     /// Iterations used.
@@ -30,25 +35,32 @@ pub struct MpcStep {
 }
 
 impl MpcStep {
-    /// The local policy `u = ū_0 + K_0 (x − x̄_0)`, written into `u` (no allocation: it may
-    /// run at a higher rate than the solves). Errors: `x` not of length `nx` or not finite,
-    /// `u` not of length `nu` (`u` is then left as it was).
+    /// The local policy `u = clamp(ū_0 + K_0 (x − x̄_0), u_lower, u_upper)`, written into `u`
+    /// (no allocation: it may run at a higher rate than the solves). The clamp keeps it in
+    /// the box away from `x̄_0`, where the feedback of the free controls can leave it, as
+    /// the solver's forward pass does. Errors: `x` not of length `nx` or not finite, `u` not
+    /// of length `nu` (`u` is then left as it was).
     pub fn policy(&self, x: &[f64], u: &mut [f64]) -> Result<(), ProblemError> {
         check_len("policy state x", x, self.x_nominal.len())?;
         check_finite("policy state x", x)?;
         check_len("policy control u", u, self.u.len())?;
         for (i, ui) in u.iter_mut().enumerate() {
-            *ui = self.u[i]
+            let v = self.u[i]
                 + (0..x.len())
                     .map(|j| self.gain[(i, j)] * (x[j] - self.x_nominal[j]))
                     .sum::<f64>();
+            // `max` then `min`, not `f64::clamp`: the bounds are valid (lower ≤ upper), and
+            // a policy never panics.
+            *ui = v.max(self.u_lower[i]).min(self.u_upper[i]);
         }
         Ok(())
     }
 }
 
 /// Receding-horizon driver. The window is the solver's problem (horizon N); step `s` passes
-/// knot indices `s + k` to the costs, so time-indexed references move with the window.
+/// knot indices `s + k` to the costs, so time-indexed references move with the window. Control
+/// bounds do not: they are the problem's, indexed by the window's own knot `k` (per-knot
+/// bounds describe the window, e.g. tighter limits towards its end, not the run's timeline).
 pub struct Mpc<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> {
     solver: Solver<'p, D, C, CT, S>,
     warm: Vec<Vec<f64>>,
@@ -109,14 +121,24 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
             out.x_nominal.copy_from_slice(&r.xs[0]);
             out.gain.copy_from(&r.gains[0]);
         }
-        let out = self.last.get_or_insert_with(|| MpcStep {
-            u: r.us[0].clone(),
-            x_nominal: r.xs[0].clone(),
-            gain: r.gains[0].clone(),
-            status: r.status,
-            iterations: r.iterations,
-            cost: r.cost,
-            solve_time: r.solve_time,
+        let bounds = self.solver.problem().control_bounds();
+        let out = self.last.get_or_insert_with(|| {
+            let nu = r.us[0].len();
+            let (lower, upper) = match bounds {
+                Some(b) => (b.lower(0).to_vec(), b.upper(0).to_vec()),
+                None => (vec![f64::NEG_INFINITY; nu], vec![f64::INFINITY; nu]),
+            };
+            MpcStep {
+                u: r.us[0].clone(),
+                x_nominal: r.xs[0].clone(),
+                gain: r.gains[0].clone(),
+                u_lower: lower,
+                u_upper: upper,
+                status: r.status,
+                iterations: r.iterations,
+                cost: r.cost,
+                solve_time: r.solve_time,
+            }
         });
         out.status = r.status;
         out.iterations = r.iterations;
@@ -136,6 +158,8 @@ mod tests {
             u: vec![1.0, -2.0],
             x_nominal: vec![0.5, 0.0, 1.0],
             gain: Mat::from_fn(2, 3, |i, j| (i * 3 + j) as f64),
+            u_lower: vec![f64::NEG_INFINITY; 2],
+            u_upper: vec![f64::INFINITY; 2],
             status: Status::IterationLimit,
             iterations: 1,
             cost: 0.0,
@@ -144,6 +168,18 @@ mod tests {
         let mut u = [0.0; 2];
         step.policy(&[1.5, 2.0, 0.0], &mut u).unwrap(); // dx = (1, 2, −1)
         assert_eq!(u, [1.0 + (0.0 + 2.0 - 2.0), -2.0 + (3.0 + 8.0 - 5.0)]);
+        // With bounds the same policy is clamped into them: (1, 4) into [−1, 2] × [−3, 3].
+        let bounded = MpcStep {
+            u_lower: vec![-1.0, -3.0],
+            u_upper: vec![2.0, 3.0],
+            ..step.clone()
+        };
+        let mut ub = [0.0; 2];
+        bounded.policy(&[1.5, 2.0, 0.0], &mut ub).unwrap();
+        assert_eq!(ub, [1.0, 3.0]);
+        bounded.policy(&[-10.0, 0.0, 0.0], &mut ub).unwrap(); // dx = (−10.5, 0, −1)
+                                                              // (1 − 2, −2 − 31.5 − 5) = (−1, −38.5): the first at its lower bound, the second clamped.
+        assert_eq!(ub, [-1.0, -3.0]);
         // Wrong lengths and non-finite states are errors, and leave u alone.
         let before = u;
         for (x, n_u, want) in [

@@ -550,6 +550,11 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         Ok(())
     }
 
+    /// The problem this solver was made for.
+    pub fn problem(&self) -> &'p Problem<D, C, CT> {
+        self.problem
+    }
+
     /// The settings in use.
     pub fn settings(&self) -> &Settings {
         &self.settings
