@@ -136,7 +136,8 @@ pub struct SolverRun {
     pub ms_per_iteration: f64,
     /// `x_N`.
     pub final_state: Vec<f64>,
-    /// End-effector position at `x_N` (arm problems only).
+    /// End-effector position at `x_N` (arm problems only; absent when a failed rollout did not
+    /// reach a finite `x_N`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub final_ee_position: Option<[f64; 3]>,
     /// End-effector positions along the trajectory (arm problems only; not serialized).
@@ -347,13 +348,21 @@ pub fn compare_reach_with(
     for &kind in solvers {
         progress(name, kind);
         let mut run = run_solver_with(&built.problem, &built.us_init, kind, settings, tuning)?;
+        // A state a failed rollout did not reach (or reached as non-finite) has no end
+        // effector: NaN in the path (null in JSON), and no final position.
         let path = run
             .solution
             .xs
             .iter()
-            .map(|x| ee_position(built.problem.terminal(), spec, x))
+            .map(|x| match x.iter().all(|v| v.is_finite()) {
+                true => ee_position(built.problem.terminal(), spec, x),
+                false => Ok([f64::NAN; 3]),
+            })
             .collect::<Result<Vec<_>, _>>()?;
-        run.final_ee_position = path.last().copied();
+        run.final_ee_position = path
+            .last()
+            .copied()
+            .filter(|p| p.iter().all(|v| v.is_finite()));
         run.ee_path = Some(path);
         runs.push(run);
     }

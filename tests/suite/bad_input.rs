@@ -194,15 +194,33 @@ fn invalid_settings() {
 #[test]
 fn non_finite_rollout_is_a_numerical_failure_with_the_knot() {
     let built = PendulumSpec::lesson().built().unwrap();
-    let mut us = built.us_init.clone();
+    let mut us = vec![vec![0.1]; built.us_init.len()];
     us[7] = vec![1e200]; // ½·R·u² overflows at knot 7
     let r = ilqr::solve(&built.problem, Settings::default(), &us).unwrap();
     assert_eq!(r.status, ddpkit::ocp::Status::NumericalFailure { knot: 7 });
     assert_eq!(r.iterations, 0);
     assert!(!r.status.converged());
-    // The trajectory handed back is the one evaluated, with the controls as given.
-    assert_eq!(r.us[7], vec![1e200]);
+    // The trajectory handed back is the one evaluated, with the controls as given, all of
+    // them (the ones after the failure too), and the states the rollout did not reach NaN
+    // (before session 19: the trial buffer's stale x0 and zero controls).
+    assert_eq!(r.us, us);
     assert_eq!(r.xs.len(), 301);
+    assert!(r.xs[..=8].iter().flatten().all(|v| v.is_finite()));
+    assert_eq!(r.xs[7], {
+        let mut x = built.problem.x0().to_vec();
+        for u in &us[..7] {
+            let mut next = x.clone();
+            ddpkit::ad::DynamicsDerivatives::new(built.problem.dynamics()).eval(
+                built.problem.dynamics(),
+                &x,
+                u,
+                &mut next,
+            );
+            x = next;
+        }
+        x
+    });
+    assert!(r.xs[9..].iter().flatten().all(|v| v.is_nan()));
 }
 
 /// x⁺ = x + dt·(u + ln(2 − u)): NaN for u > 2, so a long step produces NaN states.

@@ -651,6 +651,16 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
         let mut gradient_norm = f64::NAN;
         if !cost.is_finite() {
             let knot = self.bad_knot;
+            // The rollout stopped at `knot`: the controls after it are the (clamped) guess,
+            // which the swap left in the trial buffer, and the states after its step were
+            // never reached (NaN), not the stale values of the trial buffer.
+            let n = self.us.len();
+            for j in (knot + 1).min(n)..n {
+                self.us[j].copy_from_slice(&self.us_trial[j]);
+            }
+            for x in self.xs.iter_mut().skip(knot + 2) {
+                x.fill(f64::NAN);
+            }
             return Ok(self.finish(
                 Status::NumericalFailure { knot },
                 0,
