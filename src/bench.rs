@@ -321,6 +321,21 @@ impl BenchRequest {
 /// file's). A `threads` of 0 is the flag's error in every case.
 pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
     check_trials(req.trials, req.solve_trials)?;
+    // The overrides are the flags' errors, named as such (before the problem is looked at).
+    if let Some(h) = req.horizon {
+        ddpkit_ocp::check_horizon(h).map_err(|e| Error::Field {
+            field: "--horizon",
+            message: e.to_string(),
+        })?;
+    }
+    if let Some(dt) = req.dt {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(Error::Field {
+                field: "--dt",
+                message: format!("invalid setting dt = {dt}: expected a finite time step > 0"),
+            });
+        }
+    }
     let kind = req.solver;
     let name = req.problem.as_str();
     match name {

@@ -235,6 +235,11 @@ fn run(cli: Cli) -> Result<u8, Error> {
             let mut settings = Settings::default();
             if let Some(m) = max_iterations {
                 settings.max_iterations = m;
+                // The flag's error, before any problem runs.
+                settings.validate().map_err(|e| Error::Field {
+                    field: "--max-iterations",
+                    message: e.to_string(),
+                })?;
             }
             let names: Vec<String> = match problem {
                 Some(p) => vec![p],

@@ -288,6 +288,15 @@ impl ProblemFile {
             }
             Ok(())
         };
+        // A model with nothing to move is the URDF's problem, not q0's ("expected 0 values").
+        if nq == 0 {
+            return Err(field(
+                "robot.urdf",
+                "the model has no movable joint (a single link, or fixed joints only): \
+                 expected at least one revolute, continuous or prismatic joint"
+                    .into(),
+            ));
+        }
         vector("initial.q0", &spec.initial.q0, nq)?;
         let v0 = spec.initial.v0.clone().unwrap_or_else(|| vec![0.0; nq]);
         vector("initial.v0", &v0, nq)?;
@@ -426,7 +435,8 @@ impl ProblemFile {
                     return Err(field(
                         "robot.limits",
                         format!(
-                            "\"urdf\": joint {i} ('{}') has effort limit {} in the URDF; expected > 0",
+                            "\"urdf\": joint {i} ('{}') has effort limit {} in the URDF (a joint without \
+                             a <limit> element reads as 0); expected > 0",
                             reach.model.joint_names()[i], lim[i]
                         ),
                     ));

@@ -63,6 +63,32 @@ fn torque_limited_panda_reach() {
         }
     }
     assert!(saturated_joints >= 2, "the limits must be active somewhere");
+    // The policy's feedback on the clamped set is zero (Tassa et al.: K_C = 0): at the
+    // converged trajectory every control exactly at its bound has a zero gain row and a zero
+    // feed-forward (the box-QP keeps it there), and the free ones have feedback. The forward
+    // pass clamps whatever K says, so only the gains themselves show this.
+    for (name, r) in [("ilqr", &il), ("ddp", &dd)] {
+        let (mut clamped, mut free_with_feedback) = (0, 0);
+        for (k, u) in r.us.iter().enumerate() {
+            for (i, (ui, l)) in u.iter().zip(LIMITS).enumerate() {
+                let row_max = (0..r.gains[k].ncols())
+                    .map(|j| r.gains[k][(i, j)].abs())
+                    .fold(0.0, f64::max);
+                if ui.abs() == l {
+                    clamped += 1;
+                    assert_eq!(row_max, 0.0, "{name}: K[{k}] row {i} at the bound");
+                    assert_eq!(r.k[k][i], 0.0, "{name}: k[{k}][{i}] at the bound");
+                } else if row_max > 0.0 {
+                    free_with_feedback += 1;
+                }
+            }
+        }
+        assert!(clamped >= 10, "{name}: {clamped} controls at a bound");
+        assert!(
+            free_with_feedback > 100,
+            "{name}: {free_with_feedback} free rows with feedback"
+        );
+    }
 }
 
 #[test]

@@ -719,14 +719,16 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
                 "lower <= upper",
             ],
         ),
-        // No movable joint (one fixed joint): nothing to control.
+        // No movable joint (one fixed joint): nothing to control. Reported as the URDF's
+        // problem even with a q0 of the usual length (it was `initial.q0: expected 0
+        // values, got 1`).
         (
             "fixed_only",
             r#"type="fixed">"#,
-            "[]",
+            "[0.0]",
             "",
             &[
-                "fixed_only.toml: field 'robot'",
+                "fixed_only.toml: field 'robot.urdf'",
                 "no movable joint",
                 "expected at least one revolute, continuous or prismatic joint",
             ],
@@ -1390,11 +1392,20 @@ fn oversized_runs_exit_2_before_allocating() {
     );
     one_line(
         &bench("swingup", "--horizon", "10000001"),
-        &["invalid setting horizon = 10000001: expected at most 10,000,000 knots"],
+        &["field '--horizon': invalid setting horizon = 10000001: expected at most 10,000,000 knots"],
+    );
+    // The flags are named (session 19), the horizon's lower end too.
+    one_line(
+        &bench("panda-reach", "--horizon", "0"),
+        &["field '--horizon'", "at least one control knot"],
     );
     for dt in ["0", "-0.01", "NaN", "inf"] {
         let out = ddpkit(&["bench", "swingup", &format!("--dt={dt}")]);
-        let expected = format!("invalid setting dt = {dt}: expected a finite time step > 0");
+        let expected =
+            format!("field '--dt': invalid setting dt = {dt}: expected a finite time step > 0");
         one_line(&out, &[&expected]);
     }
+    let out = ddpkit(&["compare", "pendulum", "--max-iterations", "0"]);
+    one_line(&out, &["field '--max-iterations'", "max_iterations = 0"]);
+    assert!(out.stdout.is_empty(), "no problem ran");
 }

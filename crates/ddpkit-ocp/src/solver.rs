@@ -34,8 +34,8 @@ const BLOCK_OVERHEAD: u64 = 64;
 /// [`SolveResult`](crate::SolveResult) for `horizon` knots, `nx` states, `nu` controls,
 /// rollout records of `record_len` values ([`Dynamics::record_len`]) and derivative caches of
 /// `cache_len` values ([`knot_cache_len`]: [`Dynamics::derivative_cache_len`] for a curvature
-/// that reads them, else 0), plus `extra_per_knot` bytes per
-/// knot (a [`Curvature`]'s own, [`Curvature::workspace_bytes_per_knot`]). With
+/// that reads them, else 0), plus `extra_per_knot` bytes per knot (a [`Curvature`]'s own,
+/// [`Curvature::workspace_bytes_per_knot`]). With
 /// `p(r) = ⌈r/8⌉·8` the rows faer stores per column ([`ddpkit_linalg::stored_rows`]):
 ///
 /// `B = N·(8·(3p(n_x)n_x + 2p(n_x)n_u + 4p(n_u)n_x + p(n_u)n_u + 4n_x + 6n_u + 2r + c) + b·64 + e)`,
@@ -207,9 +207,10 @@ pub fn knot_cache_len<D: Dynamics>(dynamics: &D, derivative_cache: bool) -> usiz
 /// dynamics' engines of [`workers`]`(settings.threads, horizon)` workers
 /// ([`dynamics_engine_bytes`]) and `extra_fixed` bytes (the costs'
 /// engines, [`cost_engine_bytes`], are the caller's to add: this function does not see the
-/// costs); `derivative_cache` as in [`check_workspace`]. For the Panda a worker's dynamics and running-cost engines take 0.9 MB; an arm's
-/// grow with the square of its joint count (a 2500-joint chain's part that does not grow with
-/// `N` is 26 GB with one worker: tests/allocations.rs).
+/// costs); `derivative_cache` as in [`check_workspace`]. For the Panda a worker's dynamics
+/// and running-cost engines take 0.9 MB; an arm's grow with the square of its joint count (a
+/// 2500-joint chain's part that does not grow with `N` is 26 GB with one worker:
+/// tests/allocations.rs).
 pub fn check_workspace_for<D: Dynamics>(
     dynamics: &D,
     horizon: usize,
@@ -295,8 +296,8 @@ pub trait Curvature<D: Dynamics>: Send {
     /// reuse them), the record of the rollout's step at `(x, u)`
     /// ([`Dynamics::step_recorded`]) and the derivative cache written with `fx`, `fu`
     /// ([`Dynamics::jacobians_structured`]; empty unless
-    /// [`derivative_cache`](Curvature::derivative_cache) is `true`). Only called in [`Phase::Exact`]. For
-    /// [`Dynamics::control_affine`] dynamics the solver calls it after `Q_uu + λI` passed its
+    /// [`derivative_cache`](Curvature::derivative_cache) is `true`). Only called in
+    /// [`Phase::Exact`]. For [`Dynamics::control_affine`] dynamics the solver calls it after `Q_uu + λI` passed its
     /// check (not at all at the knot where a pass fails), with a scratch matrix as `quu`.
     #[allow(clippy::too_many_arguments)]
     fn add_dynamics_terms(

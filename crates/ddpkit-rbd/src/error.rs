@@ -34,6 +34,17 @@ pub enum RbdError {
         kind: String,
     },
 
+    /// A joint with a `<mimic>` element: its coordinate would be a function of another's,
+    /// which this crate does not model (every movable joint is an independent coordinate), so
+    /// it is refused rather than silently solved as an independent joint.
+    #[error("joint '{joint}' mimics joint '{mimicked}'; mimic joints are not supported (expected an independent joint, or a fixed one)")]
+    UnsupportedMimic {
+        /// Joint name.
+        joint: String,
+        /// The joint named by its `<mimic joint=...>`.
+        mimicked: String,
+    },
+
     /// A revolute/continuous/prismatic joint whose `<axis xyz>` is (numerically) zero.
     #[error("joint '{joint}' has a zero axis; expected a non-zero <axis xyz=...>")]
     ZeroAxis {

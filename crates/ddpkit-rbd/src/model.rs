@@ -431,6 +431,12 @@ impl Model {
                     })
                 }
             }
+            if let Some(m) = &j.mimic {
+                return Err(RbdError::UnsupportedMimic {
+                    joint: j.name.clone(),
+                    mimicked: m.joint.clone(),
+                });
+            }
             let lookup = |name: &str| {
                 link_index
                     .get(name)

@@ -80,6 +80,26 @@ fn floating_and_planar_joints_unsupported() {
     }
 }
 
+/// A `<mimic>` joint is refused, naming both joints (it was solved as an independent joint).
+#[test]
+fn mimic_joints_unsupported() {
+    let urdf = robot("revolute", "0 0 1", GOOD_INERTIAL).replace(
+        "<axis xyz=\"0 0 1\"/>",
+        "<axis xyz=\"0 0 1\"/><mimic joint=\"j0\" multiplier=\"1\" offset=\"0\"/>",
+    );
+    assert!(urdf.contains("<mimic"));
+    let e = err(&urdf);
+    assert!(
+        matches!(&e, RbdError::UnsupportedMimic { joint, mimicked } if joint == "j1" && mimicked == "j0"),
+        "{e:?}"
+    );
+    let msg = e.to_string();
+    assert!(
+        msg.contains("'j1'") && msg.contains("'j0'") && msg.contains("mimic"),
+        "{msg}"
+    );
+}
+
 #[test]
 fn zero_axis() {
     let e = err(&robot("revolute", "0 0 0", GOOD_INERTIAL));
