@@ -547,3 +547,29 @@ fn knot_offset_overflow_is_an_error() {
     s.set_knot_offset(0).unwrap();
     assert!(s.solve(&vec![vec![0.0]; 300]).unwrap().status.converged());
 }
+
+/// A setting's error shows extreme values in scientific notation: `Display` printed every
+/// digit (a 309-character `armijo = 1e308`, a 310-character `lambda_factor = 1e-308`).
+#[test]
+fn extreme_setting_values_print_short() {
+    for (s, needle) in [
+        (Settings::default().with_armijo(1e308), "armijo = 1e308"),
+        (
+            Settings::default().with_lambda_factor(1e-308),
+            "lambda_factor = 1e-308",
+        ),
+        (
+            Settings::default().with_gradient_tolerance(-2.5e-300),
+            "gradient_tolerance = -2.5e-300",
+        ),
+        // Ordinary magnitudes as written.
+        (Settings::default().with_armijo(2.0), "armijo = 2:"),
+        (
+            Settings::default().with_lambda_max(-1.0),
+            "lambda_max = -1 (lambda_min = 0.000001)",
+        ),
+    ] {
+        let msg = s.validate().unwrap_err().to_string();
+        assert!(msg.contains(needle) && msg.len() < 120, "{msg}");
+    }
+}

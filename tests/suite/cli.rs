@@ -681,7 +681,7 @@ fn bad_problem_files_exit_2_with_a_clear_message() {
         ("lambda_max = -1", "lambda_max = -1 (lambda_min = 0.000001)"),
         (
             "lambda_min = 1e308",
-            "lambda_max = 10000000000 (lambda_min = 100000000000000000000",
+            "lambda_max = 10000000000 (lambda_min = 1e308)",
         ),
         ("line_search_steps = 61", "line_search_steps = 61"),
         ("armijo = 1.5", "armijo = 1.5"),

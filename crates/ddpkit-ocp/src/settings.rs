@@ -133,46 +133,50 @@ impl Settings {
         if !nonneg(self.gradient_tolerance) {
             return bad(
                 "gradient_tolerance",
-                self.gradient_tolerance.to_string(),
+                number(self.gradient_tolerance),
                 "a finite number ≥ 0",
             );
         }
         if !nonneg(self.reduction_tolerance) {
             return bad(
                 "reduction_tolerance",
-                self.reduction_tolerance.to_string(),
+                number(self.reduction_tolerance),
                 "a finite number ≥ 0",
             );
         }
         if !(self.lambda_min.is_finite() && self.lambda_min > 0.0) {
-            return bad(
-                "lambda_min",
-                self.lambda_min.to_string(),
-                "a finite number > 0",
-            );
+            return bad("lambda_min", number(self.lambda_min), "a finite number > 0");
         }
         // λ_max before λ_init, so that a bad λ_max is reported as itself; each pair's error
         // names the value it was compared with.
         if !(self.lambda_max.is_finite() && self.lambda_max >= self.lambda_min) {
             let value = if self.lambda_max.is_finite() {
-                format!("{} (lambda_min = {})", self.lambda_max, self.lambda_min)
+                format!(
+                    "{} (lambda_min = {})",
+                    number(self.lambda_max),
+                    number(self.lambda_min)
+                )
             } else {
-                self.lambda_max.to_string()
+                number(self.lambda_max)
             };
             return bad("lambda_max", value, "a finite number ≥ lambda_min");
         }
         if !(nonneg(self.lambda_init) && self.lambda_init <= self.lambda_max) {
             let value = if nonneg(self.lambda_init) {
-                format!("{} (lambda_max = {})", self.lambda_init, self.lambda_max)
+                format!(
+                    "{} (lambda_max = {})",
+                    number(self.lambda_init),
+                    number(self.lambda_max)
+                )
             } else {
-                self.lambda_init.to_string()
+                number(self.lambda_init)
             };
             return bad("lambda_init", value, "a finite number in [0, lambda_max]");
         }
         if !(self.lambda_factor.is_finite() && self.lambda_factor > 1.0) {
             return bad(
                 "lambda_factor",
-                self.lambda_factor.to_string(),
+                number(self.lambda_factor),
                 "a finite number > 1",
             );
         }
@@ -184,7 +188,7 @@ impl Settings {
             );
         }
         if !(self.armijo.is_finite() && (0.0..1.0).contains(&self.armijo)) {
-            return bad("armijo", self.armijo.to_string(), "a number in [0, 1)");
+            return bad("armijo", number(self.armijo), "a number in [0, 1)");
         }
         if self.threads == 0 || self.threads > MAX_THREADS {
             return bad(
@@ -197,5 +201,17 @@ impl Settings {
             return bad("max_workspace_bytes", "0".into(), "at least 1");
         }
         Ok(())
+    }
+}
+
+/// A setting's value as an error message shows it: as written for ordinary magnitudes
+/// (`2`, `0.000001`), in scientific notation beyond them (`1e308`, `1e-308`), where `Display`
+/// would print every digit (a 309-digit `armijo`).
+fn number(x: f64) -> String {
+    let a = x.abs();
+    if a.is_finite() && a != 0.0 && !(1e-6..1e16).contains(&a) {
+        format!("{x:e}")
+    } else {
+        x.to_string()
     }
 }
