@@ -307,8 +307,9 @@ impl BenchRequest {
 /// checked before the problem is built, build it and [`run`] it.
 ///
 /// The checks come in this order, each before anything horizon-sized is allocated: the trial
-/// counts ([`check_trials`]), `--threads` (`Settings::validate`), the horizon against
-/// `ddpkit_ocp::MAX_HORIZON`, the time step, then the two solvers' workspaces against
+/// counts ([`check_trials`]), the `--horizon` and `--dt` overrides (each the flag's error),
+/// `--threads` (`Settings::validate`), the horizon against `ddpkit_ocp::MAX_HORIZON`, the time
+/// step, then the two solvers' workspaces against
 /// `Settings::max_workspace_bytes` (`harness::check_workspaces` with `copies = 2`), so that a
 /// horizon of 10⁷ knots is refused in microseconds instead of after a build of about a second
 /// and half a gigabyte. The pendulums run with `Settings::default()` and the default
@@ -318,7 +319,8 @@ impl BenchRequest {
 /// errors from `ProblemFile::load`; and the errors of building and running a problem file's
 /// problem **name the file** (`Error::in_file`) when the problem is the file's as written, that
 /// is without `horizon` or `dt` overrides (an override's error is the override's, not the
-/// file's). A `threads` of 0 is the flag's error in every case.
+/// file's). A `threads` of 0 is the flag's error in every case (after a bad `--horizon` or
+/// `--dt`).
 pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
     check_trials(req.trials, req.solve_trials)?;
     // The overrides are the flags' errors, named as such (before the problem is looked at).

@@ -1,6 +1,7 @@
 //! The `ddpkit` command line: the comparison harness, problem files, benchmarks.
 //!
-//! Exit codes: 0 every solver converged, 1 solved but not converged, 2 bad input.
+//! Exit codes: 0 every solver converged, 1 solved but not converged (`mpc`: a window solve
+//! failed or the simulated plant diverged), 2 bad input.
 
 use clap::{Parser, Subcommand};
 use ddpkit::bench;
@@ -370,7 +371,7 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 }
                 if let Some(k) = r.diverged_at_step {
                     outln!(
-                        "the simulated state is not finite after control step {k} (t = {:?} s): the run stopped there",
+                        "the simulated state is not finite after control step {k} (t = {:.3} s): the run stopped there",
                         (k + 1) as f64 * r.period_ms * 1e-3
                     );
                 }

@@ -240,6 +240,16 @@ pub fn convergence_svg(path: &Path, c: &Comparison) -> Result<(), Error> {
     root.present().map_err(|e| out_err(path, e))
 }
 
+/// The points of a line up to its first non-finite one: a failed rollout's states after the
+/// failure are NaN (never reached), which plotters would draw along the chart's edge.
+fn finite_prefix<'a, P: Copy + Into<(f64, f64)> + 'a>(
+    pts: &'a [P],
+) -> impl Iterator<Item = (f64, f64)> + 'a {
+    pts.iter()
+        .map(|&p| p.into())
+        .take_while(|p: &(f64, f64)| p.0.is_finite() && p.1.is_finite())
+}
+
 fn range_of(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in values.filter(|v| v.is_finite()) {
@@ -294,7 +304,7 @@ fn time_panel(
         for (j, pts) in lines.iter().enumerate() {
             let s = chart
                 .draw_series(LineSeries::new(
-                    pts.iter().copied(),
+                    finite_prefix(pts),
                     color.stroke_width(width),
                 ))
                 .map_err(|e| out_err(path, e))?;
@@ -408,7 +418,7 @@ pub fn trajectory_svg(path: &Path, c: &Comparison) -> Result<(), Error> {
         let width = (3 - i.min(2)) as u32;
         chart
             .draw_series(LineSeries::new(
-                pts.iter().copied(),
+                finite_prefix(pts),
                 color.stroke_width(width),
             ))
             .map_err(|e| out_err(path, e))?

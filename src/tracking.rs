@@ -85,7 +85,8 @@ pub struct TrackingReport {
     /// end of an MPC window's solve and are not counted.
     pub failed_solves: usize,
     /// The control step after which the simulated plant's state was no longer finite (the run
-    /// stops there; its figures cover the steps before), or `None`.
+    /// stops there; the path figures cover the states before it, the solve times and
+    /// `max_torque_ratio` the steps through it), or `None`.
     pub diverged_at_step: Option<usize>,
     /// Control period (ms).
     pub period_ms: f64,

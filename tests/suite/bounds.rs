@@ -190,9 +190,10 @@ fn invalid_bounds_are_errors() {
 /// A scalar model `x⁺ = a x + b u + 0.1 sin(0.3 x)` and a cost that is not convex in `u`
 /// (`½w_x(x − ½)² + ½w_u u² − ½c u² + d u + u⁴/20`, terminal `½w_N(x − ½)²`), found by a
 /// random search over such problems: with `|u| ≤ lim` both controls end at the upper bound,
-/// the second one as `ū + (lim − ū)`, which rounds to an ulp below `lim`. The projected
-/// gradient must still count it as at the bound (session 19; before, the solve converged
-/// and reported ‖∇J‖ = 0.28 from the gradient pointing out of the box there).
+/// the second one by a step `ū + (lim − ū)` that rounds to an ulp below `lim`. The forward
+/// pass must put it on the bound exactly, so that the projected gradient counts it as at the
+/// bound (session 19; before, the solve converged an ulp inside and reported ‖∇J‖ = 0.28
+/// from the gradient pointing out of the box there).
 mod rounding_at_a_bound {
     use ddpkit::ad::{Cost, Dynamics, Scalar};
     use ddpkit::ddp::{self, DdpOptions, Strategy};
@@ -255,8 +256,71 @@ mod rounding_at_a_bound {
         }
     }
 
+    /// Infinite bounds are no bounds: a box of ±∞, and one open on the side the solution does
+    /// not reach, give the unbounded solve's iterations, cost and gradient (bitwise: the
+    /// box-QP's unconstrained Newton step is the Cholesky one up to rounding, so to 1e-12).
     #[test]
-    fn controls_an_ulp_inside_a_bound_count_as_at_it() {
+    fn infinite_bounds_are_no_bounds() {
+        let problem = |bounds: Option<(f64, f64)>| {
+            let p = Problem::new(
+                Scalar1 { a: 0.9, b: 0.5 },
+                Bumpy {
+                    nu: 1,
+                    w: vec![1.0, 1.0],
+                    c: 0.0,
+                    d: 0.3,
+                },
+                Bumpy {
+                    nu: 0,
+                    w: vec![5.0],
+                    c: 0.0,
+                    d: 0.0,
+                },
+                vec![-1.0],
+                20,
+            )
+            .unwrap();
+            match bounds {
+                None => p,
+                Some((lo, hi)) => p
+                    .with_control_bounds(ControlBounds::uniform(vec![lo], vec![hi], 20).unwrap())
+                    .unwrap(),
+            }
+        };
+        let guess = vec![vec![0.0]; 20];
+        let free = ilqr::solve(&problem(None), Settings::default(), &guess).unwrap();
+        assert!(
+            free.status.converged() && free.iterations > 1,
+            "{:?}",
+            free.status
+        );
+        let top = free
+            .us
+            .iter()
+            .map(|u| u[0])
+            .fold(f64::NEG_INFINITY, f64::max);
+        for (lo, hi) in [
+            (f64::NEG_INFINITY, f64::INFINITY),
+            (f64::NEG_INFINITY, top + 1.0),
+            (-1e3, f64::INFINITY),
+        ] {
+            let r = ilqr::solve(&problem(Some((lo, hi))), Settings::default(), &guess).unwrap();
+            assert_eq!(r.iterations, free.iterations, "[{lo}, {hi}]");
+            assert!(
+                (r.cost - free.cost).abs() <= 1e-12 * free.cost,
+                "[{lo}, {hi}]"
+            );
+            assert!(
+                (r.gradient_norm - free.gradient_norm).abs() <= 1e-9,
+                "[{lo}, {hi}]: {:e} vs {:e}",
+                r.gradient_norm,
+                free.gradient_norm
+            );
+        }
+    }
+
+    #[test]
+    fn clamped_controls_land_exactly_on_their_bound() {
         let lim = 0.4447222196486621;
         let problem = Problem::new(
             Scalar1 {
@@ -297,13 +361,10 @@ mod rounding_at_a_bound {
             ),
         ] {
             assert!(r.status.converged(), "{name}: {:?}", r.status);
-            // The case itself: the second control an ulp below the bound (≤ 4 ulps: at it).
+            // The case itself: both controls exactly at the bound (the second was an ulp
+            // below it).
             assert!(r.us[0][0] == lim, "{name}: u[0] = {}", r.us[0][0]);
-            assert!(
-                r.us[1][0] < lim && lim - r.us[1][0] <= 4.0 * f64::EPSILON * lim,
-                "{name}: u[1] = {} is not within rounding below {lim}",
-                r.us[1][0]
-            );
+            assert!(r.us[1][0] == lim, "{name}: u[1] = {}", r.us[1][0]);
             // The gradient pushes both out of the box: the projected gradient is zero.
             assert!(
                 r.gradient_norm <= 1e-12,

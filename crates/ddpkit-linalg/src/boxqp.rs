@@ -21,8 +21,8 @@ pub enum BoxQpStatus {
     IterationLimit,
     /// `H_FF` is not positive definite.
     NotPositiveDefinite,
-    /// `q`, `lower`, `upper` or `x0` is not of the workspace's dimension, or a bound pair is
-    /// not a [`valid_bound_pair`]; nothing was solved ([`BoxQp::solution`] and
+    /// `q`, `lower`, `upper` or `x0` is not of the workspace's dimension, an entry of `q` or
+    /// `x0` is not finite, or a bound pair is not a [`valid_bound_pair`]; nothing was solved ([`BoxQp::solution`] and
     /// [`BoxQp::free`] still describe the previous solve).
     InvalidInput,
 }
@@ -154,8 +154,10 @@ impl BoxQp {
     /// from `x0` (clamped into the box). Afterwards [`solution`](Self::solution),
     /// [`free`](Self::free) and [`solve_free_rows`](Self::solve_free_rows) refer to it.
     ///
-    /// Bounds may be infinite on the open side; every pair must be a [`valid_bound_pair`]
-    /// ([`BoxQpStatus::InvalidInput`] otherwise, as for slices of the wrong length).
+    /// Bounds may be infinite on the open side; every pair must be a [`valid_bound_pair`], and
+    /// `q` and `x0` finite ([`BoxQpStatus::InvalidInput`] otherwise, as for slices of the wrong
+    /// length: a NaN in `q` made every line search fail and returned the warm start as
+    /// `NoDescent`, an infinite one returned it as `Converged`).
     pub fn solve(
         &mut self,
         h: &dyn Fn(usize, usize) -> f64,
@@ -170,6 +172,7 @@ impl BoxQp {
                 .iter()
                 .zip(upper)
                 .any(|(&l, &u)| !valid_bound_pair(l, u))
+            || !q.iter().chain(x0).all(|v| v.is_finite())
         {
             return BoxQpStatus::InvalidInput;
         }
@@ -433,7 +436,12 @@ mod tests {
         let mut qp = BoxQp::new(2);
         let (lo, hi) = ([-1.0; 2], [1.0; 2]);
         type Case<'a> = (&'a [f64], &'a [f64], &'a [f64], &'a [f64]);
-        let cases: [Case; 8] = [
+        let cases: [Case; 12] = [
+            // Non-finite linear terms and warm starts.
+            (&[1.0, f64::NAN], &lo, &hi, &[0.0; 2]),
+            (&[f64::INFINITY, 1.0], &lo, &hi, &[0.0; 2]),
+            (&[1.0; 2], &lo, &hi, &[f64::NAN, 0.0]),
+            (&[1.0; 2], &lo, &hi, &[0.0, f64::NEG_INFINITY]),
             (&[1.0], &lo, &hi, &[0.0; 2]),
             (&[1.0; 2], &[-1.0], &hi, &[0.0; 2]),
             (&[1.0; 2], &lo, &[1.0; 3], &[0.0; 2]),

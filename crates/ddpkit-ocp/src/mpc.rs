@@ -50,8 +50,12 @@ impl MpcStep {
                     .map(|j| self.gain[(i, j)] * (x[j] - self.x_nominal[j]))
                     .sum::<f64>();
             // `max` then `min`, not `f64::clamp`: the bounds are valid (lower ≤ upper), and
-            // a policy never panics.
-            *ui = v.max(self.u_lower[i]).min(self.u_upper[i]);
+            // a policy never panics; a NaN (from a non-finite gain) stays NaN, not a bound.
+            *ui = if v.is_nan() {
+                v
+            } else {
+                v.max(self.u_lower[i]).min(self.u_upper[i])
+            };
         }
         Ok(())
     }

@@ -19,10 +19,6 @@ use rayon::ThreadPool;
 use std::sync::Arc;
 use std::time::Instant;
 
-/// How close (relative to `|u| + |bound|`) a control counts as at its bound in the projected
-/// gradient: a few rounding errors of the step `ū + δu` that the box-QP clamped to the bound.
-const AT_BOUND: f64 = 4.0 * f64::EPSILON;
-
 /// Most iterations a [`SolveResult::log`](crate::SolveResult) keeps (the first ones).
 pub const LOG_CAPACITY: usize = 100_000;
 
@@ -971,13 +967,11 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             );
             for (i, g) in self.tmp_u.iter().enumerate() {
                 // With bounds, the projected gradient: a control at a bound with the gradient
-                // pointing out of the box is stationary in that component. "At" allows for the
-                // rounding of ū + (bound − ū), which can land an ulp inside a bound the box-QP
-                // clamped the step to.
+                // pointing out of the box is stationary in that component. (The forward pass
+                // puts a clamped control exactly on its bound, so "at" is exact.)
                 let blocked = bounds.is_some_and(|b| {
-                    let (u, lo, hi) = (self.us[k][i], b.lower(k)[i], b.upper(k)[i]);
-                    let at = |bound: f64| (u - bound).abs() <= AT_BOUND * (u.abs() + bound.abs());
-                    ((u <= lo || at(lo)) && *g > 0.0) || ((u >= hi || at(hi)) && *g < 0.0)
+                    let u = self.us[k][i];
+                    (u <= b.lower(k)[i] && *g > 0.0) || (u >= b.upper(k)[i] && *g < 0.0)
                 });
                 if !blocked {
                     gmax = gmax.max(g.abs());
@@ -1232,6 +1226,24 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             gemv(u, Accum::Add, kn.gain.as_ref(), &self.dx, 1.0);
             if let Some(b) = problem.control_bounds() {
                 b.clamp(k, u);
+                // A control the box-QP clamped (its step the bound's distance `bound − ū`,
+                // bit for bit, and its gain row zero) lands on the bound exactly: the sum
+                // ū + (bound − ū) can round to an ulp inside it, and the projected gradient
+                // would then count it as free.
+                let (lower, upper) = (b.lower(k), b.upper(k));
+                for (i, ui) in u.iter_mut().enumerate() {
+                    let (step, ubar) = (alpha * kn.k[i], self.us[k][i]);
+                    let bound = if step == upper[i] - ubar {
+                        upper[i]
+                    } else if step == lower[i] - ubar {
+                        lower[i]
+                    } else {
+                        continue;
+                    };
+                    if (0..kn.gain.ncols()).all(|j| kn.gain[(i, j)] == 0.0) {
+                        *ui = bound;
+                    }
+                }
             }
             let (head, tail) = self.xs_trial.split_at_mut(k + 1);
             let eng = &mut self.engines[0];

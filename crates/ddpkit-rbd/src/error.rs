@@ -37,7 +37,7 @@ pub enum RbdError {
     /// A joint with a `<mimic>` element: its coordinate would be a function of another's,
     /// which this crate does not model (every movable joint is an independent coordinate), so
     /// it is refused rather than silently solved as an independent joint.
-    #[error("joint '{joint}' mimics joint '{mimicked}'; mimic joints are not supported (expected an independent joint, or a fixed one)")]
+    #[error("joint '{joint}' mimics joint '{mimicked}'; mimic joints are not supported (expected an independent joint)")]
     UnsupportedMimic {
         /// Joint name.
         joint: String,

@@ -431,7 +431,8 @@ impl Model {
                     })
                 }
             }
-            if let Some(m) = &j.mimic {
+            // A fixed joint has no coordinate to tie: its <mimic> changes nothing.
+            if let (Some(m), false) = (&j.mimic, j.joint_type == urdf_rs::JointType::Fixed) {
                 return Err(RbdError::UnsupportedMimic {
                     joint: j.name.clone(),
                     mimicked: m.joint.clone(),
