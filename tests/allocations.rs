@@ -111,6 +111,16 @@ fn no_allocation_in_iterations_after_the_first() {
     let b = panda_rk4().build().unwrap();
     assert_flat("ilqr, rk4", &solve_counts(&b, &s, None));
     assert_flat("ddp-exact, rk4", &solve_counts(&b, &s, Some(EXACT)));
+    // Torque limits: the box-QP backward pass (its warm starts, re-solves and free-set
+    // gains) and the forward pass's clamping work in preallocated buffers too.
+    let mut limited = ReachSpec::panda();
+    limited.torque_limits = Some(vec![25.0, 25.0, 25.0, 25.0, 6.0, 6.0, 6.0]);
+    let b = limited.build().unwrap();
+    assert_flat("ilqr, torque-limited", &solve_counts(&b, &s, None));
+    assert_flat(
+        "ddp-exact, torque-limited",
+        &solve_counts(&b, &s, Some(EXACT)),
+    );
 }
 
 /// The built-in Panda reach problem with the RK4 integrator.
