@@ -147,3 +147,62 @@ fn torque_limits_are_checked_as_for_a_reach_problem() {
         }
     }
 }
+
+/// A bounded window's `MpcStep` carries knot 0's bounds, and its policy stays in them away
+/// from the nominal, where the feedback of the free controls alone would leave the box (the
+/// policy did not clamp before session 19). Without bounds the same steps carry ±∞ and the
+/// policy is ū₀ + K₀ δx unclamped.
+#[test]
+fn bounded_mpc_policy_stays_in_the_box() {
+    use ddpkit::ilqr;
+    use ddpkit::ocp::{Mpc, Settings};
+    use ddpkit::problems::ReachSpec;
+    const LIMITS: [f64; 7] = [25.0, 25.0, 25.0, 25.0, 6.0, 6.0, 6.0];
+    let mut spec = ReachSpec::panda();
+    spec.horizon = 20;
+    let free = spec.build().unwrap();
+    spec.torque_limits = Some(LIMITS.to_vec());
+    let bounded = spec.build().unwrap();
+    let s = Settings::default().with_max_iterations(5);
+    let x0 = bounded.problem.x0().to_vec();
+    // A state far from the nominal: the feedback term dominates.
+    let far: Vec<f64> = x0
+        .iter()
+        .enumerate()
+        .map(|(i, v)| v + if i < 7 { 0.5 } else { 5.0 })
+        .collect();
+    let mut mpc = Mpc::new(
+        ilqr::ilqr(&bounded.problem, s.clone()).unwrap(),
+        bounded.us_init.clone(),
+    );
+    let step = mpc.step(&x0).unwrap();
+    let lower: Vec<f64> = LIMITS.iter().map(|l| -l).collect();
+    assert_eq!(
+        (step.u_lower.clone(), step.u_upper.clone()),
+        (lower, LIMITS.to_vec())
+    );
+    let mut u = vec![0.0; 7];
+    step.policy(&far, &mut u).unwrap();
+    assert!(
+        u.iter().zip(LIMITS).all(|(v, l)| v.abs() <= l),
+        "policy {u:?} outside the limits"
+    );
+    // The same gains without the clamp leave the box: the clamp is doing the work.
+    let raw: Vec<f64> = (0..7)
+        .map(|i| {
+            step.u[i]
+                + (0..14)
+                    .map(|j| step.gain[(i, j)] * (far[j] - step.x_nominal[j]))
+                    .sum::<f64>()
+        })
+        .collect();
+    assert!(
+        raw.iter().zip(LIMITS).any(|(v, l)| v.abs() > l),
+        "the test state does not push the policy out of the box: {raw:?}"
+    );
+    assert!(u.iter().zip(&raw).any(|(a, b)| a != b));
+    let mut unbounded = Mpc::new(ilqr::ilqr(&free.problem, s).unwrap(), free.us_init.clone());
+    let step = unbounded.step(&x0).unwrap();
+    assert!(step.u_lower.iter().all(|v| *v == f64::NEG_INFINITY));
+    assert!(step.u_upper.iter().all(|v| *v == f64::INFINITY));
+}
