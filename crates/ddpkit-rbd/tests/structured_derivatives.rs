@@ -263,17 +263,12 @@ fn reach_cost_with_joint_limits_matches_reference() {
 #[test]
 fn recorded_acceleration_gives_identical_contracted_hessian() {
     use ddpkit_ad::Dynamics;
-    for integrator in [
-        Integrator::SemiImplicitEuler,
-        Integrator::Euler,
-        Integrator::Rk4,
-    ] {
+    for integrator in INTEGRATORS {
         let dynamics = damped_panda(integrator);
         let len = dynamics.record_len();
         let mut e = DynamicsDerivatives::new(&dynamics);
-        let blocks = || [Mat::zeros(14, 14), Mat::zeros(7, 14), Mat::zeros(7, 7)];
         for (s, (x, u, _)) in points().into_iter().enumerate() {
-            let lambda: Vec<f64> = (0..14).map(|i| ((i + 3 * s) as f64 * 0.37).cos()).collect();
+            let lambda = weights(s);
             // `f_x, f_u` and the reference blocks from fresh engines; the recorded blocks from
             // `e`, whose workspaces were last used at the previous point.
             let (record, fx, fu) = recorded_knot(&dynamics, &x, &u);
@@ -363,19 +358,14 @@ fn recorded_acceleration_gives_identical_contracted_hessian() {
 #[test]
 fn derivative_cache_gives_identical_contracted_hessian() {
     use ddpkit_ad::Dynamics;
-    for integrator in [
-        Integrator::SemiImplicitEuler,
-        Integrator::Euler,
-        Integrator::Rk4,
-    ] {
+    for integrator in INTEGRATORS {
         let dynamics = damped_panda(integrator);
         let len = dynamics.derivative_cache_len();
         let rk4 = matches!(integrator, Integrator::Rk4);
         assert_eq!(len, if rk4 { 4 * 7 * 21 } else { 0 }, "{integrator:?}");
         let mut e = DynamicsDerivatives::new(&dynamics);
-        let blocks = || [Mat::zeros(14, 14), Mat::zeros(7, 14), Mat::zeros(7, 7)];
         for (s, (x, u, _)) in points().into_iter().enumerate() {
-            let lambda: Vec<f64> = (0..14).map(|i| ((i + 3 * s) as f64 * 0.37).cos()).collect();
+            let lambda = weights(s);
             let (record, fx, fu) = recorded_knot(&dynamics, &x, &u);
             // The cache from `e`, last used at the previous point.
             let mut cache = vec![f64::NAN; len];
@@ -434,6 +424,23 @@ fn derivative_cache_gives_identical_contracted_hessian() {
     }
 }
 
+/// The three schemes the structured-derivative tests cover.
+const INTEGRATORS: [Integrator; 3] = [
+    Integrator::SemiImplicitEuler,
+    Integrator::Euler,
+    Integrator::Rk4,
+];
+
+/// Zero Hessian blocks `(λᵀf)_xx`, `(λᵀf)_ux`, `(λᵀf)_uu` of the Panda.
+fn blocks() -> [Mat<f64>; 3] {
+    [Mat::zeros(14, 14), Mat::zeros(7, 14), Mat::zeros(7, 7)]
+}
+
+/// The contraction weights `λ` used at test point `s`.
+fn weights(s: usize) -> Vec<f64> {
+    (0..14).map(|i| ((i + 3 * s) as f64 * 0.37).cos()).collect()
+}
+
 /// A knot as the solver makes it, by a fresh engine: the step's record at `(x, u)` and the
 /// Jacobians from it (no derivative cache).
 fn recorded_knot(
@@ -466,11 +473,7 @@ fn damped_panda(integrator: Integrator) -> Discretized<ArmDynamics> {
 #[test]
 fn recorded_acceleration_gives_identical_jacobians() {
     use ddpkit_ad::Dynamics;
-    for integrator in [
-        Integrator::SemiImplicitEuler,
-        Integrator::Euler,
-        Integrator::Rk4,
-    ] {
+    for integrator in INTEGRATORS {
         let dynamics = damped_panda(integrator);
         let len = dynamics.record_len();
         assert_eq!(len, if integrator == Integrator::Rk4 { 28 } else { 7 });
