@@ -573,3 +573,65 @@ fn extreme_setting_values_print_short() {
         assert!(msg.contains(needle) && msg.len() < 120, "{msg}");
     }
 }
+
+/// x⁺ = 10²⁰⁰·x + u: finite derivatives everywhere, but the backward recursion overflows
+/// (`Q_xx = ℓ_xx + f_x² V_xx'` is +∞ at the last knot, and `V_xx` there ∞ − ∞ = NaN).
+struct Explosive;
+
+impl ddpkit::ad::Dynamics for Explosive {
+    type Data<T: ddpkit::ad::Scalar> = ();
+    fn nx(&self) -> usize {
+        1
+    }
+    fn nu(&self) -> usize {
+        1
+    }
+    fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+    fn step<T: ddpkit::ad::Scalar>(&self, _: &mut (), x: &[T], u: &[T], xn: &mut [T]) {
+        xn[0] = x[0] * 1e200 + u[0];
+    }
+}
+
+/// A backward pass that overflows is a `NumericalFailure` at the first knot that reads the NaN
+/// (N − 2 here), found in the first pass, with the nominal returned; no λ can mend it (before
+/// session 20 λ was raised to `lambda_max`, 34 more passes, and the solve reported
+/// `RegularizationLimit`). Both solvers, with and without control bounds.
+#[test]
+fn an_overflowing_backward_pass_is_a_numerical_failure() {
+    let n = 12;
+    let running = QuadraticCost::new(vec![1.0], vec![1.0], vec![0.0], vec![0.0]).unwrap();
+    let terminal = QuadraticCost::terminal(vec![1.0], vec![1.0]).unwrap();
+    let free = Problem::new(Explosive, running, terminal, vec![0.0], n).unwrap();
+    let running = QuadraticCost::new(vec![1.0], vec![1.0], vec![0.0], vec![0.0]).unwrap();
+    let terminal = QuadraticCost::terminal(vec![1.0], vec![1.0]).unwrap();
+    let bounded = Problem::new(Explosive, running, terminal, vec![0.0], n)
+        .unwrap()
+        .with_control_bounds(ddpkit::ocp::ControlBounds::uniform(vec![-1.0], vec![1.0], n).unwrap())
+        .unwrap();
+    let guess = vec![vec![0.0]; n];
+    let exact = ddpkit::ddp::DdpOptions {
+        strategy: ddpkit::ddp::Strategy::Exact,
+        ..Default::default()
+    };
+    for (label, p) in [("free", &free), ("bounded", &bounded)] {
+        let results = [
+            ("ilqr", ilqr::solve(p, Settings::default(), &guess).unwrap()),
+            (
+                "ddp-exact",
+                ddpkit::ddp::solve(p, Settings::default(), exact, &guess).unwrap(),
+            ),
+        ];
+        for (solver, r) in results {
+            assert_eq!(
+                r.status,
+                ddpkit::ocp::Status::NumericalFailure { knot: n - 2 },
+                "{solver}, {label}"
+            );
+            assert_eq!(r.iterations, 0, "{solver}, {label}");
+            assert_eq!(r.log.len(), 0, "{solver}, {label}");
+            assert_eq!(r.us, guess, "{solver}, {label}");
+            assert!(r.xs.iter().all(|x| x[0] == 0.0), "{solver}, {label}");
+            assert_eq!(r.cost, 0.5 * 1.0, "{solver}, {label}: ½·w_N·(0 − 1)²");
+        }
+    }
+}

@@ -31,9 +31,12 @@ pub enum Status {
     StepTooSmall,
     /// λ exceeded `lambda_max` without an acceptable step or a positive-definite `Q_uu`.
     RegularizationLimit,
-    /// The dynamics or cost produced a non-finite number at the nominal trajectory.
+    /// A non-finite number: the dynamics or cost at the nominal trajectory, or the backward
+    /// recursion (`Q_u`, `Q_uu` or the expected reduction overflowed or became NaN from finite
+    /// derivatives; no λ mends that). The nominal, the best trajectory found, is returned.
     NumericalFailure {
-        /// Knot at which it happened (`N` for the terminal cost).
+        /// Knot at which it happened (`N` for the terminal cost; in the backward pass, the
+        /// first knot, counting back from `N − 1`, whose expansion is not finite).
         knot: usize,
     },
 }
@@ -65,7 +68,7 @@ impl Status {
             Status::StepTooSmall => "no progress: step too small".into(),
             Status::RegularizationLimit => "no progress: regularization at its maximum".into(),
             Status::NumericalFailure { knot } => {
-                format!("numerical failure: non-finite dynamics or cost at knot {knot}")
+                format!("numerical failure: non-finite dynamics, cost or backward pass at knot {knot}")
             }
         }
     }

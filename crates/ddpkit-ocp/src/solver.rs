@@ -716,7 +716,13 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                         }
                         break (d1, d2);
                     }
-                    Err(_knot) => {
+                    Err(PassFailure::NonFinite(knot)) => {
+                        // More λ cannot mend an overflow or a NaN: the nominal (the best
+                        // trajectory so far) is returned with the knot.
+                        status = Status::NumericalFailure { knot };
+                        break 'outer;
+                    }
+                    Err(PassFailure::NotPositiveDefinite(_)) => {
                         increase(&mut lambda, &mut delta);
                         if lambda > s.lambda_max {
                             status = Status::RegularizationLimit;
@@ -985,8 +991,10 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
     }
 
     /// The backward pass (lesson §5, plus the curvature's second-order terms), with `Q_uu + λI`.
-    /// Returns `(Σ kᵀQ_u, Σ ½ kᵀQ_uu k)` or the knot where `Q_uu + λI` is not positive definite.
-    fn backward(&mut self, lambda: f64) -> Result<(f64, f64), usize> {
+    /// Returns `(Σ kᵀQ_u, Σ ½ kᵀQ_uu k)`, or the knot where `Q_uu + λI` is not positive definite
+    /// or where the recursion left the finite numbers (its `Q_uu` or `Q_u` overflowed or holds a
+    /// NaN, or the expected-reduction sums did; derivatives are checked finite before).
+    fn backward(&mut self, lambda: f64) -> Result<(f64, f64), PassFailure> {
         let exact = self.curvature.phase() == Phase::Exact;
         // Control-affine dynamics: (λᵀf)_uu = 0, so Q_uu is final before the knot's
         // second-order terms, which are then added after the check (a failing knot skips them).
@@ -1094,17 +1102,18 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                     self.lo[i] = b.lower(k)[i] - self.us[k][i];
                     self.hi[i] = b.upper(k)[i] - self.us[k][i];
                 }
+                if !exact {
+                    // The box-QP's gradient reads the whole matrix and its Cholesky one
+                    // triangle: the same matrix for both, as in the exact phase.
+                    symmetrize(self.quu.as_mut());
+                }
                 let quu = &self.quu;
                 let h = |i: usize, j: usize| quu[(i, j)] + if i == j { lambda } else { 0.0 };
                 let status = self.boxqp.solve(&h, &self.qu, &self.lo, &self.hi, &kn.k);
-                // Validated bounds and the solver's own sizes: never invalid input here (and
-                // were it ever, the pass fails rather than reading a stale solution).
-                debug_assert_ne!(status, BoxQpStatus::InvalidInput);
-                if matches!(
-                    status,
-                    BoxQpStatus::NotPositiveDefinite | BoxQpStatus::InvalidInput
-                ) {
-                    return Err(k);
+                // Bounds are validated and the sizes are the solver's own, so `InvalidInput`
+                // means a non-finite `Q_u` (or a non-finite warm start, the previous k).
+                if let Some(failure) = box_qp_failure(status, k, &self.quu, &self.qu) {
+                    return Err(failure);
                 }
                 // The box-QP descends from its warm start (the previous k), and only its free
                 // block is factored: where Q_uu + λI is indefinite along clamped directions it
@@ -1118,11 +1127,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                     let status = self
                         .boxqp
                         .solve(&h, &self.qu, &self.lo, &self.hi, &self.tmp_u);
-                    if matches!(
-                        status,
-                        BoxQpStatus::NotPositiveDefinite | BoxQpStatus::InvalidInput
-                    ) {
-                        return Err(k);
+                    if let Some(failure) = box_qp_failure(status, k, &self.quu, &self.qu) {
+                        return Err(failure);
                     }
                 }
                 add_deferred_terms();
@@ -1134,7 +1140,11 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             } else {
                 // [k K] = −(Q_uu + λI)⁻¹ [Q_u Q_ux]
                 if self.chol.factor(self.quu.as_ref(), lambda).is_err() {
-                    return Err(k);
+                    return Err(if all_finite_mat(&self.quu) {
+                        PassFailure::NotPositiveDefinite(k)
+                    } else {
+                        PassFailure::NonFinite(k)
+                    });
                 }
                 add_deferred_terms();
                 for (i, q) in self.qu.iter().enumerate() {
@@ -1158,6 +1168,10 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             let kqk: f64 = kn.k.iter().zip(&self.tmp_u).map(|(a, b)| a * b).sum();
             d1 += kq;
             d2 += 0.5 * kqk;
+            if !(d1 + d2).is_finite() {
+                // A non-finite Q_u (or k) that the factorization did not see.
+                return Err(PassFailure::NonFinite(k));
+            }
             copy_transpose(kn.gain_t.as_mut(), kn.gain.as_ref());
             // V_x = Q_x + Kᵀ(Q_uu k + Q_u) + Q_uxᵀ k
             self.vx.copy_from_slice(&self.qx);
@@ -1276,6 +1290,37 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
 
 /// The box-QP's objective at `step`, `δuᵀQ_u + ½δuᵀ(Q_uu + λI)δu` (`hd` is scratch of the
 /// control size).
+/// Why a backward pass stopped at a knot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum PassFailure {
+    /// `Q_uu + λI` is not positive definite there: a larger λ may pass.
+    NotPositiveDefinite(usize),
+    /// The recursion is not finite there: no λ mends it.
+    NonFinite(usize),
+}
+
+/// The failure a box-QP status means at knot `k`, or `None` for a usable solution. A failed
+/// factorization of a non-finite `Q_uu`, and `InvalidInput` (the solver's own sizes and
+/// validated bounds leave only a non-finite `Q_u` or warm start), are `NonFinite`.
+fn box_qp_failure(
+    status: BoxQpStatus,
+    k: usize,
+    quu: &Mat<f64>,
+    qu: &[f64],
+) -> Option<PassFailure> {
+    match status {
+        BoxQpStatus::InvalidInput => Some(PassFailure::NonFinite(k)),
+        BoxQpStatus::NotPositiveDefinite => {
+            Some(if all_finite_mat(quu) && qu.iter().all(|v| v.is_finite()) {
+                PassFailure::NotPositiveDefinite(k)
+            } else {
+                PassFailure::NonFinite(k)
+            })
+        }
+        _ => None,
+    }
+}
+
 fn model_value(step: &[f64], quu: MatRef<'_, f64>, qu: &[f64], lambda: f64, hd: &mut [f64]) -> f64 {
     hd.iter_mut().for_each(|v| *v = 0.0);
     gemv(hd, Accum::Add, quu, step, 1.0);
