@@ -19,8 +19,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!(
         "tracking error: RMS {:.2} mm over the run; after the 1 s approach RMS {:.2} mm, max {:.2} mm",
         1e3 * r.error_rms,
-        1e3 * r.error_rms_after_1s,
-        1e3 * r.error_max_after_1s
+        1e3 * r.error_rms_after_1s.expect("the example runs 5 s"),
+        1e3 * r.error_max_after_1s.expect("the example runs 5 s")
     );
     println!("largest |u_i| / limit_i applied: {:.3}", r.max_torque_ratio);
     println!(

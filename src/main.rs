@@ -348,15 +348,21 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 outln!("{}", to_json(&r)?);
             } else {
                 outln!(
-                    "{}: {} steps at {:.0} ms; solve per step median {:.2} ms, worst {:.2} ms; tracking error RMS {} (after 1 s: RMS {}, max {}); max |u|/limit {:.3}; outside the URDF limits by at most {:.2e} (position), {:.2e} (speed)\nplot: {}",
+                    "{}: {} steps at {:.0} ms; solve per step median {:.2} ms, worst {:.2} ms; tracking error RMS {} ({}); max |u|/limit {:.3}; outside the URDF limits by at most {:.2e} (position), {:.2e} (speed)\nplot: {}",
                     r.solver,
                     r.steps,
                     r.period_ms,
                     r.solve_ms_median,
                     r.solve_ms_max,
                     Millimetres(r.error_rms),
-                    Millimetres(r.error_rms_after_1s),
-                    Millimetres(r.error_max_after_1s),
+                    match (r.error_rms_after_1s, r.error_max_after_1s) {
+                        (Some(rms), Some(max)) => format!(
+                            "after 1 s: RMS {}, max {}",
+                            Millimetres(rms),
+                            Millimetres(max)
+                        ),
+                        _ => "the run is shorter than 1 s: no figures after it".into(),
+                    },
                     r.max_torque_ratio,
                     r.max_position_excess,
                     r.max_speed_excess,

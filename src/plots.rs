@@ -462,12 +462,20 @@ pub fn tracking_svg(
     root.fill(&WHITE).map_err(|e| out_err(path, e))?;
     let root = root
         .titled(
-            &format!(
-                "MPC ({}): tracking error RMS {:.1} mm after 1 s, solve median {:.2} ms",
-                r.solver,
-                1e3 * r.error_rms_after_1s,
-                r.solve_ms_median
-            ),
+            &match r.error_rms_after_1s {
+                Some(e) => format!(
+                    "MPC ({}): tracking error RMS {:.1} mm after 1 s, solve median {:.2} ms",
+                    r.solver,
+                    1e3 * e,
+                    r.solve_ms_median
+                ),
+                None => format!(
+                    "MPC ({}): tracking error RMS {:.1} mm (a run shorter than 1 s), solve median {:.2} ms",
+                    r.solver,
+                    1e3 * r.error_rms,
+                    r.solve_ms_median
+                ),
+            },
             ("sans-serif", 18),
         )
         .map_err(|e| out_err(path, e))?;

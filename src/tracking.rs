@@ -96,10 +96,12 @@ pub struct TrackingReport {
     pub solve_ms_max: f64,
     /// RMS end-effector tracking error over the whole run (m).
     pub error_rms: f64,
-    /// RMS tracking error after the first second (the approach transient) (m).
-    pub error_rms_after_1s: f64,
-    /// Largest tracking error after the first second (m).
-    pub error_max_after_1s: f64,
+    /// RMS tracking error after the first second (the approach transient) (m); `None` when
+    /// the run (or the part of it before a divergence) is shorter than 1 s.
+    pub error_rms_after_1s: Option<f64>,
+    /// Largest tracking error after the first second (m); `None` as for
+    /// [`error_rms_after_1s`](Self::error_rms_after_1s).
+    pub error_max_after_1s: Option<f64>,
     /// Largest `|u_i| / limit_i` applied (≤ 1 with limits).
     pub max_torque_ratio: f64,
     /// Largest distance of a joint of the executed path outside its URDF position limits
@@ -308,7 +310,8 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
         let mean = e.iter().map(|v| (v / scale).powi(2)).sum::<f64>() / e.len().max(1) as f64;
         scale * mean.sqrt()
     };
-    let after = ((1.0 / dt).round() as usize).min(errors.len() - 1);
+    // Control steps t ≥ round(1/dt), when the run gets there.
+    let settled = errors.get((1.0 / dt).round() as usize..);
     let mut sorted = solve_ms.clone();
     let median = crate::bench::median(&mut sorted);
     // The steps simulated: one path point per step after the initial one.
@@ -322,8 +325,8 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
         solve_ms_median: median,
         solve_ms_max: solve_ms.iter().copied().fold(0.0, f64::max),
         error_rms: rms(&errors),
-        error_rms_after_1s: rms(&errors[after..]),
-        error_max_after_1s: errors[after..].iter().copied().fold(0.0, f64::max),
+        error_rms_after_1s: settled.map(rms),
+        error_max_after_1s: settled.map(|e| e.iter().copied().fold(0.0, f64::max)),
         max_torque_ratio: max_ratio,
         max_position_excess: max_pos,
         max_speed_excess: max_speed.max(0.0),

@@ -1409,3 +1409,36 @@ fn oversized_runs_exit_2_before_allocating() {
     one_line(&out, &["field '--max-iterations'", "max_iterations = 0"]);
     assert!(out.stdout.is_empty(), "no problem ran");
 }
+
+/// A run shorter than 1 s has no figures "after 1 s": the text says so and the JSON fields are
+/// null (before session 20 both fell back to the last step under the "after 1 s" label). A
+/// run of exactly 1 s has them, from its last step.
+#[test]
+fn mpc_runs_shorter_than_a_second_have_no_settled_figures() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("mpc_short_out");
+    let dir = dir.to_str().unwrap();
+    let out = ddpkit(&["mpc", "--duration", "0.05", "--out", dir]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    assert!(
+        stdout.contains("(the run is shorter than 1 s: no figures after it)"),
+        "{stdout}"
+    );
+    assert!(!stdout.contains("after 1 s: RMS"), "{stdout}");
+    let out = ddpkit(&["mpc", "--duration", "0.05", "--out", dir, "--json"]);
+    let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["steps"].as_u64(), Some(5));
+    assert!(doc["error_rms_after_1s"].is_null(), "{doc}");
+    assert!(doc["error_max_after_1s"].is_null(), "{doc}");
+    assert!(
+        doc["error_rms"].as_f64().unwrap() > 0.1,
+        "{doc}: still in the approach"
+    );
+    let out = ddpkit(&["mpc", "--duration", "1", "--out", dir, "--json"]);
+    let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (rms, max) = (
+        doc["error_rms_after_1s"].as_f64().expect("a number at 1 s"),
+        doc["error_max_after_1s"].as_f64().expect("a number at 1 s"),
+    );
+    assert_eq!(rms, max, "one step, t = 100");
+}

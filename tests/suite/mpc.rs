@@ -9,6 +9,10 @@ fn short_circle_tracking_run() {
     spec.duration = 1.5;
     let r = tracking::run(&spec).unwrap();
     assert_eq!(r.steps, 150);
+    let (error_rms_after_1s, error_max_after_1s) = (
+        r.error_rms_after_1s.expect("1.5 s"),
+        r.error_max_after_1s.expect("1.5 s"),
+    );
     assert_eq!(r.ee_path.len(), 151);
     assert!(r.max_torque_ratio <= 1.0 + 1e-12, "{}", r.max_torque_ratio);
     assert!(
@@ -16,21 +20,21 @@ fn short_circle_tracking_run() {
         "the limits should be active in the approach"
     );
     assert!(
-        r.error_rms_after_1s < 2e-3,
+        error_rms_after_1s < 2e-3,
         "RMS error {} m",
-        r.error_rms_after_1s
+        error_rms_after_1s
     );
     assert!(
-        r.error_max_after_1s < 5e-3,
+        error_max_after_1s < 5e-3,
         "max error {} m",
-        r.error_max_after_1s
+        error_max_after_1s
     );
     // The approach transient starts ~15 cm away: the error must come down by two orders.
     let e0 = {
         let (p, t) = (r.ee_path[0], r.targets[0]);
         ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt()
     };
-    assert!(e0 > 0.1 && r.error_max_after_1s < e0 / 20.0);
+    assert!(e0 > 0.1 && error_max_after_1s < e0 / 20.0);
     assert!(r.solve_ms_median.is_finite() && r.solve_ms_max >= r.solve_ms_median);
 }
 
@@ -83,8 +87,8 @@ fn limit_penalties_reach_the_window() {
     assert_eq!(limited.max_position_excess, 0.0);
     assert!(limited.max_torque_ratio <= 1.0 + 1e-12);
     assert!(
-        limited.error_rms_after_1s < 2e-3,
-        "RMS error {} m",
+        limited.error_rms_after_1s.unwrap() < 2e-3,
+        "RMS error {:?} m",
         limited.error_rms_after_1s
     );
 }

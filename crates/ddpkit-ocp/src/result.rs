@@ -68,7 +68,9 @@ impl Status {
             Status::StepTooSmall => "no progress: step too small".into(),
             Status::RegularizationLimit => "no progress: regularization at its maximum".into(),
             Status::NumericalFailure { knot } => {
-                format!("numerical failure: non-finite dynamics, cost or backward pass at knot {knot}")
+                format!(
+                    "numerical failure: non-finite dynamics, cost or backward pass at knot {knot}"
+                )
             }
         }
     }
