@@ -87,6 +87,21 @@ impl Error {
     }
 }
 
+/// `message` with its control characters other than line feeds and tabs written as Rust
+/// escapes (`\u{0}`, `\u{1b}`, `\r` as `\u{d}`): a NUL or a terminal escape sequence in a
+/// file's string value (a URDF path, say) is echoed visibly rather than sent to the terminal.
+pub fn printable(message: &str) -> String {
+    let mut out = String::with_capacity(message.len());
+    for c in message.chars() {
+        if c.is_control() && c != '\n' && c != '\t' {
+            out.push_str(&format!("\\u{{{:x}}}", c as u32));
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 /// The longest error line the command line prints, in characters ([`shortened`]).
 pub const MAX_MESSAGE_CHARS: usize = 2000;
 

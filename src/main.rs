@@ -215,8 +215,10 @@ fn real_main() -> ExitCode {
     match run(cli) {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
-            let message =
-                ddpkit::error::shortened(&e.to_string(), ddpkit::error::MAX_MESSAGE_CHARS);
+            let message = ddpkit::error::shortened(
+                &ddpkit::error::printable(&e.to_string()),
+                ddpkit::error::MAX_MESSAGE_CHARS,
+            );
             eprintln!("error: {message}");
             ExitCode::from(2)
         }

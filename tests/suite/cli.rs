@@ -1442,3 +1442,26 @@ fn mpc_runs_shorter_than_a_second_have_no_settled_figures() {
     );
     assert_eq!(rms, max, "one step, t = 100");
 }
+
+/// Control characters in an echoed value (a NUL and a terminal escape in a URDF path) are
+/// printed as escapes, not sent to the terminal raw (before session 20 they were).
+#[test]
+fn control_characters_in_errors_are_escaped() {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/problems/panda_reach.toml"),
+    )
+    .unwrap();
+    let line = "urdf = \"../../crates/ddpkit-rbd/models/panda_arm.urdf\"";
+    assert!(text.contains(line));
+    let text = text.replace(line, "urdf = \"pan\\u0000da\\u001b[31m\\r.urdf\"");
+    let p = write_problem("control_characters.toml", &text);
+    let out = ddpkit(&["solve", p.to_str().unwrap()]);
+    one_line(&out, &["robot.urdf", "pan\\u{0}da\\u{1b}[31m\\u{d}.urdf"]);
+    assert!(
+        !out.stderr
+            .iter()
+            .any(|&b| b == 0 || b == 0x1b || b == b'\r'),
+        "{:?}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
