@@ -317,9 +317,8 @@ impl BenchRequest {
 ///
 /// Errors: [`unknown_problem`] for a name that is neither built in nor `*.toml`; a file's own
 /// errors from `ProblemFile::load`; and the errors of building and running a problem file's
-/// problem **name the file** (`Error::in_file`) when the problem is the file's as written, that
-/// is without `horizon` or `dt` overrides (an override's error is the override's, not the
-/// file's). A `threads` of 0 is the flag's error in every case (after a bad `--horizon` or
+/// problem **name the file** (`Error::in_file`), and the `--horizon` and `--dt` overrides
+/// with it when they changed the problem (`Error::in_file_with`). A `threads` of 0 is the flag's error in every case (after a bad `--horizon` or
 /// `--dt`).
 pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
     check_trials(req.trials, req.solve_trials)?;
@@ -384,9 +383,18 @@ pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
                 let b = spec.build()?;
                 run_built(req, &b.problem, &b.us_init, &settings, tuning)
             };
-            let as_written = name.ends_with(".toml") && req.horizon.is_none() && req.dt.is_none();
-            let file = as_written.then(|| Path::new(name));
-            bench_it().map_err(|e| e.in_optional_file(file))
+            let overrides: Vec<String> = [("--horizon", req.horizon.map(|h| h.to_string()))]
+                .into_iter()
+                .chain([("--dt", req.dt.map(|dt| dt.to_string()))])
+                .filter_map(|(flag, v)| v.map(|v| format!("{flag} {v}")))
+                .collect();
+            bench_it().map_err(|e| {
+                if name.ends_with(".toml") {
+                    e.in_file_with(Path::new(name), &overrides)
+                } else {
+                    e
+                }
+            })
         }
     }
 }

@@ -38,6 +38,18 @@ pub enum Error {
         /// What is wrong, with line and column where known.
         message: String,
     },
+    /// An error of a problem file's problem after command-line flags changed it (`bench
+    /// FILE.toml --horizon 400`, `mpc FILE.toml --duration 30`): the file and the flags are
+    /// named, since either may hold the value at fault.
+    #[error("{path} with {overrides}: {message}")]
+    ProblemFileWithOverrides {
+        /// The file.
+        path: PathBuf,
+        /// The flags that changed its problem, as given (`--horizon 400`).
+        overrides: String,
+        /// What is wrong.
+        message: String,
+    },
     /// An output file (plot, JSON, CSV) could not be written.
     #[error("cannot write '{path}': {message}")]
     Output {
@@ -77,12 +89,24 @@ impl Error {
         }
     }
 
-    /// [`in_file`](Self::in_file) when `file` is `Some`, this error unchanged otherwise (a
-    /// command whose problem is not the file's as written: an override changed it).
-    pub fn in_optional_file(self, file: Option<&Path>) -> Self {
-        match file {
-            Some(f) => self.in_file(f),
-            None => self,
+    /// [`in_file`](Self::in_file) when `overrides` is empty; otherwise the same errors become
+    /// [`ProblemFileWithOverrides`](Self::ProblemFileWithOverrides), naming the file and the
+    /// flags (`overrides`, each as given: `--horizon 400`) that changed its problem. Before
+    /// session 20 an override dropped the file's name, also from the errors of the file's own
+    /// settings (`max_workspace_bytes`).
+    pub fn in_file_with(self, path: &Path, overrides: &[String]) -> Self {
+        if overrides.is_empty() {
+            return self.in_file(path);
+        }
+        match self {
+            Error::Problem(_) | Error::Rbd(_) | Error::Ad(_) | Error::Field { .. } => {
+                Error::ProblemFileWithOverrides {
+                    path: path.to_path_buf(),
+                    overrides: overrides.join(" "),
+                    message: self.to_string(),
+                }
+            }
+            other => other,
         }
     }
 }

@@ -342,9 +342,24 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 }
                 spec.duration = d;
             }
-            // The file is named when the run is the file's as written.
-            let named = file.as_deref().filter(|_| duration.is_none());
-            let r = tracking::run(&spec).map_err(|e| e.in_optional_file(named))?;
+            // The file is named, with `--duration` when the flag changed its run; the run's
+            // length is then the flag's own error.
+            let r = tracking::run(&spec).map_err(|e| match (&file, duration) {
+                (Some(_), Some(_))
+                    if matches!(
+                        e,
+                        Error::Field {
+                            field: "mpc.duration",
+                            ..
+                        }
+                    ) =>
+                {
+                    e
+                }
+                (Some(f), Some(d)) => e.in_file_with(f, &[format!("--duration {d}")]),
+                (Some(f), None) => e.in_file(f),
+                (None, _) => e,
+            })?;
             let plot = plots::tracking_svg(&out, &format!("mpc_{}.svg", r.solver), &r)?;
             if json {
                 outln!("{}", to_json(&r)?);

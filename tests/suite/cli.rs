@@ -1233,34 +1233,47 @@ fn oversized_runs_exit_2_before_allocating() {
             ],
         );
     }
-    // A flag's error is not the file's: `--horizon` and `--threads` on bench, `--duration` on
-    // mpc give their messages without the file's name.
+    // A flag's own error is not the file's: `--threads` on bench and `--duration` on mpc give
+    // their messages without the file's name. An error of the file's problem as a flag
+    // changed it names both (the file's `max_workspace_bytes` against `--horizon`'s N; before
+    // session 20 the file was not named).
     let plain = write_problem("bench_flags.toml", &panda_file());
     let file_named = |out: &Output| String::from_utf8_lossy(&out.stderr).contains(".toml");
-    for (flag, value, needles) in [
-        (
-            "--horizon",
-            "1000000",
-            ["horizon N = 1000000", "max_workspace_bytes"],
-        ),
-        (
-            "--threads",
-            "0",
-            [
-                "field '--threads': invalid setting threads = 0",
-                "between 1 and 1024",
-            ],
-        ),
-    ] {
-        let file = plain.to_str().unwrap();
-        let out = ddpkit(&["bench", file, "--solver", "ilqr", flag, value]);
-        one_line(&out, &needles);
-        assert!(!file_named(&out), "{flag}");
-    }
+    let file = plain.to_str().unwrap();
+    let out = ddpkit(&["bench", file, "--solver", "ilqr", "--horizon", "1000000"]);
+    one_line(
+        &out,
+        &[
+            &format!("error: {file} with --horizon 1000000: horizon N = 1000000"),
+            "max_workspace_bytes",
+        ],
+    );
+    let out = ddpkit(&["bench", file, "--solver", "ilqr", "--threads", "0"]);
+    one_line(
+        &out,
+        &[
+            "field '--threads': invalid setting threads = 0",
+            "between 1 and 1024",
+        ],
+    );
+    assert!(!file_named(&out));
     let p = write_problem("mpc_flag_duration.toml", &text);
     let out = ddpkit(&["mpc", p.to_str().unwrap(), "--duration", "1e9"]);
     one_line(&out, &["mpc.duration", "expected 1 to 1000000"]);
     assert!(!file_named(&out));
+    // The file's window too large for the default limit, with `--duration`: both named.
+    let p = write_problem(
+        "mpc_flag_and_workspace.toml",
+        &text.replace("horizon = 30", "horizon = 1000000"),
+    );
+    let out = ddpkit(&["mpc", p.to_str().unwrap(), "--duration", "2"]);
+    one_line(
+        &out,
+        &[
+            "mpc_flag_and_workspace.toml with --duration 2: horizon N = 1000000",
+            "max_workspace_bytes",
+        ],
+    );
     // A duration shorter than half a step: zero steps, with the figures.
     let out = ddpkit(&["mpc", "--duration", "1e-9"]);
     one_line(
