@@ -257,6 +257,12 @@ impl ProblemFile {
             let at = e
                 .span()
                 .map(|span| {
+                    // A table missing from the document: the toml crate points at the
+                    // document itself (an empty span at 0), which has no line to quote.
+                    if e.message().starts_with("missing field") && span.start == 0 && span.end == 0
+                    {
+                        return "the top-level table: ".to_string();
+                    }
                     let before = &text[..span.start.min(text.len())];
                     let line = before.matches('\n').count() + 1;
                     let col = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;

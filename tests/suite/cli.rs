@@ -1081,7 +1081,26 @@ fn non_utf8_and_empty_problem_files_exit_2() {
     std::fs::write(&bin, [0x5b, 0x72, 0xff, 0xfe, 0x00, 0x5d]).unwrap();
     let empty = dir.join("empty.toml");
     std::fs::write(&empty, "").unwrap();
-    for (p, needle) in [(&bin, "UTF-8"), (&empty, "missing field")] {
+    // A missing table is located at the top level, not at "line 1, column 1" quoting the
+    // file's first line (before session 20; a comment there was quoted).
+    let no_weights = dir.join("no_weights.toml");
+    let text = panda_file();
+    let (i, j) = (
+        text.find("[weights]").unwrap(),
+        text.find("[solver]").unwrap(),
+    );
+    std::fs::write(&no_weights, format!("{}{}", &text[..i], &text[j..])).unwrap();
+    for (p, needle) in [
+        (&bin, "UTF-8"),
+        (
+            &empty,
+            "empty.toml: the top-level table: missing field `robot`",
+        ),
+        (
+            &no_weights,
+            "no_weights.toml: the top-level table: missing field `weights`",
+        ),
+    ] {
         let out = ddpkit(&["solve", p.to_str().unwrap()]);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{err}");
