@@ -1107,30 +1107,19 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                     // triangle: the same matrix for both, as in the exact phase.
                     symmetrize(self.quu.as_mut());
                 }
-                let quu = &self.quu;
-                let h = |i: usize, j: usize| quu[(i, j)] + if i == j { lambda } else { 0.0 };
-                let status = self.boxqp.solve(&h, &self.qu, &self.lo, &self.hi, &kn.k);
-                // Bounds are validated and the sizes are the solver's own, so `InvalidInput`
-                // means a non-finite `Q_u` (or a non-finite warm start, the previous k).
-                if let Some(failure) = box_qp_failure(status, k, &self.quu, &self.qu) {
-                    return Err(failure);
-                }
-                // The box-QP descends from its warm start (the previous k), and only its free
-                // block is factored: where Q_uu + λI is indefinite along clamped directions it
-                // can stop at a local minimum above the value 0 of δu = 0, a step that predicts
-                // an increase (its share of d₁ + d₂ positive). δu = 0 is feasible (ū is in the
-                // box), so the QP is then solved again from there: its descent keeps the value
-                // at most 0.
-                let step = self.boxqp.solution();
-                if model_value(step, self.quu.as_ref(), &self.qu, lambda, &mut self.tmp_u) > 0.0 {
-                    self.tmp_u.iter_mut().for_each(|v| *v = 0.0);
-                    let status = self
-                        .boxqp
-                        .solve(&h, &self.qu, &self.lo, &self.hi, &self.tmp_u);
-                    if let Some(failure) = box_qp_failure(status, k, &self.quu, &self.qu) {
-                        return Err(failure);
-                    }
-                }
+                bounded_step(
+                    &mut self.boxqp,
+                    KnotQp {
+                        k,
+                        quu: &self.quu,
+                        qu: &self.qu,
+                        lambda,
+                        lower: &self.lo,
+                        upper: &self.hi,
+                        warm: &kn.k,
+                    },
+                    &mut self.tmp_u,
+                )?;
                 add_deferred_terms();
                 kn.k.copy_from_slice(self.boxqp.solution());
                 let qux = &self.qux;
@@ -1299,6 +1288,55 @@ enum PassFailure {
     NonFinite(usize),
 }
 
+/// One knot's box-QP in the bounded backward pass: `Q_uu`, `Q_u`, λ, the bounds on δu and the
+/// warm start (the previous k).
+#[derive(Clone, Copy)]
+struct KnotQp<'a> {
+    k: usize,
+    quu: &'a Mat<f64>,
+    qu: &'a [f64],
+    lambda: f64,
+    lower: &'a [f64],
+    upper: &'a [f64],
+    warm: &'a [f64],
+}
+
+/// Solve the knot's box-QP `min ½ δuᵀ(Q_uu + λI)δu + Q_uᵀδu` s.t. `lower ≤ δu ≤ upper` from the
+/// warm start; afterwards `boxqp` holds the step and its free set. `scratch` has `nu` entries.
+///
+/// The box-QP descends from its warm start and factors only its free block: where
+/// `Q_uu + λI` is indefinite along clamped directions it can stop at a local minimum above
+/// the value 0 of δu = 0, a step that predicts an increase (its share of d₁ + d₂ positive).
+/// δu = 0 is feasible (ū is in the box), so the QP is then solved again from there: its
+/// descent keeps the value at most 0. (From δu = 0 every variable not at a bound is free, so
+/// an indefinite direction there fails the factorization and the pass: λ rises.)
+fn bounded_step(boxqp: &mut BoxQp, qp: KnotQp<'_>, scratch: &mut [f64]) -> Result<(), PassFailure> {
+    let KnotQp {
+        k,
+        quu,
+        qu,
+        lambda,
+        lower,
+        upper,
+        warm,
+    } = qp;
+    let h = |i: usize, j: usize| quu[(i, j)] + if i == j { lambda } else { 0.0 };
+    let status = boxqp.solve(&h, qu, lower, upper, warm);
+    // Bounds are validated and the sizes are the solver's own, so `InvalidInput` means a
+    // non-finite `Q_u` (or a non-finite warm start, the previous k).
+    if let Some(failure) = box_qp_failure(status, k, quu, qu) {
+        return Err(failure);
+    }
+    if model_value(boxqp.solution(), quu.as_ref(), qu, lambda, scratch) > 0.0 {
+        scratch.iter_mut().for_each(|v| *v = 0.0);
+        let status = boxqp.solve(&h, qu, lower, upper, scratch);
+        if let Some(failure) = box_qp_failure(status, k, quu, qu) {
+            return Err(failure);
+        }
+    }
+    Ok(())
+}
+
 /// The failure a box-QP status means at knot `k`, or `None` for a usable solution. A failed
 /// factorization of a non-finite `Q_uu`, and `InvalidInput` (the solver's own sizes and
 /// validated bounds leave only a non-finite `Q_u` or warm start), are `NonFinite`.
@@ -1343,4 +1381,120 @@ fn all_finite_mat(m: &Mat<f64>) -> bool {
 
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Entrywise equal to 1e-15 (the box-QP's Newton step is a Cholesky solve).
+    fn close(x: &[f64], y: &[f64]) -> bool {
+        x.len() == y.len() && x.iter().zip(y).all(|(a, b)| (a - b).abs() <= 1e-15)
+    }
+
+    fn diag(d: &[f64]) -> Mat<f64> {
+        Mat::from_fn(d.len(), d.len(), |i, j| if i == j { d[i] } else { 0.0 })
+    }
+
+    /// `Q_uu + λI = diag(2, −1)`, `Q_u = (0.2, 0.9)`, δu₂ ∈ [0, 1] (ū₂ at its lower bound),
+    /// warm start (0, 1). From there the box-QP stops at the local minimum (−0.1, 1) (δu₂
+    /// clamped at its upper bound, the gradient −0.1 pushing out), whose value
+    /// −0.01 + 0.4 = 0.39 predicts an increase. Solved again from δu = 0, δu₂ is clamped at
+    /// its lower bound (gradient 0.9) and the step is the global minimum (−0.1, 0), value
+    /// −0.01.
+    #[test]
+    fn a_local_minimum_above_zero_is_solved_again_from_zero() {
+        let (quu, qu) = (diag(&[2.0, -1.0]), [0.2, 0.9]);
+        let (lower, upper) = ([-1.0, 0.0], [1.0, 1.0]);
+        let mut boxqp = BoxQp::new(2);
+        let mut scratch = [0.0; 2];
+        let qp = |warm| KnotQp {
+            k: 3,
+            quu: &quu,
+            qu: &qu,
+            lambda: 0.0,
+            lower: &lower,
+            upper: &upper,
+            warm,
+        };
+        // The warm start's own minimum, as the box-QP alone finds it.
+        let h = |i: usize, j: usize| quu[(i, j)];
+        boxqp.solve(&h, &qu, &lower, &upper, &[0.0, 1.0]);
+        assert!(close(boxqp.solution(), &[-0.1, 1.0]));
+        let value = model_value(boxqp.solution(), quu.as_ref(), &qu, 0.0, &mut scratch);
+        assert!((value - 0.39).abs() < 1e-15, "{value}");
+        // The knot's step.
+        assert_eq!(
+            bounded_step(&mut boxqp, qp(&[0.0, 1.0]), &mut scratch),
+            Ok(())
+        );
+        assert!(close(boxqp.solution(), &[-0.1, 0.0]));
+        let value = model_value(boxqp.solution(), quu.as_ref(), &qu, 0.0, &mut scratch);
+        assert!((value + 0.01).abs() < 1e-15, "{value}");
+        // A warm start at the global minimum is kept as it is.
+        assert_eq!(
+            bounded_step(&mut boxqp, qp(&[-0.1, 0.0]), &mut scratch),
+            Ok(())
+        );
+        assert!(close(boxqp.solution(), &[-0.1, 0.0]));
+    }
+
+    /// The same QP with δu₂ ∈ [−1, 1]: from δu = 0 both variables are free, the indefinite
+    /// `Q_uu + λI` does not factor, and the pass fails at the knot (λ rises), rather than
+    /// taking the warm start's step that predicts an increase.
+    #[test]
+    fn an_indefinite_free_block_at_zero_fails_the_pass() {
+        let (quu, qu) = (diag(&[2.0, -1.0]), [0.2, 0.9]);
+        let (lower, upper) = ([-1.0, -1.0], [1.0, 1.0]);
+        let mut boxqp = BoxQp::new(2);
+        let mut scratch = [0.0; 2];
+        let qp = KnotQp {
+            k: 3,
+            quu: &quu,
+            qu: &qu,
+            lambda: 0.0,
+            lower: &lower,
+            upper: &upper,
+            warm: &[0.0, 1.0],
+        };
+        assert_eq!(
+            bounded_step(&mut boxqp, qp, &mut scratch),
+            Err(PassFailure::NotPositiveDefinite(3))
+        );
+        // λ = 1.5 makes it definite: the unconstrained minimum (−0.2/3.5, −0.9/0.5) clamped
+        // along δu₂, that is (−0.2/3.5, −1).
+        let qp = KnotQp { lambda: 1.5, ..qp };
+        assert_eq!(bounded_step(&mut boxqp, qp, &mut scratch), Ok(()));
+        let x = boxqp.solution();
+        assert!((x[0] + 0.2 / 3.5).abs() < 1e-15 && x[1] == -1.0, "{x:?}");
+    }
+
+    /// A non-finite `Q_u` or `Q_uu` is `NonFinite`, not a reason to raise λ.
+    #[test]
+    fn non_finite_knot_qps_are_numerical_failures() {
+        let (lower, upper) = ([-1.0, -1.0], [1.0, 1.0]);
+        let mut boxqp = BoxQp::new(2);
+        let mut scratch = [0.0; 2];
+        for (quu, qu) in [
+            (diag(&[2.0, 1.0]), [f64::NAN, 0.0]),
+            (diag(&[2.0, 1.0]), [f64::INFINITY, 0.0]),
+            (diag(&[2.0, f64::NAN]), [0.1, 0.0]),
+            (diag(&[f64::INFINITY, 1.0]), [0.1, 0.0]),
+        ] {
+            let qp = KnotQp {
+                k: 5,
+                quu: &quu,
+                qu: &qu,
+                lambda: 0.0,
+                lower: &lower,
+                upper: &upper,
+                warm: &[0.0, 0.0],
+            };
+            assert_eq!(
+                bounded_step(&mut boxqp, qp, &mut scratch),
+                Err(PassFailure::NonFinite(5)),
+                "{quu:?} {qu:?}"
+            );
+        }
+    }
 }
