@@ -1277,8 +1277,6 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
     }
 }
 
-/// The box-QP's objective at `step`, `δuᵀQ_u + ½δuᵀ(Q_uu + λI)δu` (`hd` is scratch of the
-/// control size).
 /// Why a backward pass stopped at a knot.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum PassFailure {
@@ -1359,6 +1357,8 @@ fn box_qp_failure(
     }
 }
 
+/// The box-QP's objective at `step`, `δuᵀQ_u + ½δuᵀ(Q_uu + λI)δu` (`hd` is scratch of the
+/// control size).
 fn model_value(step: &[f64], quu: MatRef<'_, f64>, qu: &[f64], lambda: f64, hd: &mut [f64]) -> f64 {
     hd.iter_mut().for_each(|v| *v = 0.0);
     gemv(hd, Accum::Add, quu, step, 1.0);
