@@ -318,8 +318,8 @@ impl BenchRequest {
 /// Errors: [`unknown_problem`] for a name that is neither built in nor `*.toml`; a file's own
 /// errors from `ProblemFile::load`; and the errors of building and running a problem file's
 /// problem **name the file** (`Error::in_file`), and the `--horizon` and `--dt` overrides
-/// with it when they changed the problem (`Error::in_file_with`). A `threads` of 0 is the flag's error in every case (after a bad `--horizon` or
-/// `--dt`).
+/// with it when they changed the problem (`Error::in_file_with`). A `threads` of 0 is the
+/// flag's error in every case (after a bad `--horizon` or `--dt`).
 pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
     check_trials(req.trials, req.solve_trials)?;
     // The overrides are the flags' errors, named as such (before the problem is looked at).

@@ -310,8 +310,10 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
         let mean = e.iter().map(|v| (v / scale).powi(2)).sum::<f64>() / e.len().max(1) as f64;
         scale * mean.sqrt()
     };
-    // Control steps t ≥ round(1/dt), when the run gets there.
-    let settled = errors.get((1.0 / dt).round() as usize..);
+    // Control steps t ≥ round(1/dt), when the run gets there (e_t for t = 0 … steps).
+    let settled = errors
+        .get((1.0 / dt).round() as usize..)
+        .filter(|e| !e.is_empty());
     let mut sorted = solve_ms.clone();
     let median = crate::bench::median(&mut sorted);
     // The steps simulated: one path point per step after the initial one.

@@ -1466,6 +1466,12 @@ fn mpc_runs_shorter_than_a_second_have_no_settled_figures() {
         doc["error_rms"].as_f64().unwrap() > 0.1,
         "{doc}: still in the approach"
     );
+    // 0.99 s: 99 steps, e_t for t = 0 … 99, none at t ≥ 100.
+    let out = ddpkit(&["mpc", "--duration", "0.99", "--out", dir, "--json"]);
+    let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(doc["steps"].as_u64(), Some(99));
+    assert!(doc["error_rms_after_1s"].is_null(), "{doc}");
+    assert!(doc["error_max_after_1s"].is_null(), "{doc}");
     let out = ddpkit(&["mpc", "--duration", "1", "--out", dir, "--json"]);
     let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
     let (rms, max) = (
@@ -1473,6 +1479,7 @@ fn mpc_runs_shorter_than_a_second_have_no_settled_figures() {
         doc["error_max_after_1s"].as_f64().expect("a number at 1 s"),
     );
     assert_eq!(rms, max, "one step, t = 100");
+    assert!(rms > 0.0, "{doc}");
 }
 
 /// Control characters in an echoed value (a NUL and a terminal escape in a URDF path) are
