@@ -111,13 +111,14 @@ impl Error {
     }
 }
 
-/// `message` with its control characters other than line feeds and tabs written as Rust
-/// escapes (`\u{0}`, `\u{1b}`, `\r` as `\u{d}`): a NUL or a terminal escape sequence in a
-/// file's string value (a URDF path, say) is echoed visibly rather than sent to the terminal.
+/// `message` with its control characters other than tabs written as Rust escapes (`\u{0}`,
+/// `\u{1b}`, a line feed as `\u{a}`): a NUL, a terminal escape sequence or a line break in a
+/// file's string value (a URDF path, say) is echoed visibly, on the error's one line, rather
+/// than sent to the terminal.
 pub fn printable(message: &str) -> String {
     let mut out = String::with_capacity(message.len());
     for c in message.chars() {
-        if c.is_control() && c != '\n' && c != '\t' {
+        if c.is_control() && c != '\t' {
             out.push_str(&format!("\\u{{{:x}}}", c as u32));
         } else {
             out.push(c);

@@ -1482,7 +1482,7 @@ fn mpc_runs_shorter_than_a_second_have_no_settled_figures() {
     assert!(rms > 0.0, "{doc}");
 }
 
-/// Control characters in an echoed value (a NUL and a terminal escape in a URDF path) are
+/// Control characters in an echoed value (a NUL, a terminal escape, CR and LF in a URDF path) are
 /// printed as escapes, not sent to the terminal raw (before session 20 they were).
 #[test]
 fn control_characters_in_errors_are_escaped() {
@@ -1492,10 +1492,13 @@ fn control_characters_in_errors_are_escaped() {
     .unwrap();
     let line = "urdf = \"../../crates/ddpkit-rbd/models/panda_arm.urdf\"";
     assert!(text.contains(line));
-    let text = text.replace(line, "urdf = \"pan\\u0000da\\u001b[31m\\r.urdf\"");
+    let text = text.replace(line, "urdf = \"pan\\u0000da\\u001b[31m\\r\\n.urdf\"");
     let p = write_problem("control_characters.toml", &text);
     let out = ddpkit(&["solve", p.to_str().unwrap()]);
-    one_line(&out, &["robot.urdf", "pan\\u{0}da\\u{1b}[31m\\u{d}.urdf"]);
+    one_line(
+        &out,
+        &["robot.urdf", "pan\\u{0}da\\u{1b}[31m\\u{d}\\u{a}.urdf"],
+    );
     assert!(
         !out.stderr
             .iter()
