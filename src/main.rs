@@ -344,7 +344,27 @@ fn run(cli: Cli) -> Result<u8, Error> {
             }
             // The file is named, with `--duration` when the flag changed its run; the run's
             // length is then the flag's own error.
-            let r = tracking::run(&spec).map_err(|e| match (&file, duration) {
+            // A progress bar on a terminal (a long run says how long it will take).
+            let bar = std::io::stderr().is_terminal().then(|| {
+                let b = ProgressBar::new(0);
+                if let Ok(style) = ProgressStyle::with_template(
+                    "{bar:30} {pos}/{len} control steps  [{elapsed} of about {duration}]",
+                ) {
+                    b.set_style(style);
+                }
+                b
+            });
+            let mut progress = |done: usize, steps: usize| {
+                if let Some(b) = &bar {
+                    b.set_length(steps as u64);
+                    b.set_position(done as u64);
+                }
+            };
+            let run = tracking::run_with_progress(&spec, &mut progress);
+            if let Some(b) = &bar {
+                b.finish_and_clear();
+            }
+            let r = run.map_err(|e| match (&file, duration) {
                 (Some(_), Some(_))
                     if matches!(
                         e,

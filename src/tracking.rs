@@ -132,6 +132,16 @@ pub const MAX_STEPS: usize = 1_000_000;
 /// `duration / dt` of zero or more than [`MAX_STEPS`] steps, a circle whose targets are not
 /// finite.
 pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
+    run_with_progress(spec, &mut |_, _| {})
+}
+
+/// [`run`], calling `progress(done, steps)` after each control step (`ddpkit mpc` draws a
+/// progress bar with it on a terminal). The call comes from the thread that runs the loop:
+/// with `threads > 1`, a thread of the solver's pool.
+pub fn run_with_progress(
+    spec: &CircleTracking,
+    progress: &mut (dyn FnMut(usize, usize) + Send),
+) -> Result<TrackingReport, Error> {
     let r = &spec.reach;
     let model = &r.model;
     let nq = model.nq();
@@ -283,6 +293,7 @@ pub fn run(spec: &CircleTracking) -> Result<TrackingReport, Error> {
                     path.push(ee(&x[..nq])?);
                     let (p, v) = excess(&x);
                     (max_pos, max_speed) = (max_pos.max(p), max_speed.max(v));
+                    progress(step + 1, steps);
                 }
                 Ok(())
             })?
