@@ -313,7 +313,7 @@ impl BenchRequest {
 /// `Settings::max_workspace_bytes` (`harness::check_workspaces` with `copies = 2`), so that a
 /// horizon of 10⁷ knots is refused in microseconds instead of after a build of about a second
 /// and half a gigabyte. The pendulums run with `Settings::default()` and the default
-/// [`DdpTuning`]; a problem file with its own `[settings]` and `[ddp]`.
+/// [`DdpTuning`]; a problem file with its `[solver]` table's settings, `tau` and `second_order`.
 ///
 /// Errors: [`unknown_problem`] for a name that is neither built in nor `*.toml`; a file's own
 /// errors from `ProblemFile::load`; and the errors of building and running a problem file's

@@ -481,7 +481,8 @@ impl Comparison {
 }
 
 impl SolverRun {
-    /// `ilqr: converged (…), 4 iterations, cost 77.2491123213, 1.2 ms (0.3 ms/iter)`.
+    /// `ilqr: converged (…), 4 iterations, cost 77.2491123213, |grad| 3.1e-10, 1.2 ms (0.30
+    /// ms/iter)`, and `, end effector (x, y, z)` for an arm.
     pub fn summary_line(&self) -> String {
         let mut line = format!(
             "{}: {}, {} iterations, cost {}, |grad| {:.2e}, {:.1} ms ({:.2} ms/iter)",

@@ -1,4 +1,6 @@
-//! TOML problem files for `ddpkit solve`: a reaching problem for any URDF arm.
+//! TOML problem files for `ddpkit solve`, `ddpkit bench FILE.toml` and `ddpkit mpc FILE.toml`:
+//! a reaching problem for any URDF arm (the sample below; `robot.limits` and the `[mpc]` table
+//! are optional, see `examples/problems/panda_mpc.toml`).
 //!
 //! ```toml
 //! [robot]
@@ -36,7 +38,8 @@
 //! second_order = "contracted"                  # optional, or "tensor" (ddp, ddp-exact)
 //! ```
 //!
-//! Every field is documented in `docs/problems.md`. Unknown fields are errors.
+//! Every field, `robot.limits` and `[mpc]` included, is documented in `docs/problems.md`.
+//! Unknown fields are errors.
 
 use crate::harness::{DdpTuning, SolverKind};
 use crate::problems::{InitialGuess, ReachSpec};

@@ -28,7 +28,7 @@ pub struct CircleTracking {
     pub duration: f64,
     /// Solver iterations per control step.
     pub iterations_per_step: usize,
-    /// `ilqr` or `ddp`.
+    /// `ilqr`, `ddp` or `ddp-exact`.
     pub solver: SolverKind,
     /// The window solver's settings; `max_iterations` is replaced by `iterations_per_step`
     /// and the final gradient evaluation is off (default `Settings::default()`).

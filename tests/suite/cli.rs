@@ -963,6 +963,8 @@ fn problem_file_ddp_tuning() {
     for (line, needles) in [
         ("tau = -1.0", &["field 'solver.tau'", "-1"][..]),
         ("tau = nan", &["field 'solver.tau'", "NaN"][..]),
+        // Printed as the settings are, not as 309 digits.
+        ("tau = -1e308", &["field 'solver.tau'", "tau = -1e308:"][..]),
         (
             "second_order = \"hessian\"",
             &[

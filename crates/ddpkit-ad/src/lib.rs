@@ -6,7 +6,7 @@
 //! allocating after construction:
 //!
 //! * `f_x`, `f_u` ([`DynamicsDerivatives::jacobians`]);
-//! * the three-index tensors `f_xx`, `f_xu`, `f_uu` ([`DynamicsDerivatives::tensors`], layout in
+//! * the three-index tensors `f_xx`, `f_ux`, `f_uu` ([`DynamicsDerivatives::tensors`], layout in
 //!   [`Tensor3`]);
 //! * their contraction with a vector, `(λᵀf)_xx`, `(λᵀf)_ux`, `(λᵀf)_uu`, computed directly
 //!   as the Hessian of the scalar `λᵀf` ([`DynamicsDerivatives::contracted_hessian`]);

@@ -70,7 +70,7 @@ impl DdpOptions {
             if !(tau.is_finite() && tau >= 0.0) {
                 return Err(ProblemError::InvalidSetting {
                     name: "tau",
-                    value: tau.to_string(),
+                    value: ddpkit_ocp::setting_number(tau),
                     expected: "a finite number ≥ 0",
                 });
             }

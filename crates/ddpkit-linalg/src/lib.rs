@@ -7,8 +7,8 @@
 //!   non-positive-definite matrix (with the failing pivot) instead of failing, which is exactly the
 //!   signal "raise λ and retry" of the Levenberg–Marquardt schedule;
 //! * [`RegularizedCholesky::solve_in_place`]: one factorization, many right-hand sides, so the
-//!   feed-forward gain `k = −Q_uu⁻¹ Q_u` and the feedback gain `K = −Q_uu⁻¹ Q_ux` come from a single
-//!   factorization (`[k K] = −Q_uu⁻¹ [Q_u Q_ux]`);
+//!   feed-forward gain `k = −(Q_uu + λI)⁻¹ Q_u` and the feedback gain `K = −(Q_uu + λI)⁻¹ Q_ux`
+//!   come from a single factorization (`[k K] = −(Q_uu + λI)⁻¹ [Q_u Q_ux]`);
 //! * [`sandwich`]: the congruence products `Aᵀ P B` with a caller-provided scratch;
 //! * [`gemm`], [`gemv`], [`gemv_t`], [`symmetrize`]: thin wrappers with explicit accumulation;
 //! * [`copy`], [`add_to`], [`copy_transpose`]: block copies and adds by column slices, and

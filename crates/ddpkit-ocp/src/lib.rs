@@ -6,8 +6,9 @@
 //! `x_0` given.
 //!
 //! [`Solver`] runs the loop both methods share: derivatives at the nominal trajectory, the
-//! backward pass (Q-function expansion, gains `k = −Q_uu⁻¹Q_u`, `K = −Q_uu⁻¹Q_ux`, value
-//! update), the forward pass with backtracking on α, the Levenberg–Marquardt schedule on λ and
+//! backward pass (Q-function expansion, gains `k = −(Q_uu + λI)⁻¹Q_u`,
+//! `K = −(Q_uu + λI)⁻¹Q_ux`, or the box-QP's step and free-block gain under control bounds;
+//! value update), the forward pass with backtracking on α, the Levenberg–Marquardt schedule on λ and
 //! the convergence tests. A [`Curvature`] supplies the only method-specific part, the
 //! second-order dynamics terms of the Q-function. `ddpkit-ilqr` and `ddpkit-ddp` provide the two.
 #![warn(missing_docs)]
@@ -25,7 +26,7 @@ pub use error::{check_finite, check_len, check_weights, ProblemError};
 pub use mpc::{Mpc, MpcStep};
 pub use problem::{check_horizon, ControlBounds, Problem, MAX_HORIZON};
 pub use result::{ConvergenceTest, IterationRecord, Observer, Phase, SolveResult, Status};
-pub use settings::{Settings, DEFAULT_MAX_WORKSPACE_BYTES, MAX_THREADS};
+pub use settings::{setting_number, Settings, DEFAULT_MAX_WORKSPACE_BYTES, MAX_THREADS};
 pub use solver::{
     check_workspace, check_workspace_for, cost_engine_bytes, dynamics_engine_bytes, knot_cache_len,
     result_bytes, solver_fixed_bytes, workers, workspace_bytes, Curvature, Solver, LOG_CAPACITY,

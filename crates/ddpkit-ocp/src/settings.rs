@@ -36,7 +36,8 @@ pub struct Settings {
     pub lambda_factor: f64,
     /// Number of backtracking steps: α ∈ {1, ½, ¼, …, 2^−(steps−1)} (default 12).
     pub line_search_steps: usize,
-    /// Accept a step when the actual reduction is at least `armijo · ΔJ_exp(α)` (default 1e-4).
+    /// Accept a step when the actual reduction is finite, positive and at least
+    /// `armijo · ΔJ_exp(α)` (default 1e-4).
     pub armijo: f64,
     /// Threads for the derivative evaluation over knots (default 1 = sequential, no pool);
     /// at most [`MAX_THREADS`]. A solver uses [`workers`](crate::workers)`(threads, N)` of
@@ -133,19 +134,23 @@ impl Settings {
         if !nonneg(self.gradient_tolerance) {
             return bad(
                 "gradient_tolerance",
-                number(self.gradient_tolerance),
+                setting_number(self.gradient_tolerance),
                 "a finite number ≥ 0",
             );
         }
         if !nonneg(self.reduction_tolerance) {
             return bad(
                 "reduction_tolerance",
-                number(self.reduction_tolerance),
+                setting_number(self.reduction_tolerance),
                 "a finite number ≥ 0",
             );
         }
         if !(self.lambda_min.is_finite() && self.lambda_min > 0.0) {
-            return bad("lambda_min", number(self.lambda_min), "a finite number > 0");
+            return bad(
+                "lambda_min",
+                setting_number(self.lambda_min),
+                "a finite number > 0",
+            );
         }
         // λ_max before λ_init, so that a bad λ_max is reported as itself; each pair's error
         // names the value it was compared with.
@@ -153,11 +158,11 @@ impl Settings {
             let value = if self.lambda_max.is_finite() {
                 format!(
                     "{} (lambda_min = {})",
-                    number(self.lambda_max),
-                    number(self.lambda_min)
+                    setting_number(self.lambda_max),
+                    setting_number(self.lambda_min)
                 )
             } else {
-                number(self.lambda_max)
+                setting_number(self.lambda_max)
             };
             return bad("lambda_max", value, "a finite number ≥ lambda_min");
         }
@@ -165,18 +170,18 @@ impl Settings {
             let value = if nonneg(self.lambda_init) {
                 format!(
                     "{} (lambda_max = {})",
-                    number(self.lambda_init),
-                    number(self.lambda_max)
+                    setting_number(self.lambda_init),
+                    setting_number(self.lambda_max)
                 )
             } else {
-                number(self.lambda_init)
+                setting_number(self.lambda_init)
             };
             return bad("lambda_init", value, "a finite number in [0, lambda_max]");
         }
         if !(self.lambda_factor.is_finite() && self.lambda_factor > 1.0) {
             return bad(
                 "lambda_factor",
-                number(self.lambda_factor),
+                setting_number(self.lambda_factor),
                 "a finite number > 1",
             );
         }
@@ -188,7 +193,7 @@ impl Settings {
             );
         }
         if !(self.armijo.is_finite() && (0.0..1.0).contains(&self.armijo)) {
-            return bad("armijo", number(self.armijo), "a number in [0, 1)");
+            return bad("armijo", setting_number(self.armijo), "a number in [0, 1)");
         }
         if self.threads == 0 || self.threads > MAX_THREADS {
             return bad(
@@ -206,8 +211,9 @@ impl Settings {
 
 /// A setting's value as an error message shows it: as written for ordinary magnitudes
 /// (`2`, `0.000001`), in scientific notation beyond them (`1e308`, `1e-308`), where `Display`
-/// would print every digit (a 309-digit `armijo`).
-fn number(x: f64) -> String {
+/// would print every digit (a 309-digit `armijo`). Used by [`Settings::validate`] and by the
+/// solvers' own option checks (DDP's `tau`).
+pub fn setting_number(x: f64) -> String {
     let a = x.abs();
     if a.is_finite() && a != 0.0 && !(1e-6..1e16).contains(&a) {
         format!("{x:e}")

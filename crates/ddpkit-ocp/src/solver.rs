@@ -27,7 +27,7 @@ pub const LOG_CAPACITY: usize = 100_000;
 const BLOCK_OVERHEAD: u64 = 64;
 
 /// An estimate, in bytes, of the per-knot storage of a [`Solver`] and of a solve's
-/// [`SolveResult`](crate::SolveResult) for `horizon` knots, `nx` states, `nu` controls,
+/// [`SolveResult`] for `horizon` knots, `nx` states, `nu` controls,
 /// rollout records of `record_len` values ([`Dynamics::record_len`]) and derivative caches of
 /// `cache_len` values ([`knot_cache_len`]: [`Dynamics::derivative_cache_len`] for a curvature
 /// that reads them, else 0), plus `extra_per_knot` bytes per knot (a [`Curvature`]'s own,
@@ -85,7 +85,7 @@ pub fn workers(threads: usize, horizon: usize) -> usize {
 }
 
 /// An estimate, in bytes, of the per-knot storage a finished solve's
-/// [`SolveResult`](crate::SolveResult) keeps for `horizon` knots: its `x`, `u`, `k` and `K`
+/// [`SolveResult`] keeps for `horizon` knots: its `x`, `u`, `k` and `K`
 /// (four heap blocks per knot, charged 64 bytes each as in [`workspace_bytes`]),
 ///
 /// `R = N·(8·(n_x + 2n_u + p(n_u)n_x) + 4·64)`.
@@ -1303,8 +1303,9 @@ struct KnotQp<'a> {
 /// warm start; afterwards `boxqp` holds the step and its free set. `scratch` has `nu` entries.
 ///
 /// The box-QP descends from its warm start and factors only its free block: where
-/// `Q_uu + λI` is indefinite along clamped directions it can stop at a local minimum above
-/// the value 0 of δu = 0, a step that predicts an increase (its share of d₁ + d₂ positive).
+/// `Q_uu + λI` is indefinite along clamped directions it can stop at a local minimum whose
+/// model value (λ included) is above the value 0 of δu = 0, a step that may predict an
+/// increase (d₁ + d₂ leaves out ½λ‖δu‖², so the test is the conservative one).
 /// δu = 0 is feasible (ū is in the box), so the QP is then solved again from there: its
 /// descent keeps the value at most 0. (From δu = 0 every variable not at a bound is free, so
 /// an indefinite direction there fails the factorization and the pass: λ rises.)

@@ -1,7 +1,7 @@
 //! Per-knot timing of the derivative kernels on the Panda (semi-implicit Euler, dt = 0.01):
 //! structured fast paths vs the generic dual-number references.
 //!
-//! `CARGO_TARGET_DIR=/work/target-fast cargo run --release -p ddpkit-rbd --example derivative_timing`
+//! `cargo run --release -p ddpkit-rbd --example derivative_timing`
 use std::hint::black_box;
 use std::time::Instant;
 

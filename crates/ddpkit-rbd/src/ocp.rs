@@ -493,7 +493,8 @@ pub struct ReachCost {
 }
 
 impl ReachCost {
-    /// Running cost (`with_control = true`, `u_ref` = zeros unless set) or terminal cost.
+    /// A running cost, with the control term `½ w_u ‖u − u_ref‖²`, when `u_ref` is `Some`; a
+    /// terminal cost (no control term) when it is `None`.
     ///
     /// Errors: unknown frame; non-finite target or reference; negative or non-finite weight
     /// or scale; `x_ref` not of length `2·nq`.
