@@ -118,3 +118,61 @@ fn solve_into_leaves_the_storage_on_error() {
     assert!(solver.solve_into(&bad, &mut quiet, &mut out).is_err());
     assert_same(&out, &before, "after an error");
 }
+
+/// A solver reused after a solve whose initial rollout failed solves the next problem as a
+/// fresh one does. Before session 21 the failed rollout's NaN states stayed the nominal, and
+/// the next initial rollout computed its controls as ū + 0·(x − NaN): the next solve failed
+/// one knot later, and the one after it one more (found by a random search over problems).
+/// iLQR and DDP, with and without control bounds.
+#[test]
+fn a_solver_reused_after_a_failed_rollout_solves_as_a_fresh_one() {
+    use ddpkit::ddp::{self, DdpOptions};
+    use ddpkit::ocp::{ControlBounds, Status};
+    let settings = ddpkit::ocp::Settings::default();
+    let free = PendulumSpec::lesson().built().unwrap();
+    let n = free.us_init.len();
+    let bounded = PendulumSpec::lesson()
+        .built()
+        .unwrap()
+        .problem
+        .with_control_bounds(ControlBounds::uniform(vec![-1e300], vec![1e300], n).unwrap())
+        .unwrap();
+    let guess = vec![vec![0.1]; n];
+    let mut huge = guess.clone();
+    huge[7] = vec![1e200]; // ½·R·u² overflows at knot 7; the states after knot 8 are NaN
+                           // The reused solver's failed solve, then its solve of `guess` against a fresh solve's.
+    macro_rules! check {
+        ($what:expr, $solver:expr, $fresh:expr) => {{
+            let mut solver = $solver;
+            let fresh = $fresh;
+            assert!(fresh.status.converged(), "{}", $what);
+            let failed = solver.solve(&huge).unwrap();
+            assert_eq!(
+                failed.status,
+                Status::NumericalFailure { knot: 7 },
+                "{}",
+                $what
+            );
+            assert!(failed.xs[9..].iter().flatten().all(|v| v.is_nan()));
+            let again = solver.solve(&guess).unwrap();
+            assert_same(
+                &again,
+                &fresh,
+                &format!("{}, after a failed rollout", $what),
+            );
+        }};
+    }
+    for (what, problem) in [("free", &free.problem), ("bounded", &bounded)] {
+        check!(
+            format!("ilqr, {what}"),
+            ilqr::ilqr(problem, settings.clone()).unwrap(),
+            ilqr::solve(problem, settings.clone(), &guess).unwrap()
+        );
+        let options = DdpOptions::default();
+        check!(
+            format!("ddp, {what}"),
+            ddp::ddp(problem, settings.clone(), options).unwrap(),
+            ddp::solve(problem, settings.clone(), options, &guess).unwrap()
+        );
+    }
+}

@@ -641,6 +641,12 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             kn.k.iter_mut().for_each(|v| *v = 0.0);
             kn.gain.fill(0.0);
         }
+        // The rollout reads the nominal states only as 0·(x − x̄): x̄ = 0 keeps that 0 when
+        // the previous solve's nominal is not finite (its rollout failed, leaving NaN states),
+        // which would otherwise make the new controls NaN.
+        for x in &mut self.xs {
+            x.fill(0.0);
+        }
         let mut cost = self.forward(0.0);
         self.accept_trial();
         let mut status = Status::IterationLimit;
