@@ -151,3 +151,55 @@ fn a_reused_ddp_solver_starts_each_solve_in_its_initial_phase() {
     assert_eq!(a.log[0].phase, ddpkit::ocp::Phase::GaussNewton);
     assert_eq!(b.log[0].phase, ddpkit::ocp::Phase::GaussNewton);
 }
+
+/// A large initial λ makes the gains tiny, k ≈ −Q_u/λ, and so the predicted reduction
+/// ΔJ_exp ≈ ½‖Q_u‖²/λ, far from the optimum. The reduction test counts only once λ is back at
+/// `lambda_min` or below (before session 21, `lambda_init = 1e14` gave `converged (expected
+/// reduction)` at the initial guess, 0 iterations, with ‖∇J‖ far above the tolerance). Every
+/// solver reaches the IPOPT optimum from there.
+#[test]
+fn a_large_initial_lambda_is_not_mistaken_for_convergence() {
+    let built = PendulumSpec::lesson().built().unwrap();
+    let settings = Settings::default()
+        .with_lambda_max(1e20)
+        .with_lambda_init(1e14);
+    let runs = [
+        (
+            "ilqr",
+            ilqr::solve(&built.problem, settings.clone(), &built.us_init).unwrap(),
+        ),
+        (
+            "ddp",
+            ddp::solve(
+                &built.problem,
+                settings.clone(),
+                DdpOptions::default(),
+                &built.us_init,
+            )
+            .unwrap(),
+        ),
+        (
+            "ddp-exact",
+            ddp::solve(
+                &built.problem,
+                settings.clone(),
+                DdpOptions {
+                    strategy: Strategy::Exact,
+                    ..DdpOptions::default()
+                },
+                &built.us_init,
+            )
+            .unwrap(),
+        ),
+    ];
+    for (name, r) in runs {
+        assert!(r.status.converged(), "{name}: {:?}", r.status);
+        assert!(r.iterations > 0, "{name}");
+        assert!(rel(r.cost, PENDULUM_OPT) <= 1e-9, "{name}: J = {}", r.cost);
+        assert!(
+            r.gradient_norm <= 1e-6,
+            "{name}: |grad| = {:e}",
+            r.gradient_norm
+        );
+    }
+}

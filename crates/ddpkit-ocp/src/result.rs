@@ -10,7 +10,8 @@ use std::time::Duration;
 pub enum ConvergenceTest {
     /// `‖∇_u J‖_∞ ≤ gradient_tolerance`.
     Gradient,
-    /// Predicted reduction `ΔJ_exp(1) ≤ reduction_tolerance · max(1, |J|)`.
+    /// Predicted reduction `ΔJ_exp(1) ≤ reduction_tolerance · max(1, |J|)`, from a backward
+    /// pass with `λ ≤ lambda_min`.
     ExpectedReduction,
 }
 

@@ -21,7 +21,9 @@ pub struct Settings {
     pub gradient_tolerance: f64,
     /// Converged when the model's predicted reduction of a full step,
     /// `ΔJ_exp(1) = −Σ_k (k_kᵀ Q_u + ½ k_kᵀ Q_uu k_k)`, is at most
-    /// `reduction_tolerance · max(1, |J|)` (default 1e-12).
+    /// `reduction_tolerance · max(1, |J|)` and the pass's λ is at most `lambda_min` (with a
+    /// large λ the step is a short gradient step, `k ≈ −Q_u/λ`, whose predicted reduction is
+    /// small far from a minimum) (default 1e-12).
     pub reduction_tolerance: f64,
     /// Initial Levenberg–Marquardt regularization λ on `Q_uu` (default 1e-6).
     pub lambda_init: f64,

@@ -745,7 +745,9 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 };
                 break;
             }
-            if expected_full <= s.reduction_tolerance * scale {
+            // The model's prediction is the Newton one only when λ is small: with a large λ,
+            // k ≈ −Q_u/λ and ΔJ_exp ≈ ½‖Q_u‖²/λ is small far from a minimum.
+            if expected_full <= s.reduction_tolerance * scale && lambda <= s.lambda_min {
                 status = Status::Converged {
                     test: ConvergenceTest::ExpectedReduction,
                 };
