@@ -125,9 +125,10 @@ impl ControlBounds {
 impl<D: Dynamics, C: Cost, CT: Cost> Problem<D, C, CT> {
     /// Build a problem with `horizon = N` control knots.
     ///
-    /// Errors: `N = 0` or `N >` [`MAX_HORIZON`] ([`check_horizon`]); `x0` of the wrong length or not finite; a running cost whose state or
-    /// control dimension differs from the dynamics'; a terminal cost with another state dimension
-    /// or a control dimension ≠ 0; weights that are negative or not finite.
+    /// Errors: `N = 0` or `N >` [`MAX_HORIZON`] ([`check_horizon`]); `x0` of the wrong length
+    /// or not finite; a running cost whose state or control dimension differs from the
+    /// dynamics'; a terminal cost with another state dimension or a control dimension ≠ 0;
+    /// weights that are negative or not finite.
     pub fn new(
         dynamics: D,
         running: C,
