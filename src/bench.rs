@@ -333,7 +333,10 @@ pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
         if !(dt.is_finite() && dt > 0.0) {
             return Err(Error::Field {
                 field: "--dt",
-                message: format!("invalid setting dt = {dt}: expected a finite time step > 0"),
+                message: format!(
+                    "invalid setting dt = {}: expected a finite time step > 0",
+                    ddpkit_ocp::setting_number(dt)
+                ),
             });
         }
     }

@@ -316,7 +316,10 @@ impl ProblemFile {
         if !(spec.task.dt.is_finite() && spec.task.dt > 0.0) {
             return Err(field(
                 "task.dt",
-                format!("{} is not a finite time step > 0", spec.task.dt),
+                format!(
+                    "{} is not a finite time step > 0",
+                    ddpkit_ocp::setting_number(spec.task.dt)
+                ),
             ));
         }
         let integrator = Integrator::parse(&spec.task.integrator).ok_or_else(|| {

@@ -105,7 +105,7 @@ impl PendulumSpec {
         Discretized::new(Pendulum::default(), Integrator::Euler, self.dt).map_err(|_| {
             ProblemError::InvalidSetting {
                 name: "dt",
-                value: self.dt.to_string(),
+                value: ddpkit_ocp::setting_number(self.dt),
                 expected: "a finite time step > 0",
             }
         })

@@ -147,6 +147,18 @@ fn non_positive_time_step() {
             Err(ProblemError::InvalidSetting { name: "dt", .. })
         ));
     }
+    // Extreme values print short, as the settings' do.
+    let e = Discretized::new(Pendulum::default(), Integrator::Euler, -1e308).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "invalid dt = -1e308: expected a finite time step > 0"
+    );
+    let mut spec = PendulumSpec::lesson();
+    spec.dt = -1e308;
+    assert_eq!(
+        spec.build().unwrap_err().to_string(),
+        "invalid setting dt = -1e308: expected a finite time step > 0"
+    );
 }
 
 #[test]

@@ -561,6 +561,12 @@ fn assert_bad(name: &str, text: &str, needles: &[&str]) {
 #[test]
 fn bad_problem_files_exit_2_with_a_clear_message() {
     let base = panda_file();
+    // A time step printed as the settings are, not as 309 digits.
+    assert_bad(
+        "bad_dt.toml",
+        &base.replacen("\ndt = 0.01", "\ndt = -1e308", 1),
+        &["field 'task.dt': -1e308 is not a finite time step > 0"],
+    );
     // Missing file.
     let out = ddpkit(&["solve", "does/not/exist.toml"]);
     assert_eq!(out.status.code(), Some(2));
@@ -1439,6 +1445,11 @@ fn oversized_runs_exit_2_before_allocating() {
             format!("field '--dt': invalid setting dt = {dt}: expected a finite time step > 0");
         one_line(&out, &[&expected]);
     }
+    // Printed as the settings are (as DDP's tau is), not as 309 digits.
+    one_line(
+        &ddpkit(&["bench", "swingup", "--dt=-1e308"]),
+        &["field '--dt': invalid setting dt = -1e308: expected a finite time step > 0"],
+    );
     let out = ddpkit(&["compare", "pendulum", "--max-iterations", "0"]);
     one_line(&out, &["field '--max-iterations'", "max_iterations = 0"]);
     assert!(out.stdout.is_empty(), "no problem ran");

@@ -47,11 +47,25 @@ pub const DENSE_WIDTH: usize = 8;
 /// The dense dual number of the derivative workspaces, [`DenseDual`]`<`[`DENSE_WIDTH`]`>`.
 pub type DenseDualWs = DenseDual<DENSE_WIDTH>;
 
+/// A setting's or parameter's value as an error message shows it: as written for ordinary
+/// magnitudes (`2`, `0.000001`), in scientific notation beyond them (`1e308`, `1e-308`), where
+/// `Display` would print every digit (a 309-digit `armijo`). Used by [`AdError`], by
+/// `ddpkit_ocp`'s `Settings::validate` (which re-exports it) and by the solvers' and the
+/// command line's own checks (DDP's `tau`, a time step).
+pub fn setting_number(x: f64) -> String {
+    let a = x.abs();
+    if a.is_finite() && a != 0.0 && !(1e-6..1e16).contains(&a) {
+        format!("{x:e}")
+    } else {
+        x.to_string()
+    }
+}
+
 /// Errors of model construction in this crate.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum AdError {
     /// A model parameter is out of its valid range.
-    #[error("invalid {name} = {value}: expected {expected}")]
+    #[error("invalid {name} = {}: expected {expected}", setting_number(*.value))]
     InvalidParameter {
         /// The parameter's name.
         name: &'static str,

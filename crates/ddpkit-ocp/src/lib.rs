@@ -22,11 +22,12 @@ mod settings;
 mod solver;
 
 pub use costs::QuadraticCost;
+pub use ddpkit_ad::setting_number;
 pub use error::{check_finite, check_len, check_weights, ProblemError};
 pub use mpc::{Mpc, MpcStep};
 pub use problem::{check_horizon, ControlBounds, Problem, MAX_HORIZON};
 pub use result::{ConvergenceTest, IterationRecord, Observer, Phase, SolveResult, Status};
-pub use settings::{setting_number, Settings, DEFAULT_MAX_WORKSPACE_BYTES, MAX_THREADS};
+pub use settings::{Settings, DEFAULT_MAX_WORKSPACE_BYTES, MAX_THREADS};
 pub use solver::{
     check_workspace, check_workspace_for, cost_engine_bytes, dynamics_engine_bytes, knot_cache_len,
     result_bytes, solver_fixed_bytes, workers, workspace_bytes, Curvature, Solver, LOG_CAPACITY,

@@ -1,6 +1,7 @@
 //! Solver settings shared by iLQR and DDP.
 
 use crate::error::ProblemError;
+use ddpkit_ad::setting_number;
 
 /// The largest [`Settings::threads`]: each thread gets its own derivative workspace, and
 /// more threads than cores or knots gain nothing.
@@ -208,18 +209,5 @@ impl Settings {
             return bad("max_workspace_bytes", "0".into(), "at least 1");
         }
         Ok(())
-    }
-}
-
-/// A setting's value as an error message shows it: as written for ordinary magnitudes
-/// (`2`, `0.000001`), in scientific notation beyond them (`1e308`, `1e-308`), where `Display`
-/// would print every digit (a 309-digit `armijo`). Used by [`Settings::validate`] and by the
-/// solvers' own option checks (DDP's `tau`).
-pub fn setting_number(x: f64) -> String {
-    let a = x.abs();
-    if a.is_finite() && a != 0.0 && !(1e-6..1e16).contains(&a) {
-        format!("{x:e}")
-    } else {
-        x.to_string()
     }
 }
