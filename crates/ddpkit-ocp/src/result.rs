@@ -96,7 +96,8 @@ pub struct IterationRecord {
     pub cost_before: f64,
     /// Cost after the iteration (equal to `cost_before` when no step was accepted).
     pub cost: f64,
-    /// `‖∇_u J‖_∞` at the starting nominal.
+    /// `‖∇_u J‖_∞` at the starting nominal (with bounds, of the projected-gradient residual;
+    /// see [`Settings::gradient_tolerance`](crate::Settings)).
     pub gradient_norm: f64,
     /// λ used by the successful backward pass.
     pub lambda: f64,
@@ -146,7 +147,8 @@ pub struct SolveResult {
     pub iterations: usize,
     /// Cost of the returned trajectory (the best found).
     pub cost: f64,
-    /// `‖∇_u J‖_∞` at the returned trajectory (NaN if it could not be evaluated).
+    /// `‖∇_u J‖_∞` at the returned trajectory (NaN if it could not be evaluated; with bounds,
+    /// of the projected-gradient residual, see [`Settings::gradient_tolerance`](crate::Settings)).
     pub gradient_norm: f64,
     /// States `x_0 … x_N`.
     pub xs: Vec<Vec<f64>>,

@@ -18,7 +18,9 @@ pub struct Settings {
     pub max_iterations: usize,
     /// Converged when `‖∇_u J‖_∞ ≤ gradient_tolerance` (default 1e-9). The gradient is the exact
     /// one of `J(u₀, …, u_{N−1})`, from the costate recursion `p_N = φ_x`,
-    /// `p_k = ℓ_x + f_xᵀ p_{k+1}`, `∇_{u_k} J = ℓ_u + f_uᵀ p_{k+1}`.
+    /// `p_k = ℓ_x + f_xᵀ p_{k+1}`, `∇_{u_k} J = ℓ_u + f_uᵀ p_{k+1}`. With control bounds the
+    /// norm is that of the projected-gradient residual `u − Π(u − ∇_u J)` (Π the projection
+    /// onto the box): a component is `min(|g|, distance to the bound that −g points at)`.
     pub gradient_tolerance: f64,
     /// Converged when the model's predicted reduction of a full step,
     /// `ΔJ_exp(1) = −Σ_k (k_kᵀ Q_u + ½ k_kᵀ Q_uu k_k)`, is at most

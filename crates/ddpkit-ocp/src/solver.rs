@@ -965,7 +965,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
     }
 
     /// `‖∇_u J‖_∞` from the costate recursion `p_N = φ_x`, `p_k = ℓ_x + f_xᵀ p_{k+1}`,
-    /// `∇_{u_k} J = ℓ_u + f_uᵀ p_{k+1}`; with control bounds the projected gradient.
+    /// `∇_{u_k} J = ℓ_u + f_uᵀ p_{k+1}`; with control bounds the projected-gradient residual
+    /// `‖u − Π(u − ∇_u J)‖_∞` (Π the projection onto the box).
     fn gradient_norm(&mut self) -> f64 {
         self.p_next.copy_from_slice(&self.term.lx);
         let mut gmax = 0.0_f64;
@@ -979,17 +980,24 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 &self.p_next,
                 1.0,
             );
-            for (i, g) in self.tmp_u.iter().enumerate() {
-                // With bounds, the projected gradient: a control at a bound with the gradient
-                // pointing out of the box is stationary in that component. (The forward pass
-                // puts a clamped control exactly on its bound, so "at" is exact.)
-                let blocked = bounds.is_some_and(|b| {
-                    let u = self.us[k][i];
-                    (u <= b.lower(k)[i] && *g > 0.0) || (u >= b.upper(k)[i] && *g < 0.0)
-                });
-                if !blocked {
-                    gmax = gmax.max(g.abs());
-                }
+            for (i, &g) in self.tmp_u.iter().enumerate() {
+                // With bounds, the projected-gradient residual |u − Π(u − g)|: the distance
+                // to the bound the descent direction −g points at, when that is shorter than
+                // |g|. Computed as min(|g|, distance), which is exact where Π is inactive (the
+                // difference u − (u − g) would round away a small g beside a large u).
+                let r = match bounds {
+                    Some(b) => {
+                        let u = self.us[k][i];
+                        let room = if g > 0.0 {
+                            u - b.lower(k)[i]
+                        } else {
+                            b.upper(k)[i] - u
+                        };
+                        g.abs().min(room.max(0.0))
+                    }
+                    None => g.abs(),
+                };
+                gmax = gmax.max(r);
             }
             self.p.copy_from_slice(&kn.cost.lx);
             gemv(&mut self.p, Accum::Add, kn.fxt.as_ref(), &self.p_next, 1.0);
