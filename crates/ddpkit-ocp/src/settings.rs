@@ -37,7 +37,10 @@ pub struct Settings {
     pub lambda_max: f64,
     /// The factor Δ₀ of the schedule of Tassa, Erez & Todorov (IROS 2012) (default 2):
     /// increase `Δ ← max(Δ₀, Δ·Δ₀), λ ← max(λ_min, λ·Δ)`; decrease `Δ ← min(1/Δ₀, Δ/Δ₀),
-    /// λ ← λ·Δ` (0 when below λ_min).
+    /// λ ← λ·Δ` (0 when below λ_min). m increases in a row from `Δ = 1` multiply λ by
+    /// `Δ₀^{m(m+1)/2}`, so crossing from λ_min to λ_max takes about
+    /// `√(2 ln(λ_max/λ_min) / ln Δ₀)` backward passes: 11 with the defaults, about 27,000 for
+    /// `Δ₀ = 1 + 10⁻⁷` (any finite `Δ₀ > 1` is accepted).
     pub lambda_factor: f64,
     /// Number of backtracking steps: α ∈ {1, ½, ¼, …, 2^−(steps−1)} (default 12).
     pub line_search_steps: usize,
