@@ -647,3 +647,66 @@ fn an_overflowing_backward_pass_is_a_numerical_failure() {
         }
     }
 }
+
+/// `x⁺ = A x + u` with `A = [[10, 10], [10, −10]]`: the derivatives are finite, but the
+/// open-loop costate `p_k = ℓ_x + Aᵀ p_{k+1}` grows by |eig| = 14.1 per knot and, over 300
+/// knots, overflows to (∞, ∞ − ∞ = NaN). The backward pass is closed-loop (`f_u = I` and a
+/// control cost make it an LQR recursion) and stays finite.
+struct Expanding;
+
+impl ddpkit::ad::Dynamics for Expanding {
+    type Data<T: ddpkit::ad::Scalar> = ();
+    fn nx(&self) -> usize {
+        2
+    }
+    fn nu(&self) -> usize {
+        2
+    }
+    fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+    fn step<T: ddpkit::ad::Scalar>(&self, _: &mut (), x: &[T], u: &[T], xn: &mut [T]) {
+        let ten = T::from(10.0);
+        xn[0] = (x[0] + x[1]) * ten + u[0];
+        xn[1] = (x[0] - x[1]) * ten + u[1];
+    }
+}
+
+/// A gradient that cannot be evaluated (an overflowed costate) is reported as NaN, with and
+/// without bounds, never as a finite number: `f64::max` drops a NaN component, and with bounds
+/// the residual min(|g|, distance) turned an infinite one into the box's width (before
+/// session 22 the unbounded solve reported 4.4e307, the largest finite component, and the
+/// bounded one 1e3; both "converged" by the expected-reduction test, as they still do).
+#[test]
+fn an_overflowing_costate_reports_no_gradient() {
+    let n = 300;
+    let problem = || {
+        let running =
+            QuadraticCost::new(vec![1.0; 2], vec![1.0; 2], vec![0.0; 2], vec![0.0; 2]).unwrap();
+        let terminal = QuadraticCost::terminal(vec![1.0; 2], vec![1.0, 0.0]).unwrap();
+        Problem::new(Expanding, running, terminal, vec![0.0; 2], n).unwrap()
+    };
+    let bounded = problem()
+        .with_control_bounds(
+            ddpkit::ocp::ControlBounds::uniform(vec![-1e3; 2], vec![1e3; 2], n).unwrap(),
+        )
+        .unwrap();
+    let guess = vec![vec![0.0; 2]; n];
+    for (label, p) in [("free", &problem()), ("bounded", &bounded)] {
+        let r = ilqr::solve(p, Settings::default(), &guess).unwrap();
+        assert!(
+            r.gradient_norm.is_nan(),
+            "{label}: {:?}, |grad| {:e}",
+            r.status,
+            r.gradient_norm
+        );
+        assert!(!r.log.is_empty(), "{label}: {:?}", r.status);
+        for it in &r.log {
+            assert!(it.gradient_norm.is_nan(), "{label}: {it:?}");
+        }
+        assert!(r.status.converged(), "{label}: {:?}", r.status);
+        assert!(
+            r.cost.is_finite() && r.cost <= 0.5,
+            "{label}: J = {}",
+            r.cost
+        );
+    }
+}

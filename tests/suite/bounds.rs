@@ -185,6 +185,21 @@ fn invalid_bounds_are_errors() {
     let mut spec = ReachSpec::panda();
     spec.torque_limits = Some(vec![-1.0; 7]);
     assert!(spec.build().is_err());
+    // The horizon is checked before the bounds are sized by it (usize::MAX was a capacity
+    // overflow panic).
+    assert!(matches!(
+        ControlBounds::uniform(vec![0.0], vec![1.0], 0),
+        Err(ProblemError::EmptyHorizon)
+    ));
+    for horizon in [10_000_001, usize::MAX] {
+        assert!(matches!(
+            ControlBounds::symmetric(&[1.0], horizon),
+            Err(ProblemError::InvalidSetting {
+                name: "horizon",
+                ..
+            })
+        ));
+    }
 }
 
 /// The random family of bounded test problems that sessions 19 and 22 searched: dynamics

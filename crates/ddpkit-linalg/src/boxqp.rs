@@ -3,7 +3,8 @@
 //!
 //! `min_x ½ xᵀ H x + qᵀ x  subject to  lower ≤ x ≤ upper`, with `H` symmetric positive definite
 //! (at least on the free subspace). Each iteration splits the variables into the *clamped* set
-//! (at a bound with the gradient `g = q + Hx` pointing out of the box) and the *free* set,
+//! (at a bound with the gradient `g = q + Hx` pointing out of the box, or pinned by
+//! `lower = upper`) and the *free* set,
 //! takes the Newton step on the free set with the clamped ones fixed,
 //! `Δx_F = −H_FF⁻¹ (q_F + H_FC x_C) − x_F`, and backtracks along the projected path
 //! `x(s) = clamp(x + sΔx)` with an Armijo test (factor 0.1, step ratio 0.6).
@@ -50,7 +51,9 @@ pub struct BoxQp {
     rhs: Vec<f64>,
     /// Iteration cap (default 100).
     pub max_iterations: usize,
-    /// Tolerance on the free-set gradient norm (default 1e-12 relative to `‖q‖`, plus 1e-14).
+    /// Tolerance on the free-set gradient: converged when `‖g_F‖₂ ≤ tolerance·‖m_F‖₂ + 1e-14`,
+    /// with `g = q + Hx` and `m_i = |q_i| + Σ_j |h_ij x_j|` the magnitude of the terms `g_i`
+    /// sums (its rounding scale), both over the free set only (default 1e-12).
     pub tolerance: f64,
 }
 
@@ -150,6 +153,12 @@ impl BoxQp {
         }
     }
 
+    /// Whether a variable at `x` with gradient `g` is in the clamped set: at a bound with the
+    /// gradient pointing out of the box, or pinned by `lower = upper`.
+    fn clamped(x: f64, g: f64, lower: f64, upper: f64) -> bool {
+        (x <= lower && g > 0.0) || (x >= upper && g < 0.0) || lower == upper
+    }
+
     /// Solve the box-QP with Hessian entries `h(i, j)`, linear term `q` and bounds, starting
     /// from `x0` (clamped into the box). Afterwards [`solution`](Self::solution),
     /// [`free`](Self::free) and [`solve_free_rows`](Self::solve_free_rows) refer to it.
@@ -179,25 +188,28 @@ impl BoxQp {
         for i in 0..n {
             self.x[i] = x0[i].clamp(lower[i], upper[i]);
         }
-        let qnorm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let tol = self.tolerance * qnorm + 1e-14;
         let mut value = Self::value(h, q, &self.x);
         let mut status = BoxQpStatus::IterationLimit;
         let mut old_free_valid = false;
         for _ in 0..self.max_iterations {
+            // g = q + Hx, and in `search` (free until the step is formed) the magnitude
+            // |q_i| + Σ_j |h_ij x_j| of the terms each g_i sums: its rounding scale.
             for i in 0..n {
-                let mut s = q[i];
+                let (mut s, mut m) = (q[i], q[i].abs());
                 for j in 0..n {
-                    s += h(i, j) * self.x[j];
+                    let t = h(i, j) * self.x[j];
+                    s += t;
+                    m += t.abs();
                 }
                 self.g[i] = s;
+                self.search[i] = m;
             }
-            // Clamped set: at a bound with the gradient pushing outward.
+            // Clamped set: at a bound with the gradient pushing outward, or pinned
+            // (lower = upper: no direction to move, whatever the gradient).
             let mut changed = !old_free_valid;
             let mut any_free = false;
             for i in 0..n {
-                let clamped = (self.x[i] <= lower[i] && self.g[i] > 0.0)
-                    || (self.x[i] >= upper[i] && self.g[i] < 0.0);
+                let clamped = Self::clamped(self.x[i], self.g[i], lower[i], upper[i]);
                 if self.free[i] == clamped {
                     changed = true;
                 }
@@ -214,12 +226,15 @@ impl BoxQp {
                 break;
             }
             old_free_valid = true;
-            let gnorm = (0..n)
-                .filter(|&i| self.free[i])
-                .map(|i| self.g[i] * self.g[i])
-                .sum::<f64>()
-                .sqrt();
-            if gnorm <= tol {
+            // The test is on the free set alone, relative to the free gradient's own terms: a
+            // tolerance scaled by all of ‖q‖ would let the push on clamped variables (their
+            // multipliers, however large) hide a free gradient that still buys a decrease.
+            let (mut gnorm, mut scale) = (0.0, 0.0);
+            for i in (0..n).filter(|&i| self.free[i]) {
+                gnorm += self.g[i] * self.g[i];
+                scale += self.search[i] * self.search[i];
+            }
+            if gnorm.sqrt() <= self.tolerance * scale.sqrt() + 1e-14 {
                 status = BoxQpStatus::Converged;
                 break;
             }
@@ -277,9 +292,7 @@ impl BoxQp {
                     s += h(i, j) * self.x[j];
                 }
                 self.g[i] = s;
-                let clamped = (self.x[i] <= lower[i] && self.g[i] > 0.0)
-                    || (self.x[i] >= upper[i] && self.g[i] < 0.0);
-                self.free[i] = !clamped;
+                self.free[i] = !Self::clamped(self.x[i], s, lower[i], upper[i]);
             }
             if !self.factor_free(h) {
                 return BoxQpStatus::NotPositiveDefinite;
@@ -493,5 +506,40 @@ mod tests {
         qp.solve_free_rows(2, &|i, c| m[i][c], &mut |i, c, v| out[i][c] = v);
         assert_eq!(out[0], [0.0, 0.0]);
         assert!((out[1][1] - 1.0 / 3.0).abs() < 1e-15);
+    }
+
+    /// The stopping test is on the free set alone. Here the clamped variable's push (q₂ = 1e6,
+    /// its multiplier) is large and the free gradient small (5e-7) with a small curvature
+    /// (1e-4): a tolerance relative to all of ‖q‖ (1e-6) returned the warm start 0 as
+    /// converged, 1.25e-9 above the minimum x₁ = −q₁/h₁₁ = −5e-3.
+    #[test]
+    fn a_large_clamped_gradient_does_not_loosen_the_free_test() {
+        let h = [[1e-4, 0.0], [0.0, 1.0]];
+        let q = [5e-7, 1e6];
+        let mut qp = BoxQp::new(2);
+        let st = qp.solve(&|i, j| h[i][j], &q, &[-1.0, 0.0], &[1.0, 1.0], &[0.0; 2]);
+        assert_eq!(st, BoxQpStatus::Converged);
+        assert_eq!(qp.free(), &[true, false]);
+        let x = qp.solution();
+        assert!((x[0] + 5e-3).abs() <= 1e-15 && x[1] == 0.0, "{x:?}");
+    }
+
+    /// A variable pinned by `lower = upper` is clamped whatever its gradient, also a zero one:
+    /// it has no direction to move, so its (here zero) curvature does not enter `H_FF`, and its
+    /// row of `H_FF⁻¹ rows_F` is 0.
+    #[test]
+    fn a_pinned_variable_is_clamped() {
+        let h = [[1.0, 0.0], [0.0, 0.0]];
+        let mut qp = BoxQp::new(2);
+        for g2 in [0.0, 0.3, -0.3] {
+            let q = [0.5, g2];
+            let st = qp.solve(&|i, j| h[i][j], &q, &[-1.0, 0.0], &[1.0, 0.0], &[0.0; 2]);
+            assert_eq!(st, BoxQpStatus::Converged, "q₂ = {g2}");
+            assert_eq!(qp.free(), &[true, false]);
+            assert_eq!(qp.solution(), &[-0.5, 0.0]);
+            let mut out = [[9.0; 1]; 2];
+            qp.solve_free_rows(1, &|i, _| [2.0, 3.0][i], &mut |i, c, v| out[i][c] = v);
+            assert_eq!(out, [[2.0], [0.0]]);
+        }
     }
 }

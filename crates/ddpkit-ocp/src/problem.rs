@@ -67,8 +67,10 @@ pub struct ControlBounds {
 }
 
 impl ControlBounds {
-    /// The same bounds at every knot of a horizon `N` (checked once, as knot 0).
+    /// The same bounds at every knot of a horizon `N` (checked once, as knot 0; the horizon by
+    /// [`check_horizon`] before anything is sized by it).
     pub fn uniform(lower: Vec<f64>, upper: Vec<f64>, horizon: usize) -> Result<Self, ProblemError> {
+        check_horizon(horizon)?;
         check_pairs(0, &lower, &upper)?;
         Ok(Self {
             lower: vec![lower; horizon],

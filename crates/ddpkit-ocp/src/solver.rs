@@ -997,6 +997,12 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                     }
                     None => g.abs(),
                 };
+                if !g.is_finite() {
+                    // The costate overflowed (derivatives are finite, but p_k grows without
+                    // bound where f_x expands): the gradient could not be evaluated. Checked
+                    // here because `f64::min`/`max` would drop a NaN, and min(∞, room) is finite.
+                    return f64::NAN;
+                }
                 gmax = gmax.max(r);
             }
             self.p.copy_from_slice(&kn.cost.lx);
@@ -1323,8 +1329,11 @@ struct KnotQp<'a> {
 /// model value (λ included) is above the value 0 of δu = 0, a step that may predict an
 /// increase (d₁ + d₂ leaves out ½λ‖δu‖², so the test is the conservative one).
 /// δu = 0 is feasible (ū is in the box), so the QP is then solved again from there: its
-/// descent keeps the value at most 0. (From δu = 0 every variable not at a bound is free, so
-/// an indefinite direction there fails the factorization and the pass: λ rises.)
+/// descent keeps the value at most 0. The same re-solve follows a failed factorization from a
+/// non-zero warm start: a warm start inside the box along a direction of negative curvature
+/// makes that direction free, where δu = 0 may clamp it (a control at its bound with the
+/// gradient pointing out). (From δu = 0 every variable not at a bound is free, so an
+/// indefinite direction there fails the factorization and the pass: λ rises.)
 fn bounded_step(boxqp: &mut BoxQp, qp: KnotQp<'_>, scratch: &mut [f64]) -> Result<(), PassFailure> {
     let KnotQp {
         k,
@@ -1339,10 +1348,12 @@ fn bounded_step(boxqp: &mut BoxQp, qp: KnotQp<'_>, scratch: &mut [f64]) -> Resul
     let status = boxqp.solve(&h, qu, lower, upper, warm);
     // Bounds are validated and the sizes are the solver's own, so `InvalidInput` means a
     // non-finite `Q_u` (or a non-finite warm start, the previous k).
-    if let Some(failure) = box_qp_failure(status, k, quu, qu) {
-        return Err(failure);
-    }
-    if model_value(boxqp.solution(), quu.as_ref(), qu, lambda, scratch) > 0.0 {
+    let retry = match box_qp_failure(status, k, quu, qu) {
+        Some(PassFailure::NotPositiveDefinite(_)) if warm.iter().any(|&v| v != 0.0) => true,
+        Some(failure) => return Err(failure),
+        None => model_value(boxqp.solution(), quu.as_ref(), qu, lambda, scratch) > 0.0,
+    };
+    if retry {
         scratch.iter_mut().for_each(|v| *v = 0.0);
         let status = boxqp.solve(&h, qu, lower, upper, scratch);
         if let Some(failure) = box_qp_failure(status, k, quu, qu) {
@@ -1484,6 +1495,54 @@ mod tests {
         assert_eq!(bounded_step(&mut boxqp, qp, &mut scratch), Ok(()));
         let x = boxqp.solution();
         assert!((x[0] + 0.2 / 3.5).abs() < 1e-15 && x[1] == -1.0, "{x:?}");
+    }
+
+    /// A warm start inside the box along a direction of negative curvature makes that direction
+    /// free, and the free block does not factor; δu = 0, where the same control sits at its
+    /// bound (δu₂ ∈ [0, 1]) with the gradient pointing out (0.9 > 0), clamps it. The pass
+    /// takes that step, (−0.1, 0) with value −0.01, instead of failing at every λ below
+    /// |Q_uu,22| (with Q_uu,22 = −1e11 at every λ up to the default `lambda_max`, 1e10: a
+    /// `RegularizationLimit` although λ = 0 works). From a warm start of 0 the failure stands.
+    #[test]
+    fn a_failed_factorization_from_the_warm_start_is_solved_again_from_zero() {
+        let (lower, upper) = ([-1.0, 0.0], [1.0, 1.0]);
+        let mut boxqp = BoxQp::new(2);
+        let mut scratch = [0.0; 2];
+        for q22 in [-1.0, -1e11] {
+            let (quu, qu) = (diag(&[2.0, q22]), [0.2, 0.9]);
+            let qp = KnotQp {
+                k: 3,
+                quu: &quu,
+                qu: &qu,
+                lambda: 0.0,
+                lower: &lower,
+                upper: &upper,
+                warm: &[0.0, 0.5],
+            };
+            let h = |i: usize, j: usize| quu[(i, j)];
+            assert_eq!(
+                boxqp.solve(&h, &qu, &lower, &upper, &[0.0, 0.5]),
+                BoxQpStatus::NotPositiveDefinite
+            );
+            assert_eq!(bounded_step(&mut boxqp, qp, &mut scratch), Ok(()));
+            assert!(
+                close(boxqp.solution(), &[-0.1, 0.0]),
+                "{:?}",
+                boxqp.solution()
+            );
+            // From δu = 0 with δu₂ ∈ [−1, 1] both are free: no re-solve can help.
+            let (lower, upper) = ([-1.0, -1.0], [1.0, 1.0]);
+            let qp = KnotQp {
+                lower: &lower,
+                upper: &upper,
+                warm: &[0.0, 0.0],
+                ..qp
+            };
+            assert_eq!(
+                bounded_step(&mut boxqp, qp, &mut scratch),
+                Err(PassFailure::NotPositiveDefinite(3))
+            );
+        }
     }
 
     /// A non-finite `Q_u` or `Q_uu` is `NonFinite`, not a reason to raise λ.
