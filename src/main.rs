@@ -412,6 +412,13 @@ fn run(cli: Cli) -> Result<u8, Error> {
                         r.steps + usize::from(r.diverged_at_step.is_some())
                     );
                 }
+                if r.stalled_solves > 0 {
+                    outln!(
+                        "{} of {} window solves accepted no step: their first control was the previous window's",
+                        r.stalled_solves,
+                        r.steps + usize::from(r.diverged_at_step.is_some())
+                    );
+                }
                 if let Some(k) = r.diverged_at_step {
                     outln!(
                         "the simulated state is not finite after control step {k} (t = {:.3} s): the run stopped there",

@@ -84,6 +84,11 @@ pub struct TrackingReport {
     /// control, the nominal's, was applied all the same). Iteration limits are the normal
     /// end of an MPC window's solve and are not counted.
     pub failed_solves: usize,
+    /// Window solves that ran at least one iteration and accepted no step (every line search
+    /// rejected): the applied control was the previous window's solution, shifted by one
+    /// knot. Not a failure (nothing non-finite, and λ still below `lambda_max`), but the
+    /// window did not improve on its warm start.
+    pub stalled_solves: usize,
     /// The control step after which the simulated plant's state was no longer finite (the run
     /// stops there; the path figures cover the states before it, the solve times and
     /// `max_torque_ratio` the steps through it), or `None`.
@@ -108,7 +113,8 @@ pub struct TrackingReport {
     /// (rad or m; 0 inside).
     pub max_position_excess: f64,
     /// Largest excess of a joint speed of the executed path over its URDF velocity limit
-    /// (0 inside).
+    /// (0 inside; joints whose limit is not > 0, such as a continuous joint without a
+    /// `<limit>` element, have none).
     pub max_speed_excess: f64,
     /// End-effector positions `p(q_t)`, t = 0 … steps.
     #[serde(skip)]
@@ -146,9 +152,16 @@ pub fn run_with_progress(
     let model = &r.model;
     let nq = model.nq();
     let dt = r.dt;
-    // The horizon, the time step and the solver's workspace first: they size what follows.
+    // The window solver's settings: the file's, with its own iteration budget.
+    let settings = spec
+        .settings
+        .clone()
+        .with_max_iterations(spec.iterations_per_step)
+        .with_final_gradient(false);
+    // The horizon, the time step and the solver's workspace first: they size what follows
+    // (with the settings the run uses: the log's capacity follows `max_iterations`).
     let dynamics =
-        crate::harness::check_reach_workspaces(r, &[spec.solver], &spec.settings, spec.ddp, 1)?;
+        crate::harness::check_reach_workspaces(r, &[spec.solver], &settings, spec.ddp, 1)?;
     let n = r.horizon;
     let ratio = (spec.duration / dt).round();
     if !(1.0..=MAX_STEPS as f64).contains(&ratio) {
@@ -225,11 +238,6 @@ pub fn run_with_progress(
     if let Some(lim) = &limits {
         problem = problem.with_control_bounds(torque_bounds(lim, nq, n)?)?;
     }
-    let settings = spec
-        .settings
-        .clone()
-        .with_max_iterations(spec.iterations_per_step)
-        .with_final_gradient(false);
     let us0 = vec![g0; n];
     let frame = model.frame_id(&r.frame)?;
     let mut ee = |q: &[f64]| -> Result<[f64; 3], Error> {
@@ -255,12 +263,19 @@ pub fn run_with_progress(
                 // Distance outside [lower, upper] (the URDF loader rejects lower > upper,
                 // `RbdError::InvalidJointLimit`).
                 p.max(q_lo[i] - x[i]).max(x[i] - q_hi[i]),
-                v.max(x[nq + i].abs() - v_lim[i]),
+                // A limit that is not > 0 is none: a continuous joint without a `<limit>`
+                // element loads with 0 (the limit penalty refuses those joints too).
+                if v_lim[i] > 0.0 {
+                    v.max(x[nq + i].abs() - v_lim[i])
+                } else {
+                    v
+                },
             )
         })
     };
     let (mut max_pos, mut max_speed) = excess(&x);
     let mut failed_solves = 0;
+    let mut stalled_solves = 0;
     let mut diverged_at_step = None;
     macro_rules! run_loop {
         ($mpc:expr) => {{
@@ -276,6 +291,8 @@ pub fn run_with_progress(
                         Status::RegularizationLimit | Status::NumericalFailure { .. }
                     ) {
                         failed_solves += 1;
+                    } else if s.iterations > 0 && s.accepted == 0 {
+                        stalled_solves += 1;
                     }
                     if let Some(lim) = &limits {
                         for (ui, li) in s.u.iter().zip(lim) {
@@ -321,9 +338,11 @@ pub fn run_with_progress(
         let mean = e.iter().map(|v| (v / scale).powi(2)).sum::<f64>() / e.len().max(1) as f64;
         scale * mean.sqrt()
     };
-    // Control steps t ≥ round(1/dt), when the run gets there (e_t for t = 0 … steps).
+    // Control steps t with t·dt ≥ 1 s, when the run gets there (e_t for t = 0 … steps): the
+    // first is ⌈1/dt⌉ (less a rounding margin, so that dt = 0.01 gives 100), not round(1/dt),
+    // which started at 0.99 s for dt = 0.03 and at t = 0 for dt > 2 s.
     let settled = errors
-        .get((1.0 / dt).round() as usize..)
+        .get((1.0 / dt - 1e-9).ceil().max(0.0) as usize..)
         .filter(|e| !e.is_empty());
     let mut sorted = solve_ms.clone();
     let median = crate::bench::median(&mut sorted);
@@ -333,6 +352,7 @@ pub fn run_with_progress(
         solver: spec.solver.name(),
         steps,
         failed_solves,
+        stalled_solves,
         diverged_at_step,
         period_ms: dt * 1e3,
         solve_ms_median: median,

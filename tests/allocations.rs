@@ -212,6 +212,38 @@ fn run_steps<S: ddpkit::ocp::Curvature<ArmDiscrete>>(
     }
 }
 
+/// A later window that logs more iteration records than the first does not allocate either:
+/// the driver's result keeps the solver's log capacity from the start. Here the first window
+/// starts at its optimum (the guess is the solved window, so it converges before a first
+/// iteration), and the later ones, from measured states pushed away, run up to the cap. (The
+/// result's log was sized by the first window and reallocated in the later ones, until
+/// session 22.)
+fn no_allocation_when_a_later_mpc_window_logs_more() {
+    use ddpkit::ocp::Mpc;
+    let mut spec = ReachSpec::panda();
+    spec.horizon = 20;
+    let b = spec.build().unwrap();
+    let solved = ilqr::solve(&b.problem, Settings::default(), &b.us_init).unwrap();
+    assert!(solved.status.converged(), "{:?}", solved.status);
+    let s = Settings::default()
+        .with_max_iterations(8)
+        .with_final_gradient(false);
+    let mut mpc = Mpc::new(ilqr::ilqr(&b.problem, s).unwrap(), solved.us.clone());
+    let mut x = b.problem.x0().to_vec();
+    let first = mpc.step(&x).unwrap().iterations;
+    let after_first = ALLOCATIONS.load(Ordering::Relaxed);
+    let mut most = 0;
+    for _ in 0..6 {
+        x[0] += 0.05;
+        x[7] -= 0.5;
+        most = most.max(mpc.step(&x).unwrap().iterations);
+    }
+    let n = ALLOCATIONS.load(Ordering::Relaxed) - after_first;
+    println!("mpc windows: the first {first} iterations, the later ones up to {most}");
+    assert!(most > first.max(4), "first {first}, later at most {most}");
+    assert_eq!(n, 0, "{n} allocations in the later steps");
+}
+
 /// Live bytes of a solver for `spec` at horizon `n` and of its one-iteration result, while both
 /// are alive (the problem itself is built before the count starts).
 fn live_solver_bytes(spec: &ReachSpec, n: usize, options: Option<DdpOptions>) -> isize {
@@ -652,7 +684,7 @@ fn long_horizons_are_refused_before_building() {
 }
 
 fn main() {
-    let checks: [(&str, fn()); 8] = [
+    let checks: [(&str, fn()); 9] = [
         (
             "no_allocation_in_iterations_after_the_first",
             no_allocation_in_iterations_after_the_first,
@@ -664,6 +696,10 @@ fn main() {
         (
             "no_allocation_in_mpc_steps_after_the_first",
             no_allocation_in_mpc_steps_after_the_first,
+        ),
+        (
+            "no_allocation_when_a_later_mpc_window_logs_more",
+            no_allocation_when_a_later_mpc_window_logs_more,
         ),
         (
             "workspace_estimate_covers_the_allocations",

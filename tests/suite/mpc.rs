@@ -210,3 +210,91 @@ fn bounded_mpc_policy_stays_in_the_box() {
     assert!(step.u_lower.iter().all(|v| *v == f64::NEG_INFINITY));
     assert!(step.u_upper.iter().all(|v| *v == f64::INFINITY));
 }
+
+/// A window whose only line search is rejected is counted as stalled, not as failed: with one
+/// iteration per step, one line-search step and an Armijo factor of 0.99, most windows reject
+/// their full step, and the run says so (`stalled_solves`); the nominal run has none. The
+/// "after 1 s" figures start at the first step with t·dt ≥ 1 s: with dt = 0.03 and 0.99 s
+/// there is none (round(1/dt) = 33 took the step at 0.99 s, before session 22).
+#[test]
+fn stalled_windows_are_counted() {
+    let mut spec = CircleTracking::panda();
+    spec.duration = 0.5;
+    let nominal = tracking::run(&spec).unwrap();
+    assert_eq!(nominal.stalled_solves, 0);
+    spec.iterations_per_step = 1;
+    spec.settings = spec
+        .settings
+        .clone()
+        .with_line_search_steps(1)
+        .with_armijo(0.99);
+    let r = tracking::run(&spec).unwrap();
+    assert_eq!(r.failed_solves, 0);
+    assert!(
+        r.stalled_solves > r.steps / 2 && r.stalled_solves <= r.steps,
+        "{} of {} windows stalled",
+        r.stalled_solves,
+        r.steps
+    );
+    let mut short = CircleTracking::panda();
+    short.reach.dt = 0.03;
+    short.duration = 0.99;
+    let s = tracking::run(&short).unwrap();
+    assert_eq!(s.steps, 33);
+    assert_eq!((s.error_rms_after_1s, s.error_max_after_1s), (None, None));
+}
+
+/// A joint whose URDF gives no velocity limit (a continuous joint without a `<limit>`
+/// element loads with 0) has none in `max_speed_excess`: the Panda with every joint made
+/// continuous and its limits removed reports 0, where the default run's joints go 16.6 rad/s
+/// over theirs (before session 22 it reported each joint's whole speed as the excess).
+#[test]
+fn joints_without_a_velocity_limit_have_no_speed_excess() {
+    let urdf = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/crates/ddpkit-rbd/models/panda_arm.urdf"
+    ))
+    .unwrap();
+    let continuous: String = urdf
+        .replace("type=\"revolute\"", "type=\"continuous\"")
+        .lines()
+        .filter(|l| !l.trim_start().starts_with("<limit "))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let model = ddpkit::rbd::Model::from_urdf_str(&continuous).unwrap();
+    assert!(model.velocity_limits().iter().all(|&v| v == 0.0));
+    let mut spec = CircleTracking::panda();
+    spec.duration = 0.5;
+    spec.reach.torque_limits = Some(vec![87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]);
+    let with_limits = tracking::run(&spec).unwrap();
+    assert!(
+        with_limits.max_speed_excess > 1.0,
+        "{}",
+        with_limits.max_speed_excess
+    );
+    spec.reach.model = model;
+    let r = tracking::run(&spec).unwrap();
+    assert_eq!((r.max_speed_excess, r.max_position_excess), (0.0, 0.0));
+    // The same motion: only the limits differ.
+    assert_eq!(r.error_rms, with_limits.error_rms);
+}
+
+/// The workspace check of a run uses the settings the run solves with: the window solver's
+/// `max_iterations` is `iterations_per_step`, so a file's large `max_iterations` (whose
+/// iteration log alone would be 13 MB) does not get a run refused under a 5 MB limit that its
+/// solver fits in (before session 22 it was refused).
+#[test]
+fn the_workspace_check_uses_the_runs_settings() {
+    let mut spec = CircleTracking::panda();
+    spec.duration = 0.05;
+    spec.settings = spec
+        .settings
+        .clone()
+        .with_max_iterations(100_000)
+        .with_max_workspace_bytes(5_000_000);
+    let r = tracking::run(&spec).unwrap();
+    assert_eq!(r.steps, 5);
+    // A limit the window solver does not fit in is still refused.
+    spec.settings = spec.settings.clone().with_max_workspace_bytes(10_000);
+    assert!(tracking::run(&spec).is_err());
+}

@@ -5,7 +5,7 @@ use ddpkit::ad::{Dynamics, DynamicsDerivatives};
 use ddpkit::ddp::{self, DdpOptions, SecondOrderPath, Strategy};
 use ddpkit::ilqr;
 use ddpkit::linalg::Mat;
-use ddpkit::ocp::Settings;
+use ddpkit::ocp::{Phase, Settings};
 use ddpkit::problems::PendulumSpec;
 
 const PENDULUM_OPT: f64 = 77.2491123213;
@@ -201,5 +201,68 @@ fn a_large_initial_lambda_is_not_mistaken_for_convergence() {
             "{name}: |grad| = {:e}",
             r.gradient_norm
         );
+        // The hybrid's switch to the exact phase has the same λ condition (session 22):
+        // before it, the first Gauss–Newton pass's prediction (about 1e-10 at λ = 1e14)
+        // switched at once, and `ddp` ran every iteration exact.
+        if name == "ddp" {
+            assert_eq!(r.log[0].phase, Phase::GaussNewton, "{name}: {:?}", r.log[0]);
+        }
     }
+}
+
+/// A solve stopped by `max_iterations` at a trajectory that passes the gradient test reports
+/// `Converged { test: Gradient }`, as the next iteration's first test would: each of these
+/// solves, converged by the gradient test after n iterations, is repeated with
+/// `max_iterations = n` and ends at the same trajectory with the same status (session 22;
+/// before, `IterationLimit` with a gradient below the tolerance).
+#[test]
+fn a_gradient_convergence_at_the_iteration_cap_is_reported() {
+    use ddpkit::ocp::{ConvergenceTest, Status};
+    let gradient = Status::Converged {
+        test: ConvergenceTest::Gradient,
+    };
+    let mut found = 0;
+    for spec in [PendulumSpec::lesson(), PendulumSpec::swingup()] {
+        let built = spec.built().unwrap();
+        let solve = |s: Settings, strategy: Option<Strategy>| match strategy {
+            None => ilqr::solve(&built.problem, s, &built.us_init).unwrap(),
+            Some(strategy) => ddp::solve(
+                &built.problem,
+                s,
+                DdpOptions {
+                    strategy,
+                    ..DdpOptions::default()
+                },
+                &built.us_init,
+            )
+            .unwrap(),
+        };
+        for strategy in [
+            None,
+            Some(DdpOptions::default().strategy),
+            Some(Strategy::Exact),
+        ] {
+            let full = solve(Settings::default(), strategy);
+            if full.status != gradient || full.iterations == 0 {
+                continue;
+            }
+            found += 1;
+            let capped = solve(
+                Settings::default().with_max_iterations(full.iterations),
+                strategy,
+            );
+            assert_eq!(capped.status, gradient, "{strategy:?}");
+            assert_eq!(capped.iterations, full.iterations);
+            assert_eq!(capped.cost.to_bits(), full.cost.to_bits());
+            assert_eq!(capped.us, full.us);
+            assert_eq!(capped.gradient_norm.to_bits(), full.gradient_norm.to_bits());
+            // One iteration fewer stays an iteration limit: the gradient is not yet small.
+            let short = solve(
+                Settings::default().with_max_iterations(full.iterations - 1),
+                strategy,
+            );
+            assert_eq!(short.status, Status::IterationLimit, "{strategy:?}");
+        }
+    }
+    assert!(found > 0, "no solve converged by the gradient test");
 }

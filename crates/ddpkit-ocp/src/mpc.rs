@@ -4,7 +4,7 @@
 
 use crate::error::{check_finite, check_len, ProblemError};
 use crate::result::{IterationRecord, SolveResult, Status};
-use crate::solver::{on_pool, Curvature, Solver};
+use crate::solver::{on_pool, Curvature, Solver, LOG_CAPACITY};
 use ddpkit_ad::{Cost, Dynamics};
 use ddpkit_linalg::Mat;
 use std::time::Duration;
@@ -28,6 +28,10 @@ pub struct MpcStep {
     pub status: Status,
     /// Iterations used.
     pub iterations: usize,
+    /// Line-search steps the window's solve accepted. 0 after at least one iteration means
+    /// that no step was accepted: `u` is then the warm start's, the previous window's
+    /// solution shifted by one knot.
+    pub accepted: usize,
     /// Cost of the window's trajectory.
     pub cost: f64,
     /// Wall time of the solve.
@@ -79,11 +83,17 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
     /// Start from a solver (its settings' `max_iterations` is the per-step iteration budget)
     /// and the initial control guess of the first window.
     pub fn new(solver: Solver<'p, D, C, CT, S>, us_init: Vec<Vec<f64>>) -> Self {
+        // The result's log at the solver's own log capacity from the start: sized by the
+        // first window instead, it reallocated in a later window that logged more records.
+        let mut result = SolveResult::empty();
+        result
+            .log
+            .reserve(solver.settings().max_iterations.min(LOG_CAPACITY));
         Self {
             solver,
             warm: us_init,
             step: 0,
-            result: SolveResult::empty(),
+            result,
             last: None,
         }
     }
@@ -140,12 +150,14 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
                 u_upper: upper,
                 status: r.status,
                 iterations: r.iterations,
+                accepted: 0,
                 cost: r.cost,
                 solve_time: r.solve_time,
             }
         });
         out.status = r.status;
         out.iterations = r.iterations;
+        out.accepted = r.log.iter().filter(|it| it.accepted).count();
         out.cost = r.cost;
         out.solve_time = r.solve_time;
         Ok(out)
@@ -166,6 +178,7 @@ mod tests {
             u_upper: vec![f64::INFINITY; 2],
             status: Status::IterationLimit,
             iterations: 1,
+            accepted: 1,
             cost: 0.0,
             solve_time: Duration::ZERO,
         };

@@ -313,7 +313,9 @@ pub trait Curvature<D: Dynamics>: Send {
     );
     /// Review a successful backward pass: given its predicted full-step reduction and the
     /// current cost, return `true` to change phase (the iteration is then redone in the new
-    /// phase at the same nominal trajectory).
+    /// phase at the same nominal trajectory). The solver asks only after passes with
+    /// `λ ≤ lambda_min`: with a large λ the prediction is ≈ ½‖Q_u‖²/λ, small far from a
+    /// minimum, as for the expected-reduction test.
     fn review(&mut self, _expected_reduction: f64, _cost: f64) -> bool {
         false
     }
@@ -688,6 +690,9 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 let t = Instant::now();
                 if let Err(knot) = self.derivatives(true) {
                     status = Status::NumericalFailure { knot };
+                    // Evaluated (and failed) at this nominal: the final gradient would only
+                    // run the derivatives again.
+                    stale = false;
                     break;
                 }
                 if self.curvature.phase() == Phase::Exact {
@@ -706,7 +711,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 passes += 1;
                 match res {
                     Ok((d1, d2)) => {
-                        if self.curvature.review(-(d1 + d2), cost) {
+                        if lambda <= s.lambda_min && self.curvature.review(-(d1 + d2), cost) {
                             // Phase changed: re-expand the costs and redo the pass.
                             let t = Instant::now();
                             if let Err(knot) = self.derivatives(false) {
@@ -827,6 +832,14 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 Ok(()) => self.gradient_norm(),
                 Err(_) => f64::NAN,
             };
+            // Stopped by the iteration cap at a trajectory that passes the gradient test: it
+            // has converged there (the next iteration's first test would say so). Its gains
+            // are the previous nominal's: no backward pass ran at the returned one.
+            if status == Status::IterationLimit && gradient_norm <= s.gradient_tolerance {
+                status = Status::Converged {
+                    test: ConvergenceTest::Gradient,
+                };
+            }
         }
         Ok(self.finish(status, iterations, cost, gradient_norm, start))
     }
