@@ -5,7 +5,7 @@ use ddpkit::ad::{Dynamics, DynamicsDerivatives};
 use ddpkit::ddp::{self, DdpOptions, SecondOrderPath, Strategy};
 use ddpkit::ilqr;
 use ddpkit::linalg::Mat;
-use ddpkit::ocp::{Phase, Settings};
+use ddpkit::ocp::Settings;
 use ddpkit::problems::PendulumSpec;
 
 const PENDULUM_OPT: f64 = 77.2491123213;
@@ -201,12 +201,6 @@ fn a_large_initial_lambda_is_not_mistaken_for_convergence() {
             "{name}: |grad| = {:e}",
             r.gradient_norm
         );
-        // The hybrid's switch to the exact phase has the same λ condition (session 22):
-        // before it, the first Gauss–Newton pass's prediction (about 1e-10 at λ = 1e14)
-        // switched at once, and `ddp` ran every iteration exact.
-        if name == "ddp" {
-            assert_eq!(r.log[0].phase, Phase::GaussNewton, "{name}: {:?}", r.log[0]);
-        }
     }
 }
 

@@ -313,9 +313,8 @@ pub trait Curvature<D: Dynamics>: Send {
     );
     /// Review a successful backward pass: given its predicted full-step reduction and the
     /// current cost, return `true` to change phase (the iteration is then redone in the new
-    /// phase at the same nominal trajectory). The solver asks only after passes with
-    /// `λ ≤ lambda_min`: with a large λ the prediction is ≈ ½‖Q_u‖²/λ, small far from a
-    /// minimum, as for the expected-reduction test.
+    /// phase at the same nominal trajectory). It is asked after every successful pass,
+    /// whatever its λ (docs/algorithms.md §5 on why the globalized switch has no λ condition).
     fn review(&mut self, _expected_reduction: f64, _cost: f64) -> bool {
         false
     }
@@ -711,7 +710,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 passes += 1;
                 match res {
                     Ok((d1, d2)) => {
-                        if lambda <= s.lambda_min && self.curvature.review(-(d1 + d2), cost) {
+                        if self.curvature.review(-(d1 + d2), cost) {
                             // Phase changed: re-expand the costs and redo the pass.
                             let t = Instant::now();
                             if let Err(knot) = self.derivatives(false) {
