@@ -272,15 +272,6 @@ fn link_inertia(link: &urdf_rs::Link) -> Result<Inertia, RbdError> {
     let (l0, l1, l2) = (eig[0], eig[1], eig[2]);
     let scale = l0.abs() + l1.abs() + l2.abs();
     let tol = 1e-9 * scale;
-    if mass > 0.0 && eig.min() <= 0.0 {
-        return Err(RbdError::InvalidInertia {
-            link: name.clone(),
-            reason: format!(
-                "inertial.inertia must be symmetric positive definite for a link with mass > 0, \
-                 principal moments are ({l0}, {l1}, {l2})"
-            ),
-        });
-    }
     if eig.min() < -tol {
         return Err(RbdError::InvalidInertia {
             link: name.clone(),
@@ -569,7 +560,18 @@ impl Model {
                 placement,
             });
         }
-        for j in &joints {
+        // Whether each body's subtree (the body and every body after it) has any inertia:
+        // parents come before their children, so one backward sweep sums the subtrees.
+        let mut subtree_inertia: Vec<bool> = joints
+            .iter()
+            .map(|j| j.inertia.mass > 0.0 || j.inertia.inertia.trace() > 0.0)
+            .collect();
+        for b in (0..joints.len()).rev() {
+            if let (Some(p), true) = (joints[b].parent, subtree_inertia[b]) {
+                subtree_inertia[p] = true;
+            }
+        }
+        for (b, j) in joints.iter().enumerate() {
             // Individually finite numbers can still overflow when composed (placements along a
             // chain, parallel-axis terms of far-away fixed children): reject instead of letting
             // every algorithm return NaN.
@@ -601,12 +603,15 @@ impl Model {
                         .unwrap_or(f64::NAN),
                 });
             }
-            if j.inertia.mass <= 0.0 {
+            // A joint that moves nothing with inertia gives M(q) a zero row at every q. A
+            // massless body with massive children (a pan-tilt yoke, a link whose <inertial> is
+            // left out) is fine: what the joint moves is the subtree.
+            if !subtree_inertia[b] {
                 return Err(RbdError::InvalidMass {
                     link: j.child_link.clone(),
                     mass: j.inertia.mass,
                     reason: format!(
-                        "the body moved by joint '{}' must have mass > 0 after merging its fixed children",
+                        "joint '{}' moves no mass: its body (after merging its fixed children) and every body after it are massless",
                         j.name
                     ),
                 });

@@ -154,7 +154,72 @@ fn inertia_not_positive_definite() {
         matches!(&e, RbdError::InvalidInertia { link, .. } if link == "l1"),
         "{e:?}"
     );
-    assert!(e.to_string().contains("positive definite"), "{e}");
+    assert!(e.to_string().contains("positive semidefinite"), "{e}");
+}
+
+/// Valid models the loader refused before session 22: a massless link between two moving
+/// joints (a pan-tilt yoke: what the pan joint moves is the head, so M(q) is well posed), and a
+/// point mass (a massive link with zero rotational inertia). Against closed forms (Pinocchio
+/// 3.9 gives the same numbers): the head of 1 kg with its centre 0.1 m along the tilt link's z
+/// and I_c = diag(0.01, 0.02, 0.03) has M = diag(0.03, 0.02) for every tilt, gravity torque
+/// (0, −m g l sin q₂) and, at τ = 0, q̈ = (0, m g l sin q₂ / 0.02); the 2 kg point mass 0.5 m
+/// along x of a y-axis joint has M = m r² = 0.5 and g(q) = −m g r cos q.
+#[test]
+fn massless_intermediate_links_and_point_masses_load() {
+    let gimbal = r#"<robot name="gimbal">
+  <link name="base"/><link name="yoke"/>
+  <link name="head"><inertial><origin xyz="0 0 0.1"/><mass value="1"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.03"/></inertial></link>
+  <joint name="pan" type="revolute"><parent link="base"/><child link="yoke"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="10" velocity="2"/></joint>
+  <joint name="tilt" type="revolute"><parent link="yoke"/><child link="head"/>
+    <axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="10" velocity="2"/></joint>
+</robot>"#;
+    let m = Model::from_urdf_str(gimbal).unwrap();
+    let mut d = m.create_data::<f64>();
+    let g0 = 9.81;
+    for q in [[0.3, 0.4], [-1.2, 0.9]] {
+        let mm = crba(&m, &mut d, &q).unwrap().clone();
+        let want = DMatrix::from_row_slice(2, 2, &[0.03, 0.0, 0.0, 0.02]);
+        assert!((&mm - &want).abs().max() <= 1e-15, "{mm}");
+        let g = rnea(&m, &mut d, &q, &[0.0; 2], &[0.0; 2]).unwrap().to_vec();
+        let mgl = 1.0 * g0 * 0.1;
+        assert!(
+            g[0].abs() <= 1e-15 && (g[1] + mgl * q[1].sin()).abs() <= 1e-15,
+            "{g:?}"
+        );
+        let a = aba(&m, &mut d, &q, &[0.0; 2], &[0.0; 2]).unwrap().to_vec();
+        let want = mgl * q[1].sin() / 0.02;
+        assert!(a[0].abs() <= 1e-13 && (a[1] - want).abs() <= 1e-13, "{a:?}");
+    }
+    let point = r#"<robot name="point">
+  <link name="base"/>
+  <link name="bob"><inertial><origin xyz="0.5 0 0"/><mass value="2"/>
+    <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>
+  <joint name="hinge" type="continuous"><parent link="base"/><child link="bob"/>
+    <axis xyz="0 1 0"/></joint>
+</robot>"#;
+    let m = Model::from_urdf_str(point).unwrap();
+    let mut d = m.create_data::<f64>();
+    for q in [0.3, -2.0] {
+        let mm = crba(&m, &mut d, &[q]).unwrap()[(0, 0)];
+        assert!((mm - 0.5).abs() <= 1e-15, "{mm}");
+        let g = rnea(&m, &mut d, &[q], &[0.0], &[0.0]).unwrap()[0];
+        assert!((g + 2.0 * g0 * 0.5 * q.cos()).abs() <= 1e-14, "{g}");
+    }
+    // A joint that moves nothing with mass is still refused, also behind a massless chain.
+    let empty = gimbal.replace(
+        r#"<inertial><origin xyz="0 0 0.1"/><mass value="1"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.03"/></inertial>"#,
+        "",
+    );
+    match Model::from_urdf_str(&empty) {
+        Err(RbdError::InvalidMass { link, reason, .. }) => {
+            assert_eq!(link, "yoke");
+            assert!(reason.contains("joint 'pan' moves no mass"), "{reason}");
+        }
+        other => panic!("{other:?}"),
+    }
 }
 
 #[test]
