@@ -47,7 +47,18 @@ fn points() -> Vec<(Vec<f64>, Vec<f64>, Vec<f64>)> {
 }
 
 fn check_dynamics(integrator: Integrator, damping: bool) {
-    let mut model = Model::panda();
+    check_dynamics_on(Model::panda(), integrator, damping);
+}
+
+/// The test tree of `stress_arm.rs` (7 joints: prismatic ones, revolute axes off z, a
+/// continuous joint, a three-way branch, fixed joints mid-chain): the Panda's axes are all
+/// along z, which the fast paths' z-axis shortcuts cover alone.
+fn stress_arm() -> Model {
+    Model::from_urdf_str(include_str!("fixtures/stress_arm.urdf")).unwrap()
+}
+
+fn check_dynamics_on(mut model: Model, integrator: Integrator, damping: bool) {
+    assert_eq!(model.nv(), 7);
     model.set_apply_damping(damping);
     let dynamics = Discretized::new(ArmDynamics::new(model), integrator, 0.01).unwrap();
     let mut e = DynamicsDerivatives::new(&dynamics);
@@ -104,6 +115,16 @@ fn arm_with_damping_matches_reference() {
 #[test]
 fn arm_rk4_matches_reference() {
     check_dynamics(Integrator::Rk4, false);
+}
+
+#[test]
+fn stress_arm_matches_reference() {
+    for integrator in [Integrator::SemiImplicitEuler, Integrator::Rk4] {
+        check_dynamics_on(stress_arm(), integrator, false);
+    }
+    let (running, terminal) = reach_costs(&stress_arm());
+    check_cost(&running, 7);
+    check_cost(&terminal, 0);
 }
 
 fn check_cost(cost: &ReachCost, nu: usize) {
