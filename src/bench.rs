@@ -388,7 +388,7 @@ pub fn run_request(req: &BenchRequest) -> Result<BenchResult, Error> {
             };
             let overrides: Vec<String> = [("--horizon", req.horizon.map(|h| h.to_string()))]
                 .into_iter()
-                .chain([("--dt", req.dt.map(|dt| dt.to_string()))])
+                .chain([("--dt", req.dt.map(ddpkit_ocp::setting_number))])
                 .filter_map(|(flag, v)| v.map(|v| format!("{flag} {v}")))
                 .collect();
             bench_it().map_err(|e| {

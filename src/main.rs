@@ -68,7 +68,8 @@ enum Command {
         #[arg(long)]
         horizon: Option<usize>,
         /// Override the time step dt (e.g. dt = T/N to keep the horizon's duration fixed).
-        #[arg(long)]
+        // A negative value is a value, not a flag: its error is the documented one.
+        #[arg(long, allow_negative_numbers = true)]
         dt: Option<f64>,
         /// Print JSON.
         #[arg(long)]
@@ -84,7 +85,7 @@ enum Command {
         #[arg(long, default_value = "ilqr")]
         solver: String,
         /// Override the simulated time (s).
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         duration: Option<f64>,
         /// Print JSON.
         #[arg(long)]
@@ -337,7 +338,10 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 if !(d.is_finite() && d > 0.0) {
                     return Err(Error::Field {
                         field: "--duration",
-                        message: format!("{d} is not a positive time"),
+                        message: format!(
+                            "{} is not a positive time",
+                            ddpkit_ocp::setting_number(d)
+                        ),
                     });
                 }
                 spec.duration = d;
@@ -364,31 +368,37 @@ fn run(cli: Cli) -> Result<u8, Error> {
             if let Some(b) = &bar {
                 b.finish_and_clear();
             }
-            let r = run.map_err(|e| match (&file, duration) {
-                (Some(_), Some(_))
-                    if matches!(
-                        e,
-                        Error::Field {
-                            field: "mpc.duration",
-                            ..
-                        }
-                    ) =>
-                {
-                    e
-                }
-                (Some(f), Some(d)) => e.in_file_with(f, &[format!("--duration {d}")]),
-                (Some(f), None) => e.in_file(f),
-                (None, _) => e,
+            let r = run.map_err(|e| match (e, &file, duration) {
+                // The run's length set by the flag: the flag's error, named as the flag.
+                (
+                    Error::Field {
+                        field: "mpc.duration",
+                        message,
+                    },
+                    _,
+                    Some(_),
+                ) => Error::Field {
+                    field: "--duration",
+                    message,
+                },
+                (e, f, d) => match (f, d) {
+                    (Some(f), Some(d)) => e.in_file_with(
+                        f,
+                        &[format!("--duration {}", ddpkit_ocp::setting_number(d))],
+                    ),
+                    (Some(f), None) => e.in_file(f),
+                    (None, _) => e,
+                },
             })?;
             let plot = plots::tracking_svg(&out, &format!("mpc_{}.svg", r.solver), &r)?;
             if json {
                 outln!("{}", to_json(&r)?);
             } else {
                 outln!(
-                    "{}: {} steps at {:.0} ms; solve per step median {:.2} ms, worst {:.2} ms; tracking error RMS {} ({}); max |u|/limit {:.3}; outside the URDF limits by at most {:.2e} (position), {:.2e} (speed)\nplot: {}",
+                    "{}: {} steps at {} ms; solve per step median {:.2} ms, worst {:.2} ms; tracking error RMS {} ({}); max |u|/limit {:.3}; outside the URDF limits by at most {:.2e} (position), {:.2e} (speed)\nplot: {}",
                     r.solver,
                     r.steps,
-                    r.period_ms,
+                    ddpkit_ocp::setting_number(r.period_ms),
                     r.solve_ms_median,
                     r.solve_ms_max,
                     Millimetres(r.error_rms),

@@ -351,7 +351,13 @@ impl ProblemFile {
             ("weights.velocity_limits", w.velocity_limits),
         ] {
             if !(value.is_finite() && value >= 0.0) {
-                return Err(field(name, format!("{value} is not a finite weight ≥ 0")));
+                return Err(field(
+                    name,
+                    format!(
+                        "{} is not a finite weight ≥ 0",
+                        ddpkit_ocp::setting_number(value)
+                    ),
+                ));
             }
         }
         let solvers = match &spec.solver.solvers {
@@ -480,7 +486,13 @@ impl ProblemFile {
                 ("mpc.duration", m.duration),
             ] {
                 if !(v.is_finite() && v >= 0.0) {
-                    return Err(field(name, format!("{v} is not a finite number ≥ 0")));
+                    return Err(field(
+                        name,
+                        format!(
+                            "{} is not a finite number ≥ 0",
+                            ddpkit_ocp::setting_number(v)
+                        ),
+                    ));
                 }
             }
             if m.iterations_per_step == 0 {

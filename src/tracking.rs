@@ -168,8 +168,10 @@ pub fn run_with_progress(
         return Err(Error::Field {
             field: "mpc.duration",
             message: format!(
-                "duration {:?} s at dt = {dt:?} s is {ratio:?} steps: expected 1 to {MAX_STEPS}",
-                spec.duration
+                "duration {} s at dt = {} s is {} steps: expected 1 to {MAX_STEPS}",
+                ddpkit_ocp::setting_number(spec.duration),
+                ddpkit_ocp::setting_number(dt),
+                ddpkit_ocp::setting_number(ratio)
             ),
         });
     }

@@ -1182,10 +1182,25 @@ fn bench_json_has_the_documented_fields() {
 #[test]
 fn oversized_runs_exit_2_before_allocating() {
     // 1e302 steps of 10 ms; and 10⁹ s, 10¹¹ steps (about 2.4 TB of targets before the fix).
-    for d in ["1e300", "1e9"] {
+    for (d, shown) in [("1e300", "1e300"), ("1e9", "1000000000")] {
         let out = ddpkit(&["mpc", "--duration", d]);
-        one_line(&out, &["mpc.duration", "expected 1 to 1000000"]);
+        one_line(
+            &out,
+            &[
+                "field '--duration'",
+                &format!("duration {shown} s at dt = 0.01 s"),
+                "expected 1 to 1000000",
+            ],
+        );
     }
+    // A negative value is the flag's value, not another flag (clap took `-1` for one).
+    let out = ddpkit(&["mpc", "--duration", "-1"]);
+    one_line(&out, &["field '--duration'", "-1 is not a positive time"]);
+    let out = ddpkit(&["bench", "pendulum", "--dt", "-1e308"]);
+    one_line(
+        &out,
+        &["field '--dt'", "dt = -1e308", "finite time step > 0"],
+    );
     let text = example_file("panda_mpc.toml");
     let mpc_file = |name: &str, text: &str| {
         let p = write_problem(name, text);
@@ -1286,7 +1301,7 @@ fn oversized_runs_exit_2_before_allocating() {
     assert!(!file_named(&out));
     let p = write_problem("mpc_flag_duration.toml", &text);
     let out = ddpkit(&["mpc", p.to_str().unwrap(), "--duration", "1e9"]);
-    one_line(&out, &["mpc.duration", "expected 1 to 1000000"]);
+    one_line(&out, &["field '--duration'", "expected 1 to 1000000"]);
     assert!(!file_named(&out));
     // The file's window too large for the default limit, with `--duration`: both named.
     let p = write_problem(
@@ -1305,7 +1320,7 @@ fn oversized_runs_exit_2_before_allocating() {
     let out = ddpkit(&["mpc", "--duration", "1e-9"]);
     one_line(
         &out,
-        &["field 'mpc.duration': duration 1e-9 s at dt = 0.01 s is 0.0 steps: expected 1 to 1000000"],
+        &["field '--duration': duration 1e-9 s at dt = 0.01 s is 0 steps: expected 1 to 1000000"],
     );
     let small = panda_file().replace(
         "max_iterations = 500",

@@ -223,7 +223,9 @@ impl<const N: usize> Div for DenseDual<N> {
     #[inline(always)]
     fn div(self, rhs: Self) -> Self {
         let inv = 1.0 / rhs.re;
-        let re = self.re * inv;
+        // The value as `f64` divides (re·(1/b) rounds twice: 3·(1/10) is 0.30000000000000004),
+        // so that a model takes the same branches on dual numbers as in `f64`.
+        let re = self.re / rhs.re;
         let mut eps = [0.0; N];
         for ((e, a), b) in eps.iter_mut().zip(&self.eps).zip(&rhs.eps) {
             *e = (*a - re * *b) * inv;
@@ -237,15 +239,15 @@ impl<const N: usize> Rem for DenseDual<N> {
     /// `a % b = a − b·trunc(a/b)`, differentiated with `trunc` locally constant.
     #[inline(always)]
     fn rem(self, rhs: Self) -> Self {
-        let k = (self.re / rhs.re).trunc();
+        // The integer quotient fmod used: from the exact remainder, not trunc of the rounded
+        // a/b (6 % 0.1 = 0.0999…67 takes 59 tenths, but 6/0.1 rounds to 60).
+        let re = self.re % rhs.re;
+        let k = ((self.re - re) / rhs.re).round();
         let mut eps = self.eps;
         for (e, b) in eps.iter_mut().zip(&rhs.eps) {
             *e -= k * *b;
         }
-        Self {
-            re: self.re % rhs.re,
-            eps,
-        }
+        Self { re, eps }
     }
 }
 
@@ -279,8 +281,7 @@ impl<const N: usize> Div<f64> for DenseDual<N> {
     type Output = Self;
     #[inline(always)]
     fn div(self, rhs: f64) -> Self {
-        let inv = 1.0 / rhs;
-        self.chain(self.re * inv, inv)
+        self.chain(self.re / rhs, 1.0 / rhs)
     }
 }
 

@@ -114,7 +114,8 @@ impl SecondOrderTensors {
     }
 }
 
-/// Derivative workspace ("data") for a [`Dynamics`] model: first derivatives with [`Dual64`],
+/// Derivative workspace ("data") for a [`Dynamics`] model: first derivatives with [`Dual64`]
+/// (or the model's structured path, which may use [`DenseDual`](crate::DenseDual) lanes),
 /// second derivatives with [`HyperDual64`]. Create one per model (or per knot for parallel use).
 pub struct DynamicsDerivatives<D: Dynamics> {
     nx: usize,
@@ -300,7 +301,8 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
     /// The Hessian blocks of the scalar `λᵀf(x, u)`, computed directly (no tensor formed):
     /// `hxx = (λᵀf)_xx` (nx × nx), `hux = (λᵀf)_ux` (nu × nx), `huu = (λᵀf)_uu` (nu × nu).
     /// Uses the model's structured fast path ([`Dynamics::contracted_hessian_structured`]:
-    /// for a [`Discretized`] Euler scheme `λᵀf = linear + μᵀa`, so only `∂²(μᵀa)` is needed)
+    /// for a [`Discretized`] Euler scheme `λᵀf = linear + μᵀa`, so only `∂²(μᵀa)` is needed;
+    /// for RK4 the stages' `∂²(μ_sᵀa)` chained through the stages' adjoint)
     /// when it has one, else [`contracted_hessian_reference`](Self::contracted_hessian_reference).
     ///
     /// [`Discretized`]: crate::Discretized

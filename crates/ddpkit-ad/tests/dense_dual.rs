@@ -230,3 +230,27 @@ fn scalar_multiply_adds_fused_exactly_when_the_build_allows() {
         assert!((fb - sb).abs() <= 4.0 * f64::EPSILON * sb.abs().max(1.0));
     }
 }
+
+/// The real part of a quotient is the `f64` quotient bit for bit (it was re·(1/b), which
+/// rounds twice: 3/10 gave 0.30000000000000004), so a model branches on dual numbers as in
+/// `f64`; and `%` differentiates with the integer quotient fmod used (6 % 0.1 =
+/// 0.0999…67 is 6 − 59·0.1, so ∂/∂b = −59, where trunc(6/0.1) = 60 gave −60).
+#[test]
+fn quotients_and_remainders_match_f64() {
+    for (a, b) in [(3.0, 10.0), (1.0, 3.0), (0.7, 0.1), (-2.5, 7.0)] {
+        let x = DenseDual::<2>::new(a, [1.0, 0.0]);
+        let y = DenseDual::<2>::new(b, [0.0, 1.0]);
+        assert_eq!((x / y).re.to_bits(), (a / b).to_bits(), "{a} / {b}");
+        assert_eq!((x / b).re.to_bits(), (a / b).to_bits(), "{a} / {b} (f64)");
+        let q = x / y;
+        assert!((q.eps[0] - 1.0 / b).abs() <= 1e-15 && (q.eps[1] + a / (b * b)).abs() <= 1e-15);
+    }
+    let r = DenseDual::<2>::new(6.0, [1.0, 0.0]) % DenseDual::<2>::new(0.1, [0.0, 1.0]);
+    assert_eq!(r.re.to_bits(), (6.0_f64 % 0.1).to_bits());
+    assert_eq!(r.eps, [1.0, -59.0]);
+    // Against a difference quotient in b on the side without a jump (b = 0.1 sits just above
+    // the jump at 6/60: 6/b is 59.999…97 in exact arithmetic).
+    let (a, b, h) = (6.0_f64, 0.1_f64, 1e-9);
+    let fd = ((a % (b + 2.0 * h)) - (a % (b + h))) / h;
+    assert!((r.eps[1] - fd).abs() <= 1e-4, "{fd}");
+}
