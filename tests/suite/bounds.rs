@@ -209,6 +209,30 @@ fn invalid_bounds_are_errors() {
 /// cost `Σ_i ½w_{N,i}(x_i − ½)²`.
 mod family {
     use ddpkit::ad::{Cost, Dynamics, Scalar};
+    use ddpkit::ddp::{self, DdpOptions, Strategy};
+    use ddpkit::ilqr;
+    use ddpkit::ocp::{Problem, Settings, SolveResult};
+
+    /// `ilqr`, `ddp` (the globalized one, when `hybrid`) and `ddp-exact` from `guess`, with
+    /// the default settings.
+    pub fn solve_all(
+        problem: &Problem<Lin, Bumpy, Bumpy>,
+        guess: &[Vec<f64>],
+        hybrid: bool,
+    ) -> Vec<(&'static str, SolveResult)> {
+        let exact = DdpOptions {
+            strategy: Strategy::Exact,
+            ..Default::default()
+        };
+        let s = Settings::default;
+        let mut out = vec![("ilqr", ilqr::solve(problem, s(), guess).unwrap())];
+        if hybrid {
+            let r = ddp::solve(problem, s(), DdpOptions::default(), guess).unwrap();
+            out.push(("ddp", r));
+        }
+        out.push(("ddp-exact", ddp::solve(problem, s(), exact, guess).unwrap()));
+        out
+    }
 
     pub struct Lin {
         pub nx: usize,
@@ -334,8 +358,7 @@ mod family {
 /// before, the solve converged an ulp inside and reported ‖∇J‖ = 0.28 from the gradient
 /// pointing out of the box there).
 mod rounding_at_a_bound {
-    use super::family::{Bumpy, Lin};
-    use ddpkit::ddp::{self, DdpOptions, Strategy};
+    use super::family::{solve_all, Bumpy, Lin};
     use ddpkit::ilqr;
     use ddpkit::ocp::{ControlBounds, Problem, Settings};
 
@@ -430,20 +453,7 @@ mod rounding_at_a_bound {
         .with_control_bounds(ControlBounds::uniform(vec![-lim], vec![lim], 2).unwrap())
         .unwrap();
         let guess = vec![vec![0.16617768792405896], vec![-0.4256790796480575]];
-        let exact = DdpOptions {
-            strategy: Strategy::Exact,
-            ..Default::default()
-        };
-        for (name, r) in [
-            (
-                "ilqr",
-                ilqr::solve(&problem, Settings::default(), &guess).unwrap(),
-            ),
-            (
-                "ddp-exact",
-                ddp::solve(&problem, Settings::default(), exact, &guess).unwrap(),
-            ),
-        ] {
+        for (name, r) in solve_all(&problem, &guess, false) {
             assert!(r.status.converged(), "{name}: {:?}", r.status);
             // The case itself: both controls exactly at the bound (the second was an ulp
             // below it).
@@ -471,10 +481,8 @@ mod rounding_at_a_bound {
 /// out of the box. Before session 22 the measure counted such a control as free and the solve
 /// reported ‖∇J‖ = 0.35 at a point stationary to 1e-6.
 mod projected_gradient_residual {
-    use super::family::{Bumpy, Lin};
-    use ddpkit::ddp::{self, DdpOptions, Strategy};
-    use ddpkit::ilqr;
-    use ddpkit::ocp::{ControlBounds, Problem, Settings};
+    use super::family::{solve_all, Bumpy, Lin};
+    use ddpkit::ocp::{ControlBounds, Problem};
 
     const LIM: [f64; 2] = [0.8309609978971586, 0.7864538187400066];
     const GUESS: [[f64; 2]; 46] = [
@@ -622,24 +630,7 @@ mod projected_gradient_residual {
             .with_control_bounds(ControlBounds::symmetric(&LIM, 46).unwrap())
             .unwrap();
         let guess: Vec<Vec<f64>> = GUESS.iter().map(|u| u.to_vec()).collect();
-        let exact = DdpOptions {
-            strategy: Strategy::Exact,
-            ..Default::default()
-        };
-        for (name, r) in [
-            (
-                "ilqr",
-                ilqr::solve(&problem, Settings::default(), &guess).unwrap(),
-            ),
-            (
-                "ddp",
-                ddp::solve(&problem, Settings::default(), DdpOptions::default(), &guess).unwrap(),
-            ),
-            (
-                "ddp-exact",
-                ddp::solve(&problem, Settings::default(), exact, &guess).unwrap(),
-            ),
-        ] {
+        for (name, r) in solve_all(&problem, &guess, true) {
             assert!(r.status.converged(), "{name}: {:?}", r.status);
             let j = cost(&r.us);
             assert!(

@@ -817,7 +817,9 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 forward_ms: t_fwd,
                 backward_passes: passes,
             };
-            if self.log.len() < self.log.capacity() {
+            // At most max_iterations records, so LOG_CAPACITY is the only cap needed; the
+            // storage was reserved for min(max_iterations, LOG_CAPACITY) of them.
+            if self.log.len() < LOG_CAPACITY {
                 self.log.push(record);
             }
             observer.observe(&record);
