@@ -995,6 +995,12 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 1.0,
             );
             for (i, &g) in self.tmp_u.iter().enumerate() {
+                if !g.is_finite() {
+                    // The costate overflowed (derivatives are finite, but p_k grows without
+                    // bound where f_x expands): the gradient could not be evaluated. Checked
+                    // here because `f64::min`/`max` would drop a NaN, and min(∞, room) is finite.
+                    return f64::NAN;
+                }
                 // With bounds, the projected-gradient residual |u − Π(u − g)|: the distance
                 // to the bound the descent direction −g points at, when that is shorter than
                 // |g|. Computed as min(|g|, distance), which is exact where Π is inactive (the
@@ -1011,12 +1017,6 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                     }
                     None => g.abs(),
                 };
-                if !g.is_finite() {
-                    // The costate overflowed (derivatives are finite, but p_k grows without
-                    // bound where f_x expands): the gradient could not be evaluated. Checked
-                    // here because `f64::min`/`max` would drop a NaN, and min(∞, room) is finite.
-                    return f64::NAN;
-                }
                 gmax = gmax.max(r);
             }
             self.p.copy_from_slice(&kn.cost.lx);
