@@ -130,8 +130,8 @@ impl RegularizedCholesky {
             Default::default(),
         ) {
             Ok(_) => {
-                // A pivot that is positive but tiny relative to the diagonal still gives a
-                // useless solve; faer only rejects pivots ≤ 0. Reject non-finite results too.
+                // faer rejects pivots ≤ 0; a non-finite diagonal of L (from an overflow) is
+                // rejected here too. A positive pivot, however tiny, is accepted.
                 for j in 0..n {
                     let d = self.l[(j, j)];
                     if !(d.is_finite() && d > 0.0) {
@@ -330,8 +330,17 @@ pub fn sandwich_pretransposed(
 }
 
 /// Replace a square matrix by its symmetric part, `A ← (A + Aᵀ)/2`.
+///
+/// # Panics
+/// If `a` is not square (as the other operations of this module panic on mismatched shapes).
 pub fn symmetrize(mut a: MatMut<'_, f64>) {
     let n = a.nrows();
+    assert_eq!(
+        n,
+        a.ncols(),
+        "symmetrize: a {n}x{} matrix is not square",
+        a.ncols()
+    );
     for j in 0..n {
         for i in (j + 1)..n {
             let s = 0.5 * (a[(i, j)] + a[(j, i)]);

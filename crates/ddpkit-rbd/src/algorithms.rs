@@ -727,7 +727,7 @@ pub fn forward_dynamics_crba<'d, T: Scalar>(
 }
 
 /// In-place Cholesky factorization `M = L Lᵀ` of a symmetric matrix (lower triangle of `l`
-/// overwritten by `L`); [`RbdError::NotPositiveDefinite`] if a pivot is `≤ 0`.
+/// overwritten by `L`); [`RbdError::NotPositiveDefinite`] if a pivot is `≤ 0` or NaN.
 pub(crate) fn cholesky_in_place<T: RealField + Copy>(l: &mut DMatrix<T>) -> Result<(), RbdError> {
     let n = l.nrows();
     for j in 0..n {
@@ -735,7 +735,8 @@ pub(crate) fn cholesky_in_place<T: RealField + Copy>(l: &mut DMatrix<T>) -> Resu
         for k in 0..j {
             d -= l[(j, k)] * l[(j, k)];
         }
-        if d <= T::zero() {
+        // `!(d > 0)`, not `d <= 0`: a NaN pivot (a NaN in M) fails too.
+        if !(d > T::zero()) {
             return Err(RbdError::NotPositiveDefinite {
                 pivot: j,
                 value: d.to_subset().unwrap_or(f64::NAN),

@@ -555,3 +555,18 @@ fn urdf_parse_errors_give_line_and_column() {
     let e = ddpkit_rbd::Model::from_urdf_str(value).unwrap_err();
     assert!(e.to_string().contains("line 4"), "{e}");
 }
+
+/// A NaN in the mass matrix fails its Cholesky factorization (the test was `pivot ≤ 0`, false
+/// for NaN, so `forward_dynamics_crba` returned NaN accelerations as a success).
+#[test]
+fn a_nan_mass_matrix_is_not_factored() {
+    let model = Model::panda();
+    let mut data = model.create_data::<f64>();
+    let mut q = vec![0.1; 7];
+    q[3] = f64::NAN;
+    let z = vec![0.0; 7];
+    match ddpkit_rbd::forward_dynamics_crba(&model, &mut data, &q, &z, &z) {
+        Err(RbdError::NotPositiveDefinite { value, .. }) => assert!(value.is_nan()),
+        other => panic!("{other:?}"),
+    }
+}
