@@ -735,8 +735,8 @@ pub(crate) fn cholesky_in_place<T: RealField + Copy>(l: &mut DMatrix<T>) -> Resu
         for k in 0..j {
             d -= l[(j, k)] * l[(j, k)];
         }
-        // `!(d > 0)`, not `d <= 0`: a NaN pivot (a NaN in M) fails too.
-        if !(d > T::zero()) {
+        // Not `d <= 0`: a NaN pivot (a NaN in M) fails too.
+        if d.partial_cmp(&T::zero()) != Some(std::cmp::Ordering::Greater) {
             return Err(RbdError::NotPositiveDefinite {
                 pivot: j,
                 value: d.to_subset().unwrap_or(f64::NAN),
