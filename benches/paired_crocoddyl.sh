@@ -34,7 +34,9 @@ for r in $(seq 1 "$rounds"); do
 import json, sys, time
 r, croc, ilqr, exact, out = sys.argv[1], *map(json.loads, sys.argv[2:5]), sys.argv[5]
 f, i, e = croc["iter_ms_median"], ilqr["iter_ms_median"], exact["iter_ms_median"]
+# null when no iteration of the full solve ran a single backward pass: NaN, not a crash.
 o = exact["one_pass_iter_ms_median"]
+o = float("nan") if o is None else o
 print(f"| {r} | {time.strftime('%H:%M:%S', time.gmtime())} | {f:.3f} | {i:.3f} | {e:.3f} | {o:.3f} "
       f"| {i / f:.3f} | {e / i:.2f} | {o / i:.2f} | {e / f:.2f} |")
 with open(out, "a") as fh:

@@ -21,8 +21,9 @@ const Q: [f64; 7] = [0.3, -0.5, 0.2, -2.0, 0.4, 1.7, -0.6];
 const V: [f64; 7] = [0.5, -0.2, 0.3, 0.1, -0.4, 0.6, 0.2];
 const TAU: [f64; 7] = [3.0, -2.0, 1.0, 4.0, 0.5, -0.3, 0.2];
 
-/// ABA and RNEA on scalar `T`, every input lifted by `lift` (its derivative parts all 0.5,
-/// so no part is structurally zero).
+/// ABA and RNEA on scalar `T`, every input lifted by `lift`: the vector types' derivative
+/// parts all 0.5, so no part is structurally zero; `Dual64` and `HyperDual64` seeded with 1
+/// (`HyperDual64`'s second-order part 0).
 fn time<T: Scalar>(c: &mut Criterion, label: &str, model: &Model, lift: impl Fn(f64) -> T) {
     let mut data = model.create_data::<T>();
     let q: Vec<T> = Q.map(&lift).to_vec();

@@ -1,5 +1,6 @@
 //! Pendulum swing-up from hanging (0, 0) to (π, 0): where exact second-order DDP pays off.
-//! Prints each solver's per-iteration cost and the iteration counts (IPOPT: J* = 63.0261541366).
+//! Prints iLQR's and DDP's per-iteration costs and every solver's iteration count, exact DDP's
+//! included (IPOPT: J* = 63.0261541366).
 //!
 //! `cargo run --release --example swingup`
 use ddpkit::ddp::{self, DdpOptions, Strategy};

@@ -53,13 +53,23 @@ if a.ulim:
 us0 = [g0.copy() for _ in range(a.N)]
 xs0 = problem.rollout(us0)
 
+def stdvec(vectors):
+    """The vectors as one std::vector: converted once, here, not inside the timed calls (a
+    Python list is converted on every call, about 0.1 ms of each one-iteration solve)."""
+    out = crocoddyl.StdVec_VectorXs()
+    for v in vectors:
+        out.append(v)
+    return out
+
+X0, U0 = stdvec(xs0), stdvec(us0)
+
 def make(name):
     return {'fddp': crocoddyl.SolverFDDP, 'ddp': crocoddyl.SolverDDP, 'boxfddp': crocoddyl.SolverBoxFDDP}[name](problem)
 
 for name in a.solvers.split(','):
     s = make(name)
     s.th_stop = 1e-9
-    t = time.perf_counter(); ok = s.solve(list(xs0), list(us0), a.maxiter, False, 1e-9); t_solve = time.perf_counter() - t
+    t = time.perf_counter(); ok = s.solve(X0, U0, a.maxiter, False, 1e-9); t_solve = time.perf_counter() - t
     iters = s.iter; cost = s.cost
     dd = problem.terminalData.differential.pinocchio
     pin.framesForwardKinematics(m, dd, s.xs[-1][:m.nq])
@@ -67,10 +77,10 @@ for name in a.solvers.split(','):
     # time of one iteration from the initial guess (Crocoddyl's own benchmark metric)
     s1 = make(name); per = []
     for _ in range(a.trials):
-        t = time.perf_counter(); s1.solve(list(xs0), list(us0), 1, False, 1e-9); per.append(time.perf_counter() - t)
+        t = time.perf_counter(); s1.solve(X0, U0, 1, False, 1e-9); per.append(time.perf_counter() - t)
     cd = []
     for _ in range(a.trials):
-        t = time.perf_counter(); problem.calcDiff(list(xs0), list(us0)); cd.append(time.perf_counter() - t)
+        t = time.perf_counter(); problem.calcDiff(X0, U0); cd.append(time.perf_counter() - t)
     print(json.dumps(dict(solver='crocoddyl-' + name, converged=bool(ok), iters=iters, cost=cost,
         solve_ms=1e3 * t_solve, iter_ms_median=1e3 * float(np.median(per)), iter_ms_min=1e3 * min(per),
         calcdiff_ms_median=1e3 * float(np.median(cd)), ee_final=ee.tolist(), N=a.N)))

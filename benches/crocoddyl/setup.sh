@@ -5,7 +5,15 @@
 set -euo pipefail
 V=${PEERS_VENV:-/tmp/ddpkit-peers}
 here=$(cd "$(dirname "$0")" && pwd)
-if [ -x "$V/bin/python" ] && "$V/bin/python" -c 'import crocoddyl, pinocchio' 2>/dev/null; then exit 0; fi
+# An existing venv is used only with the pinned versions; one with others is an error (it is
+# not this script's to delete).
+if [ -x "$V/bin/python" ]; then
+  if found=$("$V/bin/python" -c 'import crocoddyl, pinocchio; print(crocoddyl.__version__, pinocchio.__version__)' 2>/dev/null); then
+    if [ "$found" = "3.2.0 3.9.0" ]; then exit 0; fi
+    echo "error: $V has crocoddyl/pinocchio $found, not the pinned 3.2.0/3.9.0: remove it or set PEERS_VENV to another folder" >&2
+    exit 1
+  fi
+fi
 python3 -m venv "$V"
 "$V/bin/pip" install -q --no-deps -r "$here/requirements.txt"
 "$V/bin/python" -c 'import crocoddyl, pinocchio; print("peers ready:", crocoddyl.__version__, pinocchio.__version__)'

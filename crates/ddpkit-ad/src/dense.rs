@@ -7,7 +7,10 @@
 //! generic models run on it unchanged.
 //!
 //! Comparisons (`==`, `<`, …, `approx`) look at the real part only, so that a model takes the
-//! same branches as in `f64`.
+//! same branches as in `f64`. The real part of `x / y` is `f64`'s quotient; that of `x / c`
+//! with an `f64` constant `c` is `x·(1/c)`, one multiplication, which can differ from `x / c`
+//! in the last bit (dividing exactly made `ddp-exact`'s panda-reach iteration 5 % slower,
+//! 3.17 against 2.99 ms, session 22).
 //!
 //! Where [`FUSED_MUL_ADD`](crate::FUSED_MUL_ADD) (x86-64 built with FMA, as this workspace's
 //! `.cargo/config.toml` does, or aarch64), the product's derivative parts
@@ -280,8 +283,10 @@ impl<const N: usize> Mul<f64> for DenseDual<N> {
 impl<const N: usize> Div<f64> for DenseDual<N> {
     type Output = Self;
     #[inline(always)]
+    /// `x·(1/c)`: see the module documentation on its real part.
     fn div(self, rhs: f64) -> Self {
-        self.chain(self.re / rhs, 1.0 / rhs)
+        let inv = 1.0 / rhs;
+        self.chain(self.re * inv, inv)
     }
 }
 

@@ -231,9 +231,10 @@ fn scalar_multiply_adds_fused_exactly_when_the_build_allows() {
     }
 }
 
-/// The real part of a quotient is the `f64` quotient bit for bit (it was re·(1/b), which
-/// rounds twice: 3/10 gave 0.30000000000000004), so a model branches on dual numbers as in
-/// `f64`; and `%` differentiates with the integer quotient fmod used (6 % 0.1 =
+/// The real part of a quotient of dual numbers is the `f64` quotient bit for bit (it was
+/// re·(1/b), which rounds twice: 3/10 gave 0.30000000000000004), so a model branches on dual
+/// numbers as in `f64` (a quotient by an `f64` constant stays x·(1/c), for speed: the module
+/// documentation); and `%` differentiates with the integer quotient fmod used (6 % 0.1 =
 /// 0.0999…67 is 6 − 59·0.1, so ∂/∂b = −59, where trunc(6/0.1) = 60 gave −60).
 #[test]
 fn quotients_and_remainders_match_f64() {
@@ -241,7 +242,11 @@ fn quotients_and_remainders_match_f64() {
         let x = DenseDual::<2>::new(a, [1.0, 0.0]);
         let y = DenseDual::<2>::new(b, [0.0, 1.0]);
         assert_eq!((x / y).re.to_bits(), (a / b).to_bits(), "{a} / {b}");
-        assert_eq!((x / b).re.to_bits(), (a / b).to_bits(), "{a} / {b} (f64)");
+        assert_eq!(
+            (x / b).re.to_bits(),
+            (a * (1.0 / b)).to_bits(),
+            "{a} / {b} (f64)"
+        );
         let q = x / y;
         assert!((q.eps[0] - 1.0 / b).abs() <= 1e-15 && (q.eps[1] + a / (b * b)).abs() <= 1e-15);
     }
