@@ -381,14 +381,12 @@ fn run(cli: Cli) -> Result<u8, Error> {
                     field: "--duration",
                     message,
                 },
-                (e, f, d) => match (f, d) {
-                    (Some(f), Some(d)) => e.in_file_with(
-                        f,
-                        &[format!("--duration {}", ddpkit_ocp::setting_number(d))],
-                    ),
-                    (Some(f), None) => e.in_file(f),
-                    (None, _) => e,
-                },
+                (e, Some(f), Some(d)) => e.in_file_with(
+                    f,
+                    &[format!("--duration {}", ddpkit_ocp::setting_number(d))],
+                ),
+                (e, Some(f), None) => e.in_file(f),
+                (e, None, _) => e,
             })?;
             let plot = plots::tracking_svg(&out, &format!("mpc_{}.svg", r.solver), &r)?;
             if json {

@@ -4,7 +4,7 @@
 
 use crate::error::{check_finite, check_len, ProblemError};
 use crate::result::{IterationRecord, SolveResult, Status};
-use crate::solver::{on_pool, Curvature, Solver, LOG_CAPACITY};
+use crate::solver::{log_capacity, on_pool, Curvature, Solver};
 use ddpkit_ad::{Cost, Dynamics};
 use ddpkit_linalg::Mat;
 use std::time::Duration;
@@ -88,7 +88,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Mpc<'p, D, C, CT, S> {
         let mut result = SolveResult::empty();
         result
             .log
-            .reserve(solver.settings().max_iterations.min(LOG_CAPACITY));
+            .reserve(log_capacity(solver.settings().max_iterations));
         Self {
             solver,
             warm: us_init,

@@ -22,6 +22,12 @@ use std::time::Instant;
 /// Most iterations a [`SolveResult::log`](crate::SolveResult) keeps (the first ones).
 pub const LOG_CAPACITY: usize = 100_000;
 
+/// The iteration-log records a solver with `max_iterations` reserves:
+/// `min(max_iterations, LOG_CAPACITY)`.
+pub(crate) fn log_capacity(max_iterations: usize) -> usize {
+    max_iterations.min(LOG_CAPACITY)
+}
+
 /// Bytes charged per heap block in [`workspace_bytes`]: the structs and headers that hold the
 /// blocks (`Knot`, `Vec`, `Mat`) and the allocator's own headers.
 const BLOCK_OVERHEAD: u64 = 64;
@@ -122,8 +128,7 @@ pub fn solver_fixed_bytes(nx: usize, nu: usize, max_iterations: usize) -> u64 {
         mat(nx, nx),
     ];
     let vectors = 8 * (8 * nx + 4 * nu) as u64;
-    let log =
-        max_iterations.min(LOG_CAPACITY) as u64 * std::mem::size_of::<IterationRecord>() as u64;
+    let log = log_capacity(max_iterations) as u64 * std::mem::size_of::<IterationRecord>() as u64;
     mats.into_iter()
         .chain([
             vectors,
@@ -472,7 +477,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             .collect();
         // The log keeps at most the first LOG_CAPACITY iterations (a huge iteration cap must not
         // reserve memory up front).
-        let log_capacity = settings.max_iterations.min(LOG_CAPACITY);
+        let log_records = log_capacity(settings.max_iterations);
         let engines = (0..workers)
             .map(|_| Engine {
                 dyn_ad: DynamicsDerivatives::new(problem.dynamics()),
@@ -515,7 +520,7 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             p: vec![0.0; nx],
             p_next: vec![0.0; nx],
             dx: vec![0.0; nx],
-            log: Vec::with_capacity(log_capacity),
+            log: Vec::with_capacity(log_records),
             x0: problem.x0().to_vec(),
             offset: 0,
             bad_knot: 0,
@@ -1438,6 +1443,25 @@ mod tests {
         Mat::from_fn(d.len(), d.len(), |i, j| if i == j { d[i] } else { 0.0 })
     }
 
+    /// Knot `k`'s QP with `λ = 0`.
+    fn knot_qp<'a>(
+        k: usize,
+        quu: &'a Mat<f64>,
+        qu: &'a [f64],
+        (lower, upper): (&'a [f64], &'a [f64]),
+        warm: &'a [f64],
+    ) -> KnotQp<'a> {
+        KnotQp {
+            k,
+            quu,
+            qu,
+            lambda: 0.0,
+            lower,
+            upper,
+            warm,
+        }
+    }
+
     /// `Q_uu + λI = diag(2, −1)`, `Q_u = (0.2, 0.9)`, δu₂ ∈ [0, 1] (ū₂ at its lower bound),
     /// warm start (0, 1). From there the box-QP stops at the local minimum (−0.1, 1) (δu₂
     /// clamped at its upper bound, the gradient −0.1 pushing out), whose value
@@ -1450,15 +1474,7 @@ mod tests {
         let (lower, upper) = ([-1.0, 0.0], [1.0, 1.0]);
         let mut boxqp = BoxQp::new(2);
         let mut scratch = [0.0; 2];
-        let qp = |warm| KnotQp {
-            k: 3,
-            quu: &quu,
-            qu: &qu,
-            lambda: 0.0,
-            lower: &lower,
-            upper: &upper,
-            warm,
-        };
+        let qp = |warm| knot_qp(3, &quu, &qu, (&lower, &upper), warm);
         // The warm start's own minimum, as the box-QP alone finds it.
         let h = |i: usize, j: usize| quu[(i, j)];
         boxqp.solve(&h, &qu, &lower, &upper, &[0.0, 1.0]);
@@ -1490,15 +1506,7 @@ mod tests {
         let (lower, upper) = ([-1.0, -1.0], [1.0, 1.0]);
         let mut boxqp = BoxQp::new(2);
         let mut scratch = [0.0; 2];
-        let qp = KnotQp {
-            k: 3,
-            quu: &quu,
-            qu: &qu,
-            lambda: 0.0,
-            lower: &lower,
-            upper: &upper,
-            warm: &[0.0, 1.0],
-        };
+        let qp = knot_qp(3, &quu, &qu, (&lower, &upper), &[0.0, 1.0]);
         assert_eq!(
             bounded_step(&mut boxqp, qp, &mut scratch),
             Err(PassFailure::NotPositiveDefinite(3))
@@ -1524,15 +1532,7 @@ mod tests {
         let mut scratch = [0.0; 2];
         for q22 in [-1.0, -1e11] {
             let (quu, qu) = (diag(&[2.0, q22]), [0.2, 0.9]);
-            let qp = KnotQp {
-                k: 3,
-                quu: &quu,
-                qu: &qu,
-                lambda: 0.0,
-                lower: &lower,
-                upper: &upper,
-                warm: &[0.0, 0.5],
-            };
+            let qp = knot_qp(3, &quu, &qu, (&lower, &upper), &[0.0, 0.5]);
             let h = |i: usize, j: usize| quu[(i, j)];
             assert_eq!(
                 boxqp.solve(&h, &qu, &lower, &upper, &[0.0, 0.5]),
@@ -1546,12 +1546,7 @@ mod tests {
             );
             // From δu = 0 with δu₂ ∈ [−1, 1] both are free: no re-solve can help.
             let (lower, upper) = ([-1.0, -1.0], [1.0, 1.0]);
-            let qp = KnotQp {
-                lower: &lower,
-                upper: &upper,
-                warm: &[0.0, 0.0],
-                ..qp
-            };
+            let qp = knot_qp(3, &quu, &qu, (&lower, &upper), &[0.0, 0.0]);
             assert_eq!(
                 bounded_step(&mut boxqp, qp, &mut scratch),
                 Err(PassFailure::NotPositiveDefinite(3))
@@ -1571,15 +1566,7 @@ mod tests {
             (diag(&[2.0, f64::NAN]), [0.1, 0.0]),
             (diag(&[f64::INFINITY, 1.0]), [0.1, 0.0]),
         ] {
-            let qp = KnotQp {
-                k: 5,
-                quu: &quu,
-                qu: &qu,
-                lambda: 0.0,
-                lower: &lower,
-                upper: &upper,
-                warm: &[0.0, 0.0],
-            };
+            let qp = knot_qp(5, &quu, &qu, (&lower, &upper), &[0.0, 0.0]);
             assert_eq!(
                 bounded_step(&mut boxqp, qp, &mut scratch),
                 Err(PassFailure::NonFinite(5)),
