@@ -453,8 +453,8 @@ impl ProblemFile {
                     return Err(field(
                         "robot.limits",
                         format!(
-                            "\"urdf\": joint {i} ('{}') has effort limit {} in the URDF (a joint without \
-                             a <limit> element reads as 0); expected > 0",
+                            "\"urdf\": joint {i} ('{}') has effort limit {} in the URDF (a <limit> \
+                             without effort reads as 0 before URDF 1.2); expected > 0",
                             reach.model.joint_names()[i], lim[i]
                         ),
                     ));

@@ -266,7 +266,8 @@ pub fn run_with_progress(
                 // `RbdError::InvalidJointLimit`).
                 p.max(q_lo[i] - x[i]).max(x[i] - q_hi[i]),
                 // A limit that is not > 0 is none: a continuous joint without a `<limit>`
-                // element loads with 0 (the limit penalty refuses those joints too).
+                // element loads with +∞, and a written `velocity="0"` is taken as none too
+                // (the limit penalty refuses such joints).
                 if v_lim[i] > 0.0 {
                     v.max(x[nq + i].abs() - v_lim[i])
                 } else {

@@ -245,7 +245,7 @@ fn stalled_windows_are_counted() {
 }
 
 /// A joint whose URDF gives no velocity limit (a continuous joint without a `<limit>`
-/// element loads with 0) has none in `max_speed_excess`: the Panda with every joint made
+/// element; it loads with +∞ since session 23, with 0 before) has none in `max_speed_excess`: the Panda with every joint made
 /// continuous and its limits removed reports 0, where the default run's joints go 16.6 rad/s
 /// over theirs (before session 22 it reported each joint's whole speed as the excess).
 #[test]
@@ -262,7 +262,7 @@ fn joints_without_a_velocity_limit_have_no_speed_excess() {
         .collect::<Vec<_>>()
         .join("\n");
     let model = ddpkit::rbd::Model::from_urdf_str(&continuous).unwrap();
-    assert!(model.velocity_limits().iter().all(|&v| v == 0.0));
+    assert!(model.velocity_limits().iter().all(|&v| v == f64::INFINITY));
     let mut spec = CircleTracking::panda();
     spec.duration = 0.5;
     spec.reach.torque_limits = Some(vec![87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]);

@@ -181,6 +181,29 @@ pub enum RbdError {
         expected: String,
     },
 
+    /// A revolute or prismatic joint without a `<limit>` element, which the URDF
+    /// specification requires for those types (urdfdom refuses such a file too). A continuous
+    /// joint may omit it: it then has no velocity or effort limit.
+    #[error("joint '{joint}' is {kind} but has no <limit> element; expected <limit lower=... upper=... effort=... velocity=...> (the URDF specification requires one for revolute and prismatic joints)")]
+    MissingJointLimit {
+        /// Joint name.
+        joint: String,
+        /// `"revolute"` or `"prismatic"`.
+        kind: &'static str,
+    },
+
+    /// A negative `<dynamics damping>` or `<dynamics friction>`: a negative viscous damping
+    /// would feed energy into the joint.
+    #[error("joint '{joint}': <dynamics {field}=\"{value}\">: expected {field} >= 0")]
+    InvalidJointDynamics {
+        /// Joint name.
+        joint: String,
+        /// `"damping"` or `"friction"`.
+        field: &'static str,
+        /// The value found.
+        value: f64,
+    },
+
     /// A joint-limit penalty over limits that cannot be a range.
     #[error(
         "joint '{joint}': {which} limits [{lower}, {upper}] are empty or reversed; the {which} limit penalty needs lower < upper{}",

@@ -19,7 +19,9 @@
 //! [`spatial`]); `q[i]`, `v[i]` belong to joint/body `i`, bodies numbered depth-first
 //! (`parent(i) < i`); gravity default `(0, 0, −9.81)` m/s² in the root (world) frame.
 //! Joint damping is stored but only applied after [`Model::set_apply_damping`]; joint
-//! friction is stored and never applied.
+//! friction is stored and never applied (both must be ≥ 0). A revolute or prismatic joint
+//! needs a `<limit>` element, as in the URDF specification; a continuous joint without one
+//! has no velocity or effort limit (`+∞`).
 //!
 //! ```
 //! use ddpkit_rbd::{aba, rnea, Model};

@@ -1,6 +1,6 @@
 //! The immutable kinematic/inertial [`Model`], built from URDF.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
 use nalgebra::{Matrix3, RealField, SymmetricEigen, Vector3};
@@ -112,9 +112,11 @@ pub struct Joint {
     pub lower: f64,
     /// Upper position limit (`+∞` for continuous joints).
     pub upper: f64,
-    /// Velocity limit (URDF `<limit velocity>`).
+    /// Velocity limit (URDF `<limit velocity>`; `+∞` for a continuous joint without a
+    /// `<limit>` element).
     pub velocity_limit: f64,
-    /// Effort limit (URDF `<limit effort>`).
+    /// Effort limit (URDF `<limit effort>`; `+∞` for a continuous joint without a `<limit>`
+    /// element).
     pub effort_limit: f64,
     /// Viscous damping coefficient (URDF `<dynamics damping>`).
     pub damping: f64,
@@ -336,17 +338,84 @@ fn with_location(text: &str, message: &str) -> String {
     message.to_string()
 }
 
+/// Names of the `<robot>`'s joints that have no `<limit>` child element. `urdf_rs::Joint`
+/// cannot say: an absent `<limit>` reads as zero limits, the same as a written
+/// `<limit lower="0" upper="0" effort="0" velocity="0"/>`. Only direct children of `<robot>`
+/// count (a `<transmission>` also has `<joint>` elements). Called on text urdf-rs has parsed,
+/// so XML errors cannot occur; if one did, the scan stops there.
+fn joints_without_limit(text: &str) -> HashSet<String> {
+    use quick_xml::events::{BytesStart, Event};
+    let name_of = |e: &BytesStart<'_>| -> Option<String> {
+        e.try_get_attribute("name")
+            .ok()
+            .flatten()
+            .and_then(|a| a.unescape_value().ok().map(|v| v.into_owned()))
+    };
+    let mut reader = quick_xml::Reader::from_str(text);
+    let mut missing = HashSet::new();
+    // Element depth (`<robot>` is 1, its children 2) and the joint being read with whether a
+    // `<limit>` was seen in it.
+    let mut depth = 0usize;
+    let mut joint: Option<(Option<String>, bool)> = None;
+    loop {
+        match reader.read_event() {
+            Ok(Event::Start(e)) => {
+                depth += 1;
+                match (depth, e.local_name().as_ref()) {
+                    (2, b"joint") => joint = Some((name_of(&e), false)),
+                    (3, b"limit") => {
+                        if let Some((_, seen)) = &mut joint {
+                            *seen = true;
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            Ok(Event::Empty(e)) => match (depth + 1, e.local_name().as_ref()) {
+                (2, b"joint") => {
+                    if let Some(name) = name_of(&e) {
+                        missing.insert(name);
+                    }
+                }
+                (3, b"limit") => {
+                    if let Some((_, seen)) = &mut joint {
+                        *seen = true;
+                    }
+                }
+                _ => {}
+            },
+            Ok(Event::End(_)) => {
+                if depth == 2 {
+                    if let Some((Some(name), false)) = joint.take() {
+                        missing.insert(name);
+                    }
+                    joint = None;
+                }
+                depth = depth.saturating_sub(1);
+            }
+            Ok(Event::Eof) | Err(_) => break,
+            Ok(_) => {}
+        }
+    }
+    missing
+}
+
 impl Model {
-    /// Parses a URDF document (see [`Model::from_urdf_robot`] for the rules).
+    /// Parses a URDF document (see [`Model::from_urdf_robot`] for the rules). A joint without
+    /// a `<limit>` element is refused when it is revolute or prismatic (the URDF specification
+    /// requires one; urdfdom, and with it Pinocchio, refuses it too:
+    /// [`RbdError::MissingJointLimit`]); a continuous one gets no velocity and effort limits
+    /// (`+∞`).
     pub fn from_urdf_str(urdf: &str) -> Result<Model, RbdError> {
         let robot = urdf_rs::read_from_string(urdf).map_err(|e| RbdError::UrdfParse {
             source_name: "<string>".into(),
             message: with_location(urdf, &e.to_string()),
         })?;
-        Self::from_urdf_robot(&robot)
+        Self::from_urdf_parts(&robot, &joints_without_limit(urdf))
     }
 
-    /// Reads and parses a URDF file; I/O and XML errors name the file.
+    /// Reads and parses a URDF file; I/O and XML errors name the file. Joints without a
+    /// `<limit>` element as in [`Model::from_urdf_str`].
     pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Model, RbdError> {
         let path = path.as_ref();
         // Refuse FIFOs and devices before opening: opening a FIFO blocks until a writer
@@ -368,7 +437,7 @@ impl Model {
             source_name: path.display().to_string(),
             message: with_location(&text, &e.to_string()),
         })?;
-        Self::from_urdf_robot(&robot)
+        Self::from_urdf_parts(&robot, &joints_without_limit(&text))
     }
 
     /// The built-in Franka Panda arm (7 revolute joints, hand and fingers frozen and merged
@@ -386,8 +455,21 @@ impl Model {
     /// * Joint origin `(xyz, rpy)` gives `parentMjoint = (Rz(y)Ry(p)Rx(r), xyz)`; the axis
     ///   is normalised.
     /// * Validation: finite numbers, mass ≥ 0, SPD inertia for massive links, triangle
-    ///   inequality, mass > 0 for every movable body after merging, a proper tree.
+    ///   inequality, mass > 0 for every movable body after merging, a proper tree, `<limit>`
+    ///   ranges and `<dynamics>` coefficients ≥ 0.
+    /// * Limits are taken as `urdf_rs` gives them: a parsed `Robot` does not say whether a
+    ///   joint had a `<limit>` element, and one without reads as all zeros (a revolute joint
+    ///   locked to `[0, 0]`, a continuous one with velocity and effort limits 0).
+    ///   [`Model::from_urdf_str`] and [`Model::from_urdf_file`] see the text and do better.
     pub fn from_urdf_robot(robot: &urdf_rs::Robot) -> Result<Model, RbdError> {
+        Self::from_urdf_parts(robot, &HashSet::new())
+    }
+
+    /// [`Model::from_urdf_robot`] knowing which joints had no `<limit>` element.
+    fn from_urdf_parts(
+        robot: &urdf_rs::Robot,
+        without_limit: &HashSet<String>,
+    ) -> Result<Model, RbdError> {
         // --- links ---
         let mut link_index: HashMap<&str, usize> = HashMap::new();
         for (k, l) in robot.links.iter().enumerate() {
@@ -493,6 +575,17 @@ impl Model {
                     _ => JointKind::Prismatic,
                 };
                 let lim = &j.limit;
+                let no_limit = without_limit.contains(&j.name);
+                if no_limit && kind != JointKind::Continuous {
+                    return Err(RbdError::MissingJointLimit {
+                        joint: j.name.clone(),
+                        kind: if kind == JointKind::Revolute {
+                            "revolute"
+                        } else {
+                            "prismatic"
+                        },
+                    });
+                }
                 check_not_nan(
                     "joint",
                     &j.name,
@@ -500,12 +593,27 @@ impl Model {
                     &[lim.lower, lim.upper, lim.velocity, lim.effort],
                 )?;
                 check_limit(&j.name, kind, lim)?;
+                // A continuous joint without a `<limit>`: no velocity or effort limit.
+                let (velocity_limit, effort_limit) = if no_limit {
+                    (f64::INFINITY, f64::INFINITY)
+                } else {
+                    (lim.velocity, lim.effort)
+                };
                 let (damping, friction) = j
                     .dynamics
                     .as_ref()
                     .map_or((0.0, 0.0), |d| (d.damping, d.friction));
                 check_finite("joint", &j.name, "dynamics.damping", &[damping])?;
                 check_finite("joint", &j.name, "dynamics.friction", &[friction])?;
+                for (field, value) in [("damping", damping), ("friction", friction)] {
+                    if value < 0.0 {
+                        return Err(RbdError::InvalidJointDynamics {
+                            joint: j.name.clone(),
+                            field,
+                            value,
+                        });
+                    }
+                }
                 let (lower, upper) = if kind == JointKind::Continuous {
                     (f64::NEG_INFINITY, f64::INFINITY)
                 } else {
@@ -522,8 +630,8 @@ impl Model {
                     child_link: j.child.link.clone(),
                     lower,
                     upper,
-                    velocity_limit: lim.velocity,
-                    effort_limit: lim.effort,
+                    velocity_limit,
+                    effort_limit,
                     damping,
                     friction,
                 });
@@ -692,12 +800,12 @@ impl Model {
         &self.upper
     }
 
-    /// Velocity limits.
+    /// Velocity limits (`+∞` for a continuous joint without a `<limit>` element).
     pub fn velocity_limits(&self) -> &[f64] {
         &self.velocity_limits
     }
 
-    /// Effort (torque/force) limits.
+    /// Effort (torque/force) limits (`+∞` for a continuous joint without a `<limit>` element).
     pub fn effort_limits(&self) -> &[f64] {
         &self.effort_limits
     }

@@ -351,6 +351,112 @@ fn joint_limits_that_cannot_be_limits() {
     );
 }
 
+/// A joint without a `<limit>` element: refused for revolute and prismatic joints (the URDF
+/// specification requires one, as urdfdom does); a continuous joint has no velocity or effort
+/// limit (`+∞`). Before session 23 every such joint loaded with zeros (urdf-rs's default):
+/// revolute joints locked to `[0, 0]`, continuous ones with velocity and effort limits 0.
+/// A `<limit>` inside a `<transmission>`'s `<joint>` is not the joint's.
+#[test]
+fn joints_without_a_limit_element() {
+    for kind in ["revolute", "prismatic"] {
+        let e = err(&with_limit(kind, ""));
+        assert_eq!(
+            e,
+            RbdError::MissingJointLimit {
+                joint: "j1".into(),
+                kind
+            }
+        );
+        let msg = e.to_string();
+        assert!(
+            msg.starts_with(&format!("joint 'j1' is {kind} but has no <limit> element")),
+            "{msg}"
+        );
+    }
+    let m = Model::from_urdf_str(&with_limit("continuous", "")).unwrap();
+    assert_eq!(
+        (
+            m.lower_limits(),
+            m.upper_limits(),
+            m.velocity_limits(),
+            m.effort_limits()
+        ),
+        (
+            &[f64::NEG_INFINITY][..],
+            &[f64::INFINITY][..],
+            &[f64::INFINITY][..],
+            &[f64::INFINITY][..]
+        )
+    );
+    // A written `<limit>` on a continuous joint keeps its numbers, zeros included.
+    let m = Model::from_urdf_str(&with_limit(
+        "continuous",
+        r#"<limit effort="0" velocity="0"/>"#,
+    ))
+    .unwrap();
+    assert_eq!(
+        (m.velocity_limits(), m.effort_limits()),
+        (&[0.0][..], &[0.0][..])
+    );
+    // The transmission's `<joint>` (with a `<limit>` of its own, not URDF but not refused by
+    // the parser) does not lend the joint a limit; the file's joint still needs its own.
+    let transmission = r#"<transmission name="t"><type>SimpleTransmission</type><joint name="j1"><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></transmission></robot>"#;
+    let e = err(&with_limit("revolute", "").replace("</robot>", transmission));
+    assert!(matches!(e, RbdError::MissingJointLimit { .. }), "{e:?}");
+    let m = Model::from_urdf_str(
+        &with_limit(
+            "revolute",
+            r#"<limit lower="-0.5" upper="2" effort="3" velocity="4"/>"#,
+        )
+        .replace("</robot>", &transmission.replace("<limit", "<nolimit")),
+    )
+    .unwrap();
+    assert_eq!(m.velocity_limits(), &[4.0]);
+    // `from_urdf_robot` cannot tell (a parsed `Robot` has the zeros): it loads as written.
+    let robot = urdf_rs::read_from_string(&with_limit("revolute", "")).unwrap();
+    let m = Model::from_urdf_robot(&robot).unwrap();
+    assert_eq!(
+        (m.lower_limits(), m.upper_limits()),
+        (&[0.0][..], &[0.0][..])
+    );
+}
+
+/// Negative `<dynamics>` coefficients are refused (a negative damping feeds energy in).
+#[test]
+fn negative_damping_or_friction() {
+    for (dynamics, field, value) in [
+        (r#"<dynamics damping="-0.5"/>"#, "damping", -0.5),
+        (
+            r#"<dynamics damping="0.1" friction="-2"/>"#,
+            "friction",
+            -2.0,
+        ),
+    ] {
+        let urdf = with_limit(
+            "revolute",
+            &format!(r#"<limit lower="-1" upper="1" effort="1" velocity="1"/>{dynamics}"#),
+        );
+        let e = err(&urdf);
+        assert_eq!(
+            e,
+            RbdError::InvalidJointDynamics {
+                joint: "j1".into(),
+                field,
+                value
+            }
+        );
+        assert_eq!(
+            e.to_string(),
+            format!("joint 'j1': <dynamics {field}=\"{value}\">: expected {field} >= 0")
+        );
+    }
+    let ok = with_limit(
+        "revolute",
+        r#"<limit lower="-1" upper="1" effort="1" velocity="1"/><dynamics damping="0" friction="0"/>"#,
+    );
+    assert_eq!(Model::from_urdf_str(&ok).unwrap().damping(), &[0.0]);
+}
+
 #[test]
 fn two_parents() {
     let urdf = format!(
@@ -431,7 +537,7 @@ fn long_name_lists_are_cut() {
     let mut urdf = format!(r#"<robot name="r"><link name="l0">{GOOD_INERTIAL}</link>"#);
     for i in 1..500 {
         urdf += &format!(
-            r#"<link name="l{i}">{GOOD_INERTIAL}</link><joint name="j{i}" type="revolute"><parent link="l{}"/><child link="l{i}"/><axis xyz="0 0 1"/></joint>"#,
+            r#"<link name="l{i}">{GOOD_INERTIAL}</link><joint name="j{i}" type="continuous"><parent link="l{}"/><child link="l{i}"/><axis xyz="0 0 1"/></joint>"#,
             i - 1
         );
     }
