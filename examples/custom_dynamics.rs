@@ -76,5 +76,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             x[3]
         );
     }
+    // The claim, checked: both solvers converge, to the same cost (relative 1e-9), with the
+    // pole upright at the end (within 0.01 rad).
+    for (name, s) in [("ilqr", &il), ("ddp", &dd)] {
+        let theta = s.xs[n][1];
+        if !s.status.converged()
+            || (s.cost - il.cost).abs() > 1e-9 * il.cost
+            || (theta - std::f64::consts::PI).abs() > 0.01
+        {
+            return Err(format!(
+                "{name}: {}, J = {}, θ_N = {theta}; expected convergence to ilqr's J = {} with \
+                 θ_N within 0.01 of π",
+                s.status.describe(),
+                s.cost,
+                il.cost
+            )
+            .into());
+        }
+    }
     Ok(())
 }

@@ -19,10 +19,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!(
         "tracking error: RMS {:.2} mm over the run; after the 1 s approach RMS {:.2} mm, max {:.2} mm",
         1e3 * r.error_rms,
-        1e3 * r.error_rms_after_1s.expect("the example runs 5 s"),
-        1e3 * r.error_max_after_1s.expect("the example runs 5 s")
+        1e3 * r.error_rms_after_1s.unwrap_or(f64::NAN),
+        1e3 * r.error_max_after_1s.unwrap_or(f64::NAN)
     );
     println!("largest |u_i| / limit_i applied: {:.3}", r.max_torque_ratio);
+    // The claims, checked: after the approach the hand stays within a millimetre of the
+    // circle, and no torque exceeds its limit (the example fails otherwise).
+    let (rms, max) = (r.error_rms_after_1s, r.error_max_after_1s);
+    if !(rms.is_some_and(|e| e <= 1e-3) && max.is_some_and(|e| e <= 1e-3)) {
+        return Err(format!(
+            "tracking error after 1 s: RMS {rms:?} m, max {max:?} m; expected <= 1 mm"
+        )
+        .into());
+    }
+    if !(r.max_torque_ratio <= 1.0 + 1e-12) {
+        return Err(format!(
+            "|u_i| / limit_i reached {}; expected <= 1",
+            r.max_torque_ratio
+        )
+        .into());
+    }
     println!(
         "largest excess over the URDF limits: {:.2e} rad (position), {:.2e} rad/s (speed; no limit penalties in this window)",
         r.max_position_excess, r.max_speed_excess

@@ -9,6 +9,9 @@ use ddpkit::ocp::{Problem, Settings};
 use ddpkit::rbd::ocp::{ArmDynamics, ReachCost, ReachWeights};
 use ddpkit::rbd::{forward_kinematics, frame_placement, gravity_torque, Model};
 
+/// The optimum from this guess (Crocoddyl's FDDP and every ddpkit solver, docs/problems.md).
+const J_STAR: f64 = 10.5749640374;
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     // Any URDF arm works: Model::from_urdf_file("my_arm.urdf")?. This is the bundled Panda.
     let model = Model::panda();
@@ -61,12 +64,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &vec![g0; n],
     )?;
     println!(
-        "DDP: {} after {} iterations, J = {:.10} (reference 10.5749640374), {:.0} ms",
+        "DDP: {} after {} iterations, J = {:.10} (reference {J_STAR}), {:.0} ms",
         sol.status.describe(),
         sol.iterations,
         sol.cost,
         sol.solve_time.as_secs_f64() * 1e3
     );
+    // The claim, checked: the example fails unless DDP converged to the reference (relative
+    // 1e-9).
+    if !sol.status.converged() || (sol.cost - J_STAR).abs() > 1e-9 * J_STAR {
+        return Err(format!(
+            "{}, J = {}: expected convergence to {J_STAR} (relative 1e-9)",
+            sol.status.describe(),
+            sol.cost
+        )
+        .into());
+    }
 
     let q_n = &sol.xs[n][..7];
     forward_kinematics(&model, &mut data, q_n)?;

@@ -8,6 +8,9 @@ use ddpkit::ilqr;
 use ddpkit::ocp::{IterationRecord, Settings};
 use ddpkit::problems::PendulumSpec;
 
+/// The swing-up's optimum (IPOPT, docs/problems.md).
+const J_STAR: f64 = 63.0261541366;
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let built = PendulumSpec::swingup().built()?;
     let settings = Settings::default();
@@ -38,6 +41,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             s.cost,
             s.solve_time.as_secs_f64() * 1e3
         );
+    }
+    // The claim, checked (the example fails, and with it `.ci/run`, unless every solver
+    // says it converged and its cost is J* to a relative 1e-9).
+    for (name, sol) in [("ilqr", &il), ("ddp", &dd), ("ddp-exact", &de)] {
+        if !sol.status.converged() || (sol.cost - J_STAR).abs() > 1e-9 * J_STAR {
+            return Err(format!(
+                "{name}: {} with J = {}; expected convergence to J* = {J_STAR} (relative 1e-9)",
+                sol.status.describe(),
+                sol.cost
+            )
+            .into());
+        }
     }
     Ok(())
 }
