@@ -32,7 +32,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         )
         .into());
     }
-    if !(r.max_torque_ratio <= 1.0 + 1e-12) {
+    if r.max_torque_ratio.is_nan() || r.max_torque_ratio > 1.0 + 1e-12 {
         return Err(format!(
             "|u_i| / limit_i reached {}; expected <= 1",
             r.max_torque_ratio
