@@ -109,9 +109,11 @@ fn time_solver<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
     }
     let mut solves = Vec::with_capacity(solve_trials);
     let mut one_pass = Vec::new();
+    // With more than one solve, a first one warms up the full-solve workspace (a solver of its
+    // own, whose pages the one-iteration trials did not touch) and is not timed.
     let mut last = full.solve(us)?;
     for t in 0..solve_trials {
-        if t > 0 {
+        if t > 0 || solve_trials > 1 {
             last = full.solve(us)?;
         }
         solves.push(last.solve_time.as_secs_f64() * 1e3);
@@ -145,7 +147,8 @@ pub fn check_trials(trials: usize, solve_trials: usize) -> Result<(), Error> {
 }
 
 /// Benchmark `kind` on `problem` from `us_init` with `trials` one-iteration trials and
-/// `solve_trials` full solves (0 counts as 1; at most [`MAX_TRIALS`] each), using `threads`
+/// `solve_trials` full solves (0 counts as 1; at most [`MAX_TRIALS`] each; with more than one,
+/// after an untimed warm-up solve), using `threads`
 /// threads for the derivatives; DDP with `tuning`.
 #[allow(clippy::too_many_arguments)]
 pub fn run<D: Dynamics, C: Cost, CT: Cost>(

@@ -31,6 +31,13 @@ pub enum Status {
     /// below what the cost evaluation resolves; no further progress possible.
     StepTooSmall,
     /// λ exceeded `lambda_max` without an acceptable step or a positive-definite `Q_uu`.
+    ///
+    /// The gradient test runs after the iteration's backward pass, so this status can also
+    /// end a solve at a trajectory whose [`SolveResult::gradient_norm`] passes the test:
+    /// one where no `λ ≤ lambda_max` makes every `Q_uu + λI` positive definite. At a local
+    /// minimum whose Hessian `∇²_u J` is positive definite, the exact `Q_uu` (the pivots of
+    /// that Hessian's block elimination from the last knot back) are positive definite too, so
+    /// such a stationary point is a saddle or degenerate and is not reported as converged.
     RegularizationLimit,
     /// A non-finite number: the dynamics or cost at the nominal trajectory, or the backward
     /// recursion (`Q_u`, `Q_uu` or the expected reduction overflowed or became NaN from finite
