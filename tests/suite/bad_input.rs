@@ -604,10 +604,11 @@ impl ddpkit::ad::Dynamics for Explosive {
     }
 }
 
-/// A backward pass that overflows is a `NumericalFailure` at the first knot that reads the NaN
-/// (N − 2 here), found in the first pass, with the nominal returned; no λ can mend it (before
-/// session 20 λ was raised to `lambda_max`, 34 more passes, and the solve reported
-/// `RegularizationLimit`). Both solvers, with and without control bounds.
+/// A backward pass that overflows is a `NumericalFailure` at the knot whose expansion overflows
+/// (N − 1 here: its `V_xx`; until session 23 the next knot, N − 2, which reads it, was named),
+/// found in the first pass, with the nominal returned; no λ can mend it (before session 20 λ
+/// was raised to `lambda_max`, 34 more passes, and the solve reported `RegularizationLimit`).
+/// Both solvers, with and without control bounds.
 #[test]
 fn an_overflowing_backward_pass_is_a_numerical_failure() {
     let n = 12;
@@ -636,7 +637,7 @@ fn an_overflowing_backward_pass_is_a_numerical_failure() {
         for (solver, r) in results {
             assert_eq!(
                 r.status,
-                ddpkit::ocp::Status::NumericalFailure { knot: n - 2 },
+                ddpkit::ocp::Status::NumericalFailure { knot: n - 1 },
                 "{solver}, {label}"
             );
             assert_eq!(r.iterations, 0, "{solver}, {label}");
@@ -645,6 +646,75 @@ fn an_overflowing_backward_pass_is_a_numerical_failure() {
             assert!(r.xs.iter().all(|x| x[0] == 0.0), "{solver}, {label}");
             assert_eq!(r.cost, 0.5 * 1.0, "{solver}, {label}: ½·w_N·(0 − 1)²");
         }
+    }
+}
+
+/// `x⁺ = x + u` whose second-order term has a NaN in its `u–x` block only (a model's
+/// structured fast path, as a user's could): `Q_uu` and `Q_u` stay finite, `Q_ux`, and with it
+/// `K` and `V_xx`, do not.
+struct NanCrossTerm;
+
+impl ddpkit::ad::Dynamics for NanCrossTerm {
+    type Data<T: ddpkit::ad::Scalar> = ();
+    fn nx(&self) -> usize {
+        1
+    }
+    fn nu(&self) -> usize {
+        1
+    }
+    fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+    fn step<T: ddpkit::ad::Scalar>(&self, _: &mut (), x: &[T], u: &[T], xn: &mut [T]) {
+        xn[0] = x[0] + u[0];
+    }
+    fn contracted_hessian_structured(
+        &self,
+        _ws: ddpkit::ad::DynamicsWorkspace<'_, Self>,
+        _x: &[f64],
+        _u: &[f64],
+        _lambda: &[f64],
+        _first: Option<(
+            ddpkit::linalg::MatRef<'_, f64>,
+            ddpkit::linalg::MatRef<'_, f64>,
+        )>,
+        _record: &[f64],
+        _cache: &[f64],
+        mut hxx: ddpkit::linalg::MatMut<'_, f64>,
+        mut hux: ddpkit::linalg::MatMut<'_, f64>,
+        mut huu: ddpkit::linalg::MatMut<'_, f64>,
+    ) -> bool {
+        hxx.fill(0.0);
+        hux.fill(f64::NAN);
+        huu.fill(0.0);
+        true
+    }
+}
+
+/// A non-finite second-order term in `Q_ux` is a `NumericalFailure` at its knot, N − 1, in the
+/// first pass. Before session 23 it was seen one knot later (N − 2, through `V_x`), and with a
+/// single knot not at all: `K₀ = NaN` made every trial rollout NaN (`NaN · 0`), λ climbed
+/// through the line-search failures and the solve reported `RegularizationLimit` with NaN
+/// gains.
+#[test]
+fn a_nan_second_order_cross_term_is_a_numerical_failure() {
+    let exact = ddpkit::ddp::DdpOptions {
+        strategy: ddpkit::ddp::Strategy::Exact,
+        ..Default::default()
+    };
+    for n in [1, 5] {
+        let running = QuadraticCost::new(vec![1.0], vec![1.0], vec![0.0], vec![0.0]).unwrap();
+        let terminal = QuadraticCost::terminal(vec![1.0], vec![1.0]).unwrap();
+        let p = Problem::new(NanCrossTerm, running, terminal, vec![0.0], n).unwrap();
+        let guess = vec![vec![0.0]; n];
+        let r = ddpkit::ddp::solve(&p, Settings::default(), exact, &guess).unwrap();
+        assert_eq!(
+            r.status,
+            ddpkit::ocp::Status::NumericalFailure { knot: n - 1 },
+            "N = {n}"
+        );
+        assert_eq!((r.iterations, r.us.clone()), (0, guess), "N = {n}");
+        // iLQR never reads the term: it converges.
+        let r = ilqr::solve(&p, Settings::default(), &vec![vec![0.0]; n]).unwrap();
+        assert!(r.status.converged(), "N = {n}: {:?}", r.status);
     }
 }
 

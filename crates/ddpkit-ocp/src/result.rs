@@ -40,8 +40,9 @@ pub enum Status {
     /// such a stationary point is a saddle or degenerate and is not reported as converged.
     RegularizationLimit,
     /// A non-finite number: the dynamics or cost at the nominal trajectory, or the backward
-    /// recursion (`Q_u`, `Q_uu` or the expected reduction overflowed or became NaN from finite
-    /// derivatives; no λ mends that). The nominal, the best trajectory found, is returned.
+    /// recursion (`Q_u`, `Q_uu`, the expected reduction or the value function `V_x`, `V_xx`
+    /// overflowed or became NaN from finite derivatives, or a second-order term was not
+    /// finite; no λ mends that). The nominal, the best trajectory found, is returned.
     NumericalFailure {
         /// Knot at which it happened (`N` for the terminal cost; in the backward pass, the
         /// first knot, counting back from `N − 1`, whose expansion is not finite).

@@ -1034,7 +1034,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
     /// The backward pass (lesson §5, plus the curvature's second-order terms), with `Q_uu + λI`.
     /// Returns `(Σ kᵀQ_u, Σ ½ kᵀQ_uu k)`, or the knot where `Q_uu + λI` is not positive definite
     /// or where the recursion left the finite numbers (its `Q_uu` or `Q_u` overflowed or holds a
-    /// NaN, or the expected-reduction sums did; derivatives are checked finite before).
+    /// NaN, or the expected-reduction sums or the value function `V_x`, `V_xx` did; derivatives
+    /// are checked finite before).
     fn backward(&mut self, lambda: f64) -> Result<(f64, f64), PassFailure> {
         let exact = self.curvature.phase() == Phase::Exact;
         // Control-affine dynamics: (λᵀf)_uu = 0, so Q_uu is final before the knot's
@@ -1237,6 +1238,14 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 1.0,
             );
             symmetrize(self.vxx.as_mut());
+            // A non-finite Q_x, Q_xx or Q_ux that Q_uu and Q_u did not show (an overflow in
+            // f_xᵀV_xx'f_x, a NaN in the second-order terms' x–x or u–x blocks): it reaches the
+            // gains K and the value function here, at this knot. Unchecked, the next knot
+            // reported it (one knot late), or, at knot 0, K₀ = NaN made every trial rollout NaN
+            // and λ climbed to `lambda_max`.
+            if !(self.vx.iter().all(|v| v.is_finite()) && all_finite_mat(&self.vxx)) {
+                return Err(PassFailure::NonFinite(k));
+            }
             std::mem::swap(&mut self.vx, &mut self.vx_next);
             std::mem::swap(&mut self.vxx, &mut self.vxx_next);
         }
