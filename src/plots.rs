@@ -156,8 +156,10 @@ fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     if !lo.is_finite() {
         return 1e-16..1.0;
     }
-    let lo = 10f64.powf(lo.log10().floor());
-    let hi = 10f64.powf(hi.log10().ceil()).max(lo * 10.0);
+    // Decades, kept within [1e-300, 1e308] (10^ceil(log10 hi) is +∞ above 1e308, 10^floor of
+    // a subnormal's log 0; plotters loops forever on such ends).
+    let lo = 10f64.powf(lo.log10().floor()).clamp(1e-300, 1e307);
+    let hi = 10f64.powf(hi.log10().ceil()).clamp(lo * 10.0, 1e308);
     lo..hi
 }
 
@@ -259,7 +261,20 @@ fn range_of(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     if !lo.is_finite() {
         return -1.0..1.0;
     }
-    let pad = 0.05 * (hi - lo).max(1e-9);
+    axis(lo, hi)
+}
+
+/// An axis range over `[lo, hi]` that plotters can lay out: 5 % padding (at least 1e-9 of the
+/// values' magnitude, and 1e-9), with finite ends and a finite span. Plotters' key-point search
+/// loops forever on an infinite range, which values beyond ±9e307 (`hi − lo` overflows), near
+/// ±f64::MAX (the padding overflows) or a time axis of `steps·dt` beyond f64::MAX made. The
+/// ends are clamped to ±f64::MAX/4 first; what lies beyond is drawn off the chart.
+fn axis(lo: f64, hi: f64) -> std::ops::Range<f64> {
+    const LIM: f64 = f64::MAX / 4.0;
+    let (lo, hi) = (lo.clamp(-LIM, LIM), hi.clamp(-LIM, LIM));
+    let pad = (0.05 * (hi - lo))
+        .max(1e-9 * lo.abs().max(hi.abs()))
+        .max(1e-9);
     (lo - pad)..(hi + pad)
 }
 
@@ -289,7 +304,7 @@ fn time_panel(
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(60)
-        .build_cartesian_2d(0f64..t_end, yr)
+        .build_cartesian_2d(0f64..t_end.min(f64::MAX / 4.0), yr)
         .map_err(|e| out_err(path, e))?;
     chart
         .configure_mesh()
@@ -525,7 +540,7 @@ pub fn tracking_svg(
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(60)
-        .build_cartesian_2d(0f64..t_end.max(1e-9), range_of(zs))
+        .build_cartesian_2d(0f64..t_end.clamp(1e-9, f64::MAX / 4.0), range_of(zs))
         .map_err(|e| out_err(path, e))?;
     chart
         .configure_mesh()
@@ -594,5 +609,44 @@ mod tests {
         let svg = std::fs::read_to_string(&path).unwrap();
         assert!(svg.contains("empty: optimal trajectories"), "{svg}");
         std::fs::remove_file(&path).unwrap();
+    }
+
+    /// Axis ranges stay finite, with a finite, non-zero span, for any finite data (plotters'
+    /// key-point search loops forever on an infinite range: before session 23 values beyond
+    /// ±9e307 or near f64::MAX hung `ddpkit mpc` in its plot).
+    #[test]
+    fn axis_ranges_are_finite_for_extreme_values() {
+        let big = f64::MAX;
+        for (lo, hi) in [
+            (-9e307, 9e307),
+            (1.75e308, 1.75e308),
+            (0.0, big),
+            (-big, -big),
+            (-big, big),
+            (1e300, 1e300),
+            (0.0, 0.0),
+            (-1e-300, 5e-324),
+        ] {
+            let r = range_of([lo, hi].into_iter());
+            let span = r.end - r.start;
+            assert!(
+                r.start.is_finite() && r.end.is_finite() && span.is_finite() && span > 0.0,
+                "[{lo}, {hi}] → {r:?}"
+            );
+            // The data inside unless clamped (only beyond ±f64::MAX/4).
+            if lo.abs().max(hi.abs()) <= big / 4.0 {
+                assert!(r.start < lo && r.end > hi, "[{lo}, {hi}] → {r:?}");
+            }
+        }
+        // Ordinary data: 5 % padding.
+        assert_eq!(range_of([0.0, 10.0].into_iter()), -0.5..10.5);
+        for (lo, hi) in [(5e-324, 5e-324), (1e-310, big), (big, big), (1.0, 1.0)] {
+            let r = log_range([lo, hi].into_iter());
+            assert!(
+                r.start > 0.0 && r.end.is_finite() && r.end > r.start,
+                "[{lo}, {hi}] → {r:?}"
+            );
+        }
+        assert_eq!(log_range([0.003, 40.0].into_iter()), 1e-3..100.0);
     }
 }

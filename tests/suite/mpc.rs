@@ -298,3 +298,33 @@ fn the_workspace_check_uses_the_runs_settings() {
     spec.settings = spec.settings.clone().with_max_workspace_bytes(10_000);
     assert!(tracking::run(&spec).is_err());
 }
+
+/// The tracking plot of a run whose positions or time axis are near f64::MAX is written (before
+/// session 23 plotters' key-point search looped forever on the overflowed axis range, and
+/// `ddpkit mpc` hung at 100 % CPU before printing anything): a circle of radius 9e307, and the
+/// same report with an infinite period (dt = 1e306 gives period_ms = +∞).
+#[test]
+fn extreme_tracking_plots_are_written() {
+    let mut spec = CircleTracking::panda();
+    spec.duration = 0.05;
+    spec.radius = 9e307;
+    let r = tracking::run(&spec).unwrap();
+    let mut long = r.clone();
+    long.period_ms = f64::INFINITY;
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let dir = std::env::temp_dir().join(format!("ddpkit_extreme_plot_{}", std::process::id()));
+        let out = [
+            ddpkit::plots::tracking_svg(&dir, "big.svg", &r).map(|_| ()),
+            ddpkit::plots::tracking_svg(&dir, "long.svg", &long).map(|_| ()),
+        ];
+        std::fs::remove_dir_all(&dir).ok();
+        tx.send(out).ok();
+    });
+    let out = rx
+        .recv_timeout(std::time::Duration::from_secs(120))
+        .expect("the plots were not written within 120 s (plotters looping on the axis range)");
+    for o in out {
+        o.unwrap();
+    }
+}
