@@ -342,10 +342,11 @@ pub fn run_with_progress(
         scale * mean.sqrt()
     };
     // Control steps t with t·dt ≥ 1 s, when the run gets there (e_t for t = 0 … steps): the
-    // first is ⌈1/dt⌉ (less a rounding margin, so that dt = 0.01 gives 100), not round(1/dt),
-    // which started at 0.99 s for dt = 0.03 and at t = 0 for dt > 2 s.
+    // first is ⌈1/dt⌉ (less a relative rounding margin, so that dt = 0.01 gives 100), not
+    // round(1/dt), which started at 0.99 s for dt = 0.03 and at t = 0 for dt > 2 s; at least 1
+    // (an absolute margin of 1e-9 gave t = 0 for dt > 1e9 s, session 22).
     let settled = errors
-        .get((1.0 / dt - 1e-9).ceil().max(0.0) as usize..)
+        .get(((1.0 / dt) * (1.0 - 1e-12)).ceil().max(1.0) as usize..)
         .filter(|e| !e.is_empty());
     let mut sorted = solve_ms.clone();
     let median = crate::bench::median(&mut sorted);

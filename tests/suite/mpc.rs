@@ -242,6 +242,17 @@ fn stalled_windows_are_counted() {
     let s = tracking::run(&short).unwrap();
     assert_eq!(s.steps, 33);
     assert_eq!((s.error_rms_after_1s, s.error_max_after_1s), (None, None));
+    // dt = 10¹⁰ s, one step: the error at t·dt = 10¹⁰ s is the one settled figure, t = 0's is
+    // not (session 22's margin of 1e-9 took t = 0 as settled for dt > 10⁹ s).
+    short.reach.dt = 1e10;
+    short.reach.horizon = 3;
+    short.duration = 1e10;
+    let s = tracking::run(&short).unwrap();
+    assert_eq!(s.steps, 1);
+    let (rms, max) = (s.error_rms_after_1s.unwrap(), s.error_max_after_1s.unwrap());
+    assert_eq!(rms, max, "one error, e_1");
+    // The whole run's RMS is over e_0 and e_1, which differ.
+    assert_ne!(s.error_rms, rms);
 }
 
 /// A joint whose URDF gives no velocity limit (a continuous joint without a `<limit>`
