@@ -9,6 +9,7 @@ use ddpkit::harness::{self, Comparison, SolverKind, BUILTIN_PROBLEMS};
 use ddpkit::ocp::Settings;
 use ddpkit::plots;
 use ddpkit::problem_file::ProblemFile;
+use ddpkit::tracking::Millimetres;
 use ddpkit::tracking::{self, CircleTracking};
 use ddpkit::Error;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -168,21 +169,6 @@ fn avx2_and_fma(max_leaf: u32, leaf1_ecx: u32, leaf7_ebx: u32, xcr0: u64) -> (bo
     let avx2 = os_avx && max_leaf >= 7 && leaf7_ebx & (1 << 5) != 0;
     let fma = os_avx && leaf1_ecx & (1 << 12) != 0;
     (avx2, fma)
-}
-
-/// A length in metres printed in millimetres with two decimals, or in metres when the
-/// millimetres would overflow (a target circle of radius 1e308 m).
-struct Millimetres(f64);
-
-impl std::fmt::Display for Millimetres {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let mm = 1e3 * self.0;
-        if mm.is_finite() || !self.0.is_finite() {
-            write!(f, "{mm:.2} mm")
-        } else {
-            write!(f, "{:.3e} m", self.0)
-        }
-    }
 }
 
 /// Write to stdout, ignoring a closed pipe (`ddpkit compare | head` must not panic).
@@ -429,8 +415,8 @@ fn run(cli: Cli) -> Result<u8, Error> {
                 }
                 if let Some(k) = r.diverged_at_step {
                     outln!(
-                        "the simulated state is not finite after control step {k} (t = {:.3} s): the run stopped there",
-                        (k + 1) as f64 * r.period_ms * 1e-3
+                        "the simulated state is not finite after control step {k} (t = {} s): the run stopped there",
+                        ddpkit::tracking::Seconds((k + 1) as f64 * r.period_ms * 1e-3)
                     );
                 }
             }

@@ -479,15 +479,15 @@ pub fn tracking_svg(
         .titled(
             &match r.error_rms_after_1s {
                 Some(e) => format!(
-                    "MPC ({}): tracking error RMS {:.1} mm after 1 s, solve median {:.2} ms",
+                    "MPC ({}): tracking error RMS {} after 1 s, solve median {:.2} ms",
                     r.solver,
-                    1e3 * e,
+                    crate::tracking::Millimetres(e),
                     r.solve_ms_median
                 ),
                 None => format!(
-                    "MPC ({}): tracking error RMS {:.1} mm (a run shorter than 1 s), solve median {:.2} ms",
+                    "MPC ({}): tracking error RMS {} (a run shorter than 1 s), solve median {:.2} ms",
                     r.solver,
-                    1e3 * r.error_rms,
+                    crate::tracking::Millimetres(r.error_rms),
                     r.solve_ms_median
                 ),
             },

@@ -124,6 +124,34 @@ pub struct TrackingReport {
     pub targets: Vec<[f64; 3]>,
 }
 
+/// A length in metres as the reports print it: in millimetres with two decimals up to 1000 km,
+/// in metres in scientific notation beyond (a target circle of radius 1e200 m printed a
+/// 200-digit number of millimetres before session 23; not-finite values as `NaN mm`, `inf mm`).
+pub struct Millimetres(pub f64);
+
+impl std::fmt::Display for Millimetres {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.abs() < 1e6 || !self.0.is_finite() {
+            write!(f, "{:.2} mm", 1e3 * self.0)
+        } else {
+            write!(f, "{:.3e} m", self.0)
+        }
+    }
+}
+
+/// A time in seconds with three decimals, in scientific notation from 10⁹ s on.
+pub struct Seconds(pub f64);
+
+impl std::fmt::Display for Seconds {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.abs() < 1e9 || !self.0.is_finite() {
+            write!(f, "{:.3}", self.0)
+        } else {
+            write!(f, "{:.3e}", self.0)
+        }
+    }
+}
+
 /// The most control steps [`run`] takes (`duration / dt`): the run keeps a target, an
 /// end-effector position and a solve time per step, so an unbounded count would only end in
 /// an allocation failure. 10⁶ steps are 10⁴ s of control at dt = 0.01 s.

@@ -339,3 +339,25 @@ fn extreme_tracking_plots_are_written() {
         o.unwrap();
     }
 }
+
+/// How the reports print lengths and times: millimetres up to 1000 km, metres in scientific
+/// notation beyond (a radius of 1e200 m printed 200 digits of millimetres before session 23);
+/// seconds with three decimals below 10⁹ s.
+#[test]
+fn lengths_and_times_print_short() {
+    use ddpkit::tracking::{Millimetres, Seconds};
+    for (m, text) in [
+        (1.234e-4, "0.12 mm"),
+        (999.0, "999000.00 mm"),
+        (1e6, "1.000e6 m"),
+        (-1e200, "-1.000e200 m"),
+        (1e308, "1.000e308 m"),
+        (f64::NAN, "NaN mm"),
+        (f64::INFINITY, "inf mm"),
+    ] {
+        assert_eq!(Millimetres(m).to_string(), text);
+    }
+    for (t, text) in [(0.57, "0.570"), (1e300, "1.000e300"), (-2e9, "-2.000e9")] {
+        assert_eq!(Seconds(t).to_string(), text);
+    }
+}
