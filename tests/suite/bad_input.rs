@@ -780,3 +780,76 @@ fn an_overflowing_costate_reports_no_gradient() {
         );
     }
 }
+
+/// A model of a billion controls (a user's `Dynamics` and `Cost` that allocate nothing of
+/// that size themselves).
+struct Wide;
+
+impl ddpkit::ad::Dynamics for Wide {
+    type Data<T: ddpkit::ad::Scalar> = ();
+    fn nx(&self) -> usize {
+        1
+    }
+    fn nu(&self) -> usize {
+        1_100_000_000
+    }
+    fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+    fn step<T: ddpkit::ad::Scalar>(&self, _: &mut (), x: &[T], u: &[T], xn: &mut [T]) {
+        xn[0] = x[0] + u[0];
+    }
+}
+
+struct WideCost(usize);
+
+impl ddpkit::ad::Cost for WideCost {
+    type Data<T: ddpkit::ad::Scalar> = ();
+    fn nx(&self) -> usize {
+        1
+    }
+    fn nu(&self) -> usize {
+        self.0
+    }
+    fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+    fn n_residuals(&self) -> usize {
+        0
+    }
+    fn weights(&self) -> &[f64] {
+        &[]
+    }
+    fn residuals<T: ddpkit::ad::Scalar>(
+        &self,
+        _: &mut (),
+        _: usize,
+        _: &[T],
+        _: &[T],
+        _: &mut [T],
+    ) {
+    }
+}
+
+/// Workspace estimates for huge dimensions saturate instead of overflowing: a billion controls
+/// is refused as `WorkspaceTooLarge` by every solver (before session 23 the byte sums
+/// overflowed first, and in a build with overflow checks, as the tests', `ilqr()` and `ddp()`
+/// panicked).
+#[test]
+fn huge_dimensions_are_refused_not_overflowed() {
+    let p = Problem::new(Wide, WideCost(1_100_000_000), WideCost(0), vec![0.0], 3).unwrap();
+    let too_large = |e: ProblemError| matches!(e, ProblemError::WorkspaceTooLarge { .. });
+    assert!(too_large(
+        ilqr::ilqr(&p, Settings::default()).err().unwrap()
+    ));
+    for strategy in [
+        ddpkit::ddp::DdpOptions::default().strategy,
+        ddpkit::ddp::Strategy::Exact,
+    ] {
+        let opts = ddpkit::ddp::DdpOptions {
+            strategy,
+            ..Default::default()
+        };
+        assert!(too_large(
+            ddpkit::ddp::ddp(&p, Settings::default(), opts)
+                .err()
+                .unwrap()
+        ));
+    }
+}

@@ -81,3 +81,72 @@ fn backward_passes_and_lambda_follow_the_schedule() {
         .all(|l| l.phase == Phase::GaussNewton));
     replay(&s, &r.log, Some(switch));
 }
+
+/// A user's curvature that asks for a phase change at every review (Gauss–Newton ⇄ exact, no
+/// second-order dynamics terms of its own).
+struct FlipFlop(Phase);
+
+impl<D: ddpkit::ad::Dynamics> ddpkit::ocp::Curvature<D> for FlipFlop {
+    fn phase(&self) -> Phase {
+        self.0
+    }
+    fn add_dynamics_terms(
+        &mut self,
+        _k: usize,
+        _dynamics: &D,
+        _x: &[f64],
+        _u: &[f64],
+        _fx: ddpkit::linalg::MatRef<'_, f64>,
+        _fu: ddpkit::linalg::MatRef<'_, f64>,
+        _record: &[f64],
+        _cache: &[f64],
+        _vx_next: &[f64],
+        _qxx: ddpkit::linalg::MatMut<'_, f64>,
+        _qux: ddpkit::linalg::MatMut<'_, f64>,
+        _quu: ddpkit::linalg::MatMut<'_, f64>,
+    ) {
+    }
+    fn review(&mut self, _expected_reduction: f64, _cost: f64) -> bool {
+        self.0 = match self.0 {
+            Phase::GaussNewton => Phase::Exact,
+            Phase::Exact => Phase::GaussNewton,
+        };
+        true
+    }
+}
+
+/// At most one phase change per iteration: a curvature whose `review` always asks for one
+/// gets each iteration's pass redone once, in the other phase, and the solve ends (before
+/// session 23 the redone pass was reviewed again, and the first iteration never ended). The
+/// pendulum converges to the lesson's optimum, every iteration with two backward passes.
+#[test]
+fn one_phase_change_per_iteration() {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let built = ddpkit::problems::PendulumSpec::lesson().built().unwrap();
+        let mut s = ddpkit::ocp::Solver::new(
+            &built.problem,
+            Settings::default(),
+            FlipFlop(Phase::GaussNewton),
+        )
+        .unwrap();
+        tx.send(s.solve(&built.us_init).unwrap()).ok();
+    });
+    let r = rx
+        .recv_timeout(std::time::Duration::from_secs(60))
+        .expect("the solve did not end within 60 s");
+    assert!(r.status.converged(), "{:?}", r.status);
+    assert!(
+        (r.cost - 77.2491123213).abs() <= 1e-9 * 77.2491123213,
+        "{}",
+        r.cost
+    );
+    assert!(!r.log.is_empty());
+    for rec in &r.log {
+        assert_eq!(rec.backward_passes, 2, "{rec:?}");
+    }
+    // The phase flips once per iteration (and once more in the pass that found convergence).
+    for w in r.log.windows(2) {
+        assert_ne!(w[0].phase, w[1].phase, "{w:?}");
+    }
+}

@@ -149,8 +149,10 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
     /// derivative worker, and DDP one more.
     pub fn workspace_bytes(model: &D) -> u64 {
         let (nx, nu) = (model.nx() as u64, model.nu() as u64);
-        let seeds = (2 * nx + nu)
-            * (std::mem::size_of::<Dual64>() + std::mem::size_of::<HyperDual64>()) as u64;
+        // Saturating throughout (a user's model may report any size; the check refuses it).
+        let seeds = nx.saturating_mul(2).saturating_add(nu).saturating_mul(
+            (std::mem::size_of::<Dual64>() + std::mem::size_of::<HyperDual64>()) as u64,
+        );
         [
             model.data_bytes::<f64>(),
             model.data_bytes::<Dual64>(),
@@ -539,13 +541,17 @@ impl<C: Cost> CostDerivatives<C> {
     /// one for the terminal cost.
     pub fn workspace_bytes(cost: &C) -> u64 {
         let (nx, nu, nr) = (cost.nx(), cost.nu(), cost.n_residuals());
-        let nz = nx + nu;
+        // Saturating throughout (a user's cost may report any size; the check refuses it).
+        let nz = nx.saturating_add(nu);
         let (d1, d2) = (
             std::mem::size_of::<Dual64>() as u64,
             std::mem::size_of::<HyperDual64>() as u64,
         );
-        let vectors = nr as u64 * (8 + d1 + d2 + 8) + nz as u64 * (d1 + d2);
-        let mats = ddpkit_linalg::mat_bytes(nr, nz) + 2 * ddpkit_linalg::mat_bytes(nz, nz);
+        let vectors = (nr as u64)
+            .saturating_mul(8 + d1 + d2 + 8)
+            .saturating_add((nz as u64).saturating_mul(d1 + d2));
+        let mats = ddpkit_linalg::mat_bytes(nr, nz)
+            .saturating_add(ddpkit_linalg::mat_bytes(nz, nz).saturating_mul(2));
         [
             cost.data_bytes::<f64>(),
             cost.data_bytes::<Dual64>(),

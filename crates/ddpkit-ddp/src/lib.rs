@@ -216,10 +216,16 @@ pub fn workspace_bytes_per_knot(nx: usize, nu: usize, path: SecondOrderPath) -> 
 pub fn workspace_bytes_fixed<D: Dynamics>(dynamics: &D) -> u64 {
     let (nx, nu) = (dynamics.nx(), dynamics.nu());
     let mat = ddpkit_linalg::mat_bytes;
-    let blocks = mat(nx, nx) + mat(nu, nx) + mat(nu, nu);
+    let blocks = mat(nx, nx)
+        .saturating_add(mat(nu, nx))
+        .saturating_add(mat(nu, nu));
+    let key = (nx as u64)
+        .saturating_mul(2)
+        .saturating_add(nu as u64)
+        .saturating_mul(8);
     DynamicsDerivatives::workspace_bytes(dynamics)
-        .saturating_add(2 * blocks)
-        .saturating_add(8 * (2 * nx + nu) as u64)
+        .saturating_add(blocks.saturating_mul(2))
+        .saturating_add(key)
 }
 
 impl<D: Dynamics> SecondOrder<D> {

@@ -62,7 +62,10 @@ impl BoxQp {
     /// length-`n` buffers of `f64` and `usize`, and the free set.
     pub fn workspace_bytes(n: usize) -> u64 {
         let n = n as u64;
-        8 * (n * n + 5 * n) + std::mem::size_of::<usize>() as u64 * n + n
+        n.saturating_mul(n)
+            .saturating_add(n.saturating_mul(5))
+            .saturating_mul(8)
+            .saturating_add(n.saturating_mul(std::mem::size_of::<usize>() as u64 + 1))
     }
 
     /// Workspace for dimension `n`.

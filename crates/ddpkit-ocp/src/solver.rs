@@ -119,15 +119,19 @@ pub fn result_bytes(nx: usize, nu: usize, horizon: usize) -> u64 {
 /// `min(max_iterations, LOG_CAPACITY)` records. [`check_workspace_for`] counts them.
 pub fn solver_fixed_bytes(nx: usize, nu: usize, max_iterations: usize) -> u64 {
     use ddpkit_linalg::mat_bytes as mat;
+    // Saturating throughout (a user's model may report any size; the check refuses it).
     let mats = [
-        4 * mat(nx, nx),
-        2 * mat(nu, nx),
-        2 * mat(nu, nu),
+        mat(nx, nx).saturating_mul(4),
+        mat(nu, nx).saturating_mul(2),
+        mat(nu, nu).saturating_mul(2),
         mat(nx, nu),
-        mat(nu, nx + 1),
+        mat(nu, nx.saturating_add(1)),
         mat(nx, nx),
     ];
-    let vectors = 8 * (8 * nx + 4 * nu) as u64;
+    let vectors = (nx as u64)
+        .saturating_mul(8)
+        .saturating_add((nu as u64).saturating_mul(4))
+        .saturating_mul(8);
     let log = log_capacity(max_iterations) as u64 * std::mem::size_of::<IterationRecord>() as u64;
     mats.into_iter()
         .chain([
@@ -318,8 +322,10 @@ pub trait Curvature<D: Dynamics>: Send {
     );
     /// Review a successful backward pass: given its predicted full-step reduction and the
     /// current cost, return `true` to change phase (the iteration is then redone in the new
-    /// phase at the same nominal trajectory). It is asked after every successful pass,
-    /// whatever its λ (docs/algorithms.md §5 on why the globalized switch has no λ condition).
+    /// phase at the same nominal trajectory). It is asked after an iteration's first
+    /// successful pass, whatever its λ (docs/algorithms.md §5 on why the globalized switch has
+    /// no λ condition), and not after the redone pass: at most one phase change per iteration
+    /// (a curvature that changed phase at every review would otherwise never end it).
     fn review(&mut self, _expected_reduction: f64, _cost: f64) -> bool {
         false
     }
@@ -707,7 +713,9 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 stale = false;
                 t_deriv += ms(t);
             }
-            // Backward pass, raising λ until Q_uu + λI is positive definite at every knot.
+            // Backward pass, raising λ until Q_uu + λI is positive definite at every knot. At
+            // most one phase change per iteration: the redone pass is not reviewed again.
+            let mut reviewed = false;
             let (d1, d2) = loop {
                 let t = Instant::now();
                 let res = self.backward(lambda);
@@ -715,7 +723,8 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 passes += 1;
                 match res {
                     Ok((d1, d2)) => {
-                        if self.curvature.review(-(d1 + d2), cost) {
+                        if !reviewed && self.curvature.review(-(d1 + d2), cost) {
+                            reviewed = true;
                             // Phase changed: re-expand the costs and redo the pass.
                             let t = Instant::now();
                             if let Err(knot) = self.derivatives(false) {
