@@ -34,7 +34,7 @@ fn torque_limited_panda_reach() {
         assert!(r.status.converged(), "{name}: {:?}", r.status);
         let rel = (r.cost - BOXFDDP_COST).abs() / BOXFDDP_COST;
         assert!(
-            rel <= 1e-6,
+            rel <= 1e-9,
             "{name}: J = {} vs BoxFDDP {BOXFDDP_COST}",
             r.cost
         );
@@ -363,8 +363,9 @@ mod rounding_at_a_bound {
     use ddpkit::ocp::{ControlBounds, Problem, Settings};
 
     /// Infinite bounds are no bounds: a box of ±∞, and one open on the side the solution does
-    /// not reach, give the unbounded solve's iterations, cost and gradient (bitwise: the
-    /// box-QP's unconstrained Newton step is the Cholesky one up to rounding, so to 1e-12).
+    /// not reach, give the unbounded solve's status, iterations, every iteration's cost and
+    /// the controls (to 1e-12: the box-QP's unconstrained Newton step is the Cholesky one up
+    /// to rounding), and the box of ±∞ every iteration's gradient too.
     #[test]
     fn infinite_bounds_are_no_bounds() {
         let problem = |bounds: Option<(f64, f64)>| {
@@ -413,17 +414,62 @@ mod rounding_at_a_bound {
             (-1e3, f64::INFINITY),
         ] {
             let r = ilqr::solve(&problem(Some((lo, hi))), Settings::default(), &guess).unwrap();
-            assert_eq!(r.iterations, free.iterations, "[{lo}, {hi}]");
+            assert_eq!(
+                (r.status, r.iterations),
+                (free.status, free.iterations),
+                "[{lo}, {hi}]"
+            );
             assert!(
                 (r.cost - free.cost).abs() <= 1e-12 * free.cost,
                 "[{lo}, {hi}]"
             );
+            // The path: every iteration's cost and, for the box of ±∞, its gradient (order 1
+            // at the start, so relative 1e-12 is a real check, where the final ones are both
+            // below the 1e-9 tolerance; a half-open box reports the projected residual, which
+            // its finite side caps at the distance to it: 1.94 against 6.02 at the guess).
+            assert_eq!(r.log.len(), free.log.len(), "[{lo}, {hi}]");
+            for (a, b) in r.log.iter().zip(&free.log) {
+                assert!(
+                    (a.cost - b.cost).abs() <= 1e-12 * b.cost,
+                    "[{lo}, {hi}], iteration {}: J {} vs {}",
+                    a.iteration,
+                    a.cost,
+                    b.cost
+                );
+                if lo.is_infinite() && hi.is_infinite() {
+                    assert!(
+                        (a.gradient_norm - b.gradient_norm).abs()
+                            <= 1e-12 * b.gradient_norm.max(1e-3),
+                        "[{lo}, {hi}], iteration {}: {:e} vs {:e}",
+                        a.iteration,
+                        a.gradient_norm,
+                        b.gradient_norm
+                    );
+                }
+            }
+            // The final gradients (both 1.25e-9, bitwise equal in session 23; the iterates
+            // agree to 1e-12, which bounds their gradients' difference far below 1e-6 of it).
             assert!(
-                (r.gradient_norm - free.gradient_norm).abs() <= 1e-9,
-                "[{lo}, {hi}]: {:e} vs {:e}",
+                (r.gradient_norm - free.gradient_norm).abs() <= 1e-6 * free.gradient_norm,
+                "{:?} {:e}, {:?} {:e}",
+                r.status,
                 r.gradient_norm,
+                free.status,
                 free.gradient_norm
             );
+            assert!(
+                free.log[0].gradient_norm > 0.1,
+                "{}",
+                free.log[0].gradient_norm
+            );
+            for (a, b) in r.us.iter().zip(&free.us) {
+                assert!(
+                    (a[0] - b[0]).abs() <= 1e-12,
+                    "[{lo}, {hi}]: {} vs {}",
+                    a[0],
+                    b[0]
+                );
+            }
         }
     }
 
@@ -658,7 +704,7 @@ mod projected_gradient_residual {
                 }
             }
             assert!(
-                (r.gradient_norm - residual).abs() <= 1e-6,
+                (r.gradient_norm - residual).abs() <= 1e-8,
                 "{name}: reported {:e}, finite differences {residual:e}",
                 r.gradient_norm
             );

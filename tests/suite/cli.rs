@@ -64,7 +64,7 @@ fn compare_swingup_json() {
         let s = solver(&doc, name);
         assert_eq!(s["converged"], true, "{name}");
         assert!(
-            rel(s["cost"].as_f64().unwrap(), 63.0261541366) <= 1e-7,
+            rel(s["cost"].as_f64().unwrap(), 63.0261541366) <= 1e-9,
             "{name}"
         );
     }
@@ -84,7 +84,7 @@ fn compare_panda_reach_json() {
         let s = solver(&doc, name);
         assert_eq!(s["converged"], true, "{name}");
         let j = s["cost"].as_f64().unwrap();
-        assert!(rel(j, PANDA_OPT) <= 1e-6, "{name}: J = {j}");
+        assert!(rel(j, PANDA_OPT) <= 1e-10, "{name}: J = {j}");
         let ee: Vec<f64> = s["final_ee_position"]
             .as_array()
             .unwrap()
@@ -120,7 +120,7 @@ fn solve_problem_file_matches_builtin() {
     for name in ["ilqr", "ddp"] {
         let s = solver(&doc, name);
         assert_eq!(s["converged"], true);
-        assert!(rel(s["cost"].as_f64().unwrap(), PANDA_OPT) <= 1e-6);
+        assert!(rel(s["cost"].as_f64().unwrap(), PANDA_OPT) <= 1e-10);
     }
     let sol: Value = serde_json::from_str(&std::fs::read_to_string(&out_path).unwrap()).unwrap();
     let s0 = &sol["solutions"][0];
@@ -240,13 +240,13 @@ solvers = ["ilqr", "ddp"]
     );
 }
 
-/// Both solvers of a `solve --json` document converged, to the same cost (1e-6); that cost.
+/// Both solvers of a `solve --json` document converged, to the same cost (1e-9); that cost.
 fn agreed_cost(doc: &Value) -> f64 {
     let (a, b) = (solver(doc, "ilqr"), solver(doc, "ddp"));
     assert_eq!(a["converged"], true);
     assert_eq!(b["converged"], true);
     let (ja, jb) = (a["cost"].as_f64().unwrap(), b["cost"].as_f64().unwrap());
-    assert!(rel(ja, jb) <= 1e-6, "{ja} vs {jb}");
+    assert!(rel(ja, jb) <= 1e-9, "{ja} vs {jb}");
     ja
 }
 

@@ -27,9 +27,12 @@ const PANDA_TOML_PATH: &str = concat!(
     "/examples/problems/panda_reach.toml"
 );
 
-/// Mutation budget: at least this many per loader, stopping early only past the time cap.
-const MIN_MUTATIONS: usize = 5000;
-const MUTATION_TIME_CAP: Duration = Duration::from_secs(20);
+/// Mutations per loader: a fixed number, so that a failure names a mutation that every run
+/// reproduces (until session 23 the count depended on the machine's speed: at least 5000,
+/// more for 2 s, and a slow machine failed under a 20 s cap).
+const MUTATIONS: usize = 5000;
+/// The watchdog of the mutation tests: a guard against a hang, far above their time.
+const MUTATION_WATCHDOG: Duration = Duration::from_secs(300);
 
 // ---------------------------------------------------------------------------------------
 // Harness: catch panics, detect hangs
@@ -826,7 +829,7 @@ fn urdf_2000_link_chain_loads_quickly() {
                 assert_eq!(model.nv(), n / 2);
                 assert_eq!(model.frames().len(), n + 1);
             }
-            Ok(Outcome::Rejected) => {}
+            Ok(Outcome::Rejected) => failures.push("the valid 2000-link chain was refused".into()),
             Err(p) => failures.push(p),
         }
         // All movable: 2000 bodies.
@@ -840,11 +843,17 @@ fn urdf_2000_link_chain_loads_quickly() {
                 &format!("l{i}"),
             );
         }
-        if let Err(p) = try_urdf("2000 movable joints", &robot(&s), cur) {
-            failures.push(p);
+        match try_urdf("2000 movable joints", &robot(&s), cur) {
+            Ok(Outcome::Loaded) => {}
+            Ok(Outcome::Rejected) => failures.push("the valid 2000-joint chain was refused".into()),
+            Err(p) => failures.push(p),
         }
-        let secs = t.elapsed().as_secs_f64();
-        assert!(secs < 10.0, "2000-link URDFs took {secs:.1} s");
+        // Their time is reported, not asserted (the watchdog guards against a hang; a load
+        // quadratic in the links would show here and in the benchmarks).
+        eprintln!(
+            "2000-link URDFs loaded in {:.2} s",
+            t.elapsed().as_secs_f64()
+        );
         failures
     });
 }
@@ -867,7 +876,13 @@ fn urdf_non_utf8_and_non_regular_files() {
     let fifo = dir.join("fifo.urdf");
     let _ = std::fs::remove_file(&fifo);
     let made = std::process::Command::new("mkfifo").arg(&fifo).status();
-    if made.map(|s| s.success()).unwrap_or(false) {
+    // The FIFO case must run: a machine without mkfifo fails here rather than skip it.
+    assert!(
+        made.as_ref().is_ok_and(|s| s.success()),
+        "mkfifo {}: {made:?}",
+        fifo.display()
+    );
+    {
         let f = fifo.clone();
         with_watchdog("urdf fifo", Duration::from_secs(5), move |cur| {
             *cur.lock().unwrap() = format!("Model::from_urdf_file({})", f.display());
@@ -879,17 +894,14 @@ fn urdf_non_utf8_and_non_regular_files() {
 
 #[test]
 fn urdf_random_mutations() {
-    with_watchdog("urdf mutations", Duration::from_secs(60), |cur| {
+    with_watchdog("urdf mutations", MUTATION_WATCHDOG, |cur| {
         let text = panda_urdf();
         let dir = temp_dir("urdf-mut");
         let mut rng = Rng::new(0x5eed_0001_d00d_f00d);
         let mut failures = Vec::new();
         let (mut loaded, mut rejected, mut n) = (0usize, 0usize, 0usize);
         let start = Instant::now();
-        while n < MIN_MUTATIONS || start.elapsed() < Duration::from_secs(2) {
-            if start.elapsed() > MUTATION_TIME_CAP {
-                break;
-            }
+        while n < MUTATIONS {
             let bytes = mutated(&mut rng, &text);
             n += 1;
             match String::from_utf8(bytes) {
@@ -915,11 +927,6 @@ fn urdf_random_mutations() {
                 }
             }
         }
-        assert!(
-            n >= MIN_MUTATIONS,
-            "only {n} URDF mutations in {:?}",
-            MUTATION_TIME_CAP
-        );
         // The mix must exercise both outcomes.
         assert!(
             loaded > 100 && rejected > 100,
@@ -1175,7 +1182,13 @@ fn toml_non_utf8_and_non_regular_files() {
     let fifo = dir.join("fifo");
     let _ = std::fs::remove_file(&fifo);
     let made = std::process::Command::new("mkfifo").arg(&fifo).status();
-    if made.map(|s| s.success()).unwrap_or(false) {
+    // The FIFO cases must run: a machine without mkfifo fails here rather than skip them.
+    assert!(
+        made.as_ref().is_ok_and(|s| s.success()),
+        "mkfifo {}: {made:?}",
+        fifo.display()
+    );
+    {
         let f = fifo.clone();
         with_watchdog(
             "toml fifo as the problem file",
@@ -1206,17 +1219,14 @@ fn toml_non_utf8_and_non_regular_files() {
 
 #[test]
 fn toml_random_mutations() {
-    with_watchdog("toml mutations", Duration::from_secs(60), |cur| {
+    with_watchdog("toml mutations", MUTATION_WATCHDOG, |cur| {
         let text = panda_toml();
         let base = temp_dir("toml-mut");
         let mut rng = Rng::new(0x7061_5eed_0002_0002);
         let mut failures = Vec::new();
         let (mut loaded, mut rejected, mut n) = (0usize, 0usize, 0usize);
         let start = Instant::now();
-        while n < MIN_MUTATIONS || start.elapsed() < Duration::from_secs(2) {
-            if start.elapsed() > MUTATION_TIME_CAP {
-                break;
-            }
+        while n < MUTATIONS {
             let bytes = mutated(&mut rng, &text);
             n += 1;
             let what = format!("mutation #{n}");
@@ -1231,11 +1241,6 @@ fn toml_random_mutations() {
             }
         }
         assert!(
-            n >= MIN_MUTATIONS,
-            "only {n} TOML mutations in {:?}",
-            MUTATION_TIME_CAP
-        );
-        assert!(
             loaded > 100 && rejected > 100,
             "loaded {loaded}, rejected {rejected}"
         );
@@ -1249,7 +1254,8 @@ fn toml_random_mutations() {
 
 /// Finite but huge inputs can overflow when bodies are merged (an infinite mass, a non-finite
 /// parallel-axis term): the loader must reject such a model instead of loading one that makes
-/// every algorithm return NaN.
+/// every algorithm return NaN. Both cases overflow, so both must be refused (until session 23
+/// a load with finite parameters passed too).
 #[test]
 fn urdf_loaded_models_have_finite_parameters() {
     let cases = [
@@ -1284,12 +1290,10 @@ fn urdf_loaded_models_have_finite_parameters() {
                     && j.inertia.com.iter().all(|x| x.is_finite())
                     && j.inertia.inertia.iter().all(|x| x.is_finite())
             });
-            if !finite {
-                let masses: Vec<f64> = model.joints().iter().map(|j| j.inertia.mass).collect();
-                bad.push(format!(
-                    "{what}: loaded with non-finite body parameters (masses {masses:?})"
-                ));
-            }
+            let masses: Vec<f64> = model.joints().iter().map(|j| j.inertia.mass).collect();
+            bad.push(format!(
+                "{what}: loaded (finite body parameters: {finite}; masses {masses:?})"
+            ));
         }
     }
     assert!(bad.is_empty(), "{}", bad.join("\n"));

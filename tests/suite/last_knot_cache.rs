@@ -171,9 +171,10 @@ fn exact_solve_is_bitwise_the_uncached_one() {
     let mut plain = Solver::new(p, settings, SecondOrder::new(f, n + 1, options)).unwrap();
     let a = cached.solve(&built.us_init).unwrap();
     let b = plain.solve(&built.us_init).unwrap();
-    assert!(
-        a.log[0].backward_passes > 1,
-        "no λ search to exercise the cache"
+    // The λ search of the first iteration, as the doc says (1e-6 up to 268 in this build).
+    assert_eq!(
+        a.log[0].backward_passes, 8,
+        "the λ search that exercises the cache"
     );
     assert_eq!(a.iterations, b.iterations);
     assert_eq!(a.cost.to_bits(), b.cost.to_bits());

@@ -154,7 +154,6 @@ fn pendulum_horizon_5000_converges() {
     spec.horizon = 5000;
     let built = spec.built().unwrap();
     let settings = Settings::default().with_max_iterations(100);
-    let t = Instant::now();
     let sol = ddp::solve(
         &built.problem,
         settings.clone(),
@@ -170,7 +169,7 @@ fn pendulum_horizon_5000_converges() {
         &sol,
     );
     assert!(sol.status.converged(), "ddp N=5000: {:?}", sol.status);
-    let ddp_cost = sol.cost;
+    let (ddp_cost, ddp_iterations) = (sol.cost, sol.iterations);
     let sol = ilqr::solve(&built.problem, settings.clone(), &built.us_init).unwrap();
     check_honest(
         "ilqr N=5000",
@@ -189,7 +188,12 @@ fn pendulum_horizon_5000_converges() {
     // The horizon is 50 s: the pendulum settles, so the state ends at the reference.
     let x_n = sol.xs.last().unwrap();
     assert!(x_n[0].abs() < 1e-6 && x_n[1].abs() < 1e-6, "x_N = {x_n:?}");
-    assert!(t.elapsed().as_secs_f64() < 20.0, "took {:?}", t.elapsed());
+    // Iterations, not wall time (session 23: 6 and 6; the time is the benchmarks' business).
+    assert!(
+        ddp_iterations <= 10 && sol.iterations <= 10,
+        "ddp {ddp_iterations}, ilqr {} iterations",
+        sol.iterations
+    );
 }
 
 #[test]
@@ -205,15 +209,16 @@ fn pendulum_weights_scaled_by_1e_minus_8_and_1e8() {
         let label = format!("ilqr weights ×{scale:e}");
         let j0 = check_honest(&label, &built.problem, &settings, &built.us_init, &sol);
         // The scaled problem has the same minimizer: the cost is the lesson optimum × scale.
-        // Only required when the solver says it converged.
+        // Every solver converges (session 23: the gradient test at ×1e-8, the reduction test at
+        // ×1e8); the absolute gradient tolerance 1e-9 on costs of 8e-7 leaves iLQR 4e-8 from
+        // the optimum at ×1e-8, hence the relative 1e-6.
         let j_star = 77.2491123213 * scale;
-        if sol.status.converged() {
-            assert!(
-                (sol.cost - j_star).abs() <= 1e-6 * j_star,
-                "{label}: converged to {} (lesson optimum × scale = {j_star}, J0 = {j0})",
-                sol.cost
-            );
-        }
+        assert!(sol.status.converged(), "{label}: {:?}", sol.status);
+        assert!(
+            (sol.cost - j_star).abs() <= 1e-6 * j_star,
+            "{label}: converged to {} (lesson optimum × scale = {j_star}, J0 = {j0})",
+            sol.cost
+        );
         for opts in [
             DdpOptions::default(),
             DdpOptions {
@@ -224,13 +229,12 @@ fn pendulum_weights_scaled_by_1e_minus_8_and_1e8() {
             let sol = ddp::solve(&built.problem, settings.clone(), opts, &built.us_init).unwrap();
             let label = format!("ddp {:?} weights ×{scale:e}", opts.strategy);
             check_honest(&label, &built.problem, &settings, &built.us_init, &sol);
-            if sol.status.converged() {
-                assert!(
-                    (sol.cost - j_star).abs() <= 1e-6 * j_star,
-                    "{label}: converged to {} (expected {j_star})",
-                    sol.cost
-                );
-            }
+            assert!(sol.status.converged(), "{label}: {:?}", sol.status);
+            assert!(
+                (sol.cost - j_star).abs() <= 1e-6 * j_star,
+                "{label}: converged to {} (expected {j_star})",
+                sol.cost
+            );
         }
     }
 }
@@ -299,7 +303,10 @@ fn panda_target_out_of_reach() {
         sol.iterations,
         sol.cost
     );
-    assert!(elapsed.as_secs_f64() < 10.0, "took {elapsed:?}");
+    eprintln!(
+        "panda far target: {} iterations in {elapsed:?}",
+        sol.iterations
+    );
 }
 
 #[test]
@@ -331,5 +338,7 @@ fn panda_from_the_singular_upright_configuration() {
         "final end effector {p_n:?} vs target {:?}",
         spec.target
     );
-    assert!(elapsed.as_secs_f64() < 10.0, "took {elapsed:?}");
+    // Iterations, not wall time (session 23: 27).
+    assert!(sol.iterations <= 40, "{} iterations", sol.iterations);
+    eprintln!("panda q0 = 0: {} iterations in {elapsed:?}", sol.iterations);
 }

@@ -1,5 +1,5 @@
 //! The receding-horizon driver on a short run of the Panda circle: torque limits respected at
-//! every step, the tracking error settles, the warm-started windows stay cheap.
+//! every step, the tracking error settles, every warm-started window solve accepts a step.
 
 use ddpkit::tracking::{self, CircleTracking};
 
@@ -35,7 +35,10 @@ fn short_circle_tracking_run() {
         ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2) + (p[2] - t[2]).powi(2)).sqrt()
     };
     assert!(e0 > 0.1 && error_max_after_1s < e0 / 20.0);
-    assert!(r.solve_ms_median.is_finite() && r.solve_ms_max >= r.solve_ms_median);
+    // Every warm-started window solve succeeded and accepted a step (its two iterations'
+    // cost is fixed; the time of a window is the benchmark's business, not a test's).
+    assert_eq!((r.failed_solves, r.stalled_solves), (0, 0));
+    assert_eq!(r.diverged_at_step, None);
 }
 
 /// A plant that blows up (the circle run started at 100 rad/s on the first joint: the

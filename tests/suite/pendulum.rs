@@ -103,7 +103,7 @@ fn swingup_all_solvers_reach_the_optimum_and_ddp_is_faster_than_ilqr() {
     let de = ddp::solve(&built.problem, s.clone(), exact, &built.us_init).unwrap();
     for (name, r) in [("ilqr", &il), ("ddp", &dd), ("ddp-exact", &de)] {
         assert!(r.status.converged(), "{name}: {:?}", r.status);
-        assert!(rel(r.cost, SWINGUP_OPT) <= 1e-7, "{name}: J = {}", r.cost);
+        assert!(rel(r.cost, SWINGUP_OPT) <= 1e-9, "{name}: J = {}", r.cost);
     }
     assert!(
         dd.iterations < il.iterations,

@@ -108,7 +108,8 @@ fn dense_dual_matches_dual64_directional_passes() {
 
 #[test]
 fn zero_padded_directions_stay_zero() {
-    // Seed 2 of 8 directions: the other 6 derivative parts stay exactly 0.
+    // Seed directions 5, 6 and 7 of 8 (input i along direction i + 5; inputs past the last
+    // lane are constants): the first five derivative parts stay exactly 0.
     let p = points()[0];
     let x: [DenseDual<8>; N] = std::array::from_fn(|i| DenseDual::variable(p[i], i + 5));
     for (k, d) in exprs(&x).iter().enumerate() {

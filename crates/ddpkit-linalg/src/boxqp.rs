@@ -438,7 +438,7 @@ mod tests {
             );
             for i in 0..n {
                 assert!(
-                    (qp.solution()[i] - xr[i]).abs() <= 1e-7,
+                    (qp.solution()[i] - xr[i]).abs() <= 1e-9,
                     "trial {trial} x[{i}]"
                 );
                 assert!(qp.solution()[i] >= lo[i] && qp.solution()[i] <= hi[i]);

@@ -251,7 +251,7 @@ fn panda_hessian_of_lambda_aba_by_hyperdual64() {
                 for want in [smp.hess_lambda_aba[i][j], smp.hess_lambda_aba[j][i]] {
                     let err = (h - want).abs();
                     assert!(
-                        err <= 1e-6 * want.abs().max(1.0),
+                        err <= 1e-6_f64.max(1e-8 * want.abs()),
                         "sample {s} hess[{i},{j}]: got {h:.12e}, want {want:.12e}, err {err:.3e}"
                     );
                 }
@@ -312,8 +312,10 @@ fn hessian_entries_off_the_reference_are_confirmed_independently() {
             }
         }
     }
-    assert!(
-        checked <= 1,
-        "{checked} entries off the reference by more than 1e-6"
+    // Exactly the one entry named above: 0 would mean the confirmation checked nothing (a
+    // changed fixture or model), more that the reference and AD part in new places.
+    assert_eq!(
+        checked, 1,
+        "{checked} entries off the reference by more than 1e-6 (expected the one, sample 4 [1, 1])"
     );
 }

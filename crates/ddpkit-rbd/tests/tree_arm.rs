@@ -252,6 +252,7 @@ fn damping_option_and_gravity_setting() {
         .unwrap()
         .to_vec();
     assert_close("damped aba vs crba", &ddq, &ddq2, 1e-10);
+    let g_z = gravity_torque(&m, &mut d, &q).unwrap().to_vec();
     m.set_gravity(Vector3::zeros()).unwrap();
     let g = gravity_torque(&m, &mut d, &q).unwrap();
     assert!(g.iter().all(|x| x.abs() < 1e-15));
@@ -274,6 +275,16 @@ fn damping_option_and_gravity_setting() {
     let zero = vec![0.0; 5];
     let g0 = rnea(&m, &mut d, &q, &zero, &zero).unwrap().to_vec();
     assert_close("gravity -y", &g, &g0, 1e-12);
+    // It changed (the default is along −z) …
+    assert!(
+        g.iter().zip(&g_z).any(|(a, b)| (a - b).abs() > 1e-2),
+        "{g:?} vs {g_z:?}"
+    );
+    // … and g(q) is linear in the gravity vector: (0, −9.81, −9.81) gives the sum of the two.
+    m.set_gravity(Vector3::new(0.0, -9.81, -9.81)).unwrap();
+    let g_yz = gravity_torque(&m, &mut d, &q).unwrap().to_vec();
+    let sum: Vec<f64> = g.iter().zip(&g_z).map(|(a, b)| a + b).collect();
+    assert_close("gravity -y -z = sum", &g_yz, &sum, 1e-12);
 }
 
 fn dual(x: &[f64], dir: Option<usize>) -> Vec<Dual64> {
