@@ -55,7 +55,10 @@ impl Tensor3 {
         let s = self.n_row * self.n_col;
         MatRef::from_column_major_slice(&self.data[i * s..(i + 1) * s], self.n_row, self.n_col)
     }
-    /// The contraction `dst = Σᵢ λᵢ T[i]` (accumulated into `dst` when `add` is true).
+    /// The contraction `dst = Σᵢ λᵢ T[i]` (accumulated into `dst` when `add` is true). Every
+    /// slice enters, those with `λᵢ = 0` too: a non-finite entry makes the result NaN, as on
+    /// the contracted path (`0·∞`); until session 23 a slice with `λᵢ = 0` was skipped, so a
+    /// model with a non-finite second derivative failed on one path and not on the other.
     pub fn contract(&self, lambda: &[f64], mut dst: MatMut<'_, f64>, add: bool) {
         assert_eq!(
             lambda.len(),
@@ -66,9 +69,6 @@ impl Tensor3 {
             dst.fill(0.0);
         }
         for (i, &l) in lambda.iter().enumerate() {
-            if l == 0.0 {
-                continue;
-            }
             for b in 0..self.n_col {
                 for a in 0..self.n_row {
                     dst[(a, b)] += l * self.get(i, a, b);
@@ -895,5 +895,32 @@ fn load_hyper_duals(
     }
     for (i, (d, &v)) in ud.iter_mut().zip(u).enumerate() {
         *d = HyperDual64::new(v, f64::from(i + nx == a), f64::from(i + nx == b), 0.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `Σᵢ λᵢ T[i]` reads every slice: with λ = (1, 0), a NaN in slice 1 makes the result NaN
+    /// (it was skipped before session 23), and finite slices give the plain sum.
+    #[test]
+    fn contraction_reads_every_slice() {
+        let mut t = Tensor3::zeros(2, 2, 2);
+        for (a, b, v) in [(0, 0, 1.0), (1, 0, 2.0), (0, 1, 3.0), (1, 1, 4.0)] {
+            t.set(0, a, b, v);
+            t.set(1, a, b, 10.0 * v);
+        }
+        let mut out = Mat::<f64>::zeros(2, 2);
+        t.contract(&[0.5, -2.0], out.as_mut(), false);
+        assert_eq!(
+            [out[(0, 0)], out[(1, 0)], out[(0, 1)], out[(1, 1)]],
+            [-19.5, -39.0, -58.5, -78.0]
+        );
+        t.contract(&[1.0, 0.0], out.as_mut(), false);
+        assert_eq!(out[(1, 1)], 4.0);
+        t.set(1, 1, 0, f64::NAN);
+        t.contract(&[1.0, 0.0], out.as_mut(), false);
+        assert!(out[(1, 0)].is_nan() && out[(0, 0)] == 1.0, "{out:?}");
     }
 }
