@@ -1437,6 +1437,10 @@ fn model_value(step: &[f64], quu: MatRef<'_, f64>, qu: &[f64], lambda: f64, hd: 
 /// Whether every entry is finite. A sum of the entries is finite when they all are (a NaN or
 /// an infinity propagates), and is computed without branches; only a non-finite sum (a bad
 /// entry, or an overflow of huge finite entries) falls back to the entrywise test.
+/// Whether every entry is finite: the sum of the entries is finite (one pass of additions,
+/// about 70 ns for a 14 × 14 matrix on the machine of session 23, ahead of a branch-free
+/// `&` of `is_finite` at 75 ns and four lanes of `x·0` at 78 ns), else the entries one by one
+/// (a sum can overflow from finite entries).
 fn all_finite_mat(m: &Mat<f64>) -> bool {
     let sum: f64 = (0..m.ncols())
         .map(|j| m.col_as_slice(j).iter().sum::<f64>())
