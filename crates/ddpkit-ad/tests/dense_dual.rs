@@ -260,3 +260,27 @@ fn quotients_and_remainders_match_f64() {
     let fd = ((a % (b + 2.0 * h)) - (a % (b + h))) / h;
     assert!((r.eps[1] - fd).abs() <= 1e-4, "{fd}");
 }
+
+/// Where num-dual's formulas fail at a differentiable point, `DenseDual` does not: atan2(y, x)
+/// at x = 0, y = 2 has gradient (∂/∂y, ∂/∂x) = (x, −y)/(x² + y²) = (0, −1/2) (num-dual's
+/// atan(y/x) route gives NaN there). At (0, 0), where atan2 and hypot are not differentiable,
+/// the documented convention: derivative parts 0.
+#[test]
+fn atan2_and_hypot_at_the_axes() {
+    let y = DenseDual::<2>::variable(2.0, 0);
+    let x = DenseDual::<2>::variable(0.0, 1);
+    let t = y.atan2(x);
+    assert_eq!(t.re, std::f64::consts::FRAC_PI_2);
+    assert_eq!(t.eps, [0.0, -0.5]);
+    let num = Dual64::new(2.0, 0.0).atan2(Dual64::new(0.0, 1.0));
+    assert!(num.eps.is_nan(), "num-dual: {num:?}");
+    // hypot at (0, 2): gradient (x, y)/h = (0, 1).
+    let h = x.hypot(y);
+    assert_eq!((h.re, h.eps), (2.0, [1.0, 0.0]));
+    let (o0, o1) = (
+        DenseDual::<2>::variable(0.0, 0),
+        DenseDual::<2>::variable(0.0, 1),
+    );
+    assert_eq!(o0.atan2(o1).eps, [0.0, 0.0]);
+    assert_eq!(o0.hypot(o1).eps, [0.0, 0.0]);
+}
