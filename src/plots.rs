@@ -533,14 +533,20 @@ pub fn tracking_svg(
         .draw()
         .map_err(|e| out_err(path, e))?;
     let period = r.period_ms * 1e-3;
+    // Finite and > 0: 0 steps of an infinite period is NaN (`clamp` would keep it).
     let t_end = r.steps as f64 * period;
+    let t_end = if t_end.is_nan() {
+        1e-9
+    } else {
+        t_end.clamp(1e-9, f64::MAX / 4.0)
+    };
     let zs = r.ee_path.iter().chain(&r.targets).map(|p| p[2]);
     let mut chart = ChartBuilder::on(&panels[1])
         .caption("height z over time", ("sans-serif", 16))
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(60)
-        .build_cartesian_2d(0f64..t_end.clamp(1e-9, f64::MAX / 4.0), range_of(zs))
+        .build_cartesian_2d(0f64..t_end, range_of(zs))
         .map_err(|e| out_err(path, e))?;
     chart
         .configure_mesh()

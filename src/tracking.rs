@@ -295,7 +295,8 @@ pub fn run_with_progress(
                 p.max(q_lo[i] - x[i]).max(x[i] - q_hi[i]),
                 // A limit that is not > 0 is none: a continuous joint without a `<limit>`
                 // element loads with +∞, and a written `velocity="0"` is taken as none too
-                // (the limit penalty refuses such joints).
+                // (the velocity-limit penalty refuses a limit ≤ 0 and leaves a joint with +∞
+                // unpenalized).
                 if v_lim[i] > 0.0 {
                     v.max(x[nq + i].abs() - v_lim[i])
                 } else {

@@ -853,3 +853,100 @@ fn huge_dimensions_are_refused_not_overflowed() {
         ));
     }
 }
+
+/// `½(x² + u²)` plus a huge, finite state curvature at the first two knots: `ℓ_xx = f64::MAX`
+/// at knot 0 and 1e293 at knot 1, so that `Q_xx₀ = ℓ_xx₀ + V_xx₁` overflows while everything
+/// the solver uses stays finite.
+struct HugeEarlyCurvature;
+
+impl ddpkit::ad::Cost for HugeEarlyCurvature {
+    type Data<T: ddpkit::ad::Scalar> = ();
+    fn nx(&self) -> usize {
+        1
+    }
+    fn nu(&self) -> usize {
+        1
+    }
+    fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+    fn n_residuals(&self) -> usize {
+        2
+    }
+    fn weights(&self) -> &[f64] {
+        &[1.0, 1.0]
+    }
+    fn residuals<T: ddpkit::ad::Scalar>(
+        &self,
+        _: &mut (),
+        _: usize,
+        x: &[T],
+        u: &[T],
+        r: &mut [T],
+    ) {
+        r[0] = x[0];
+        r[1] = u[0];
+    }
+    fn has_scalar(&self) -> bool {
+        true
+    }
+    fn scalar<T: ddpkit::ad::Scalar>(&self, _: &mut (), k: usize, x: &[T], _: &[T]) -> T {
+        match k {
+            0 => x[0] * x[0] * T::from(0.5 * f64::MAX),
+            1 => x[0] * x[0] * T::from(0.5e293),
+            _ => T::zero(),
+        }
+    }
+}
+
+/// The value function at knot 0 is never used (x₀ is fixed): an overflow there (`V_xx₀ = ∞`)
+/// is no failure, the gains `K₀` are checked instead. The solve from the optimum, x₀ = 0 and
+/// u = 0, converges at once (checking V there too reported `NumericalFailure { knot: 0 }`).
+#[test]
+fn an_overflow_of_the_unused_first_value_function_is_no_failure() {
+    /// `x⁺ = x + u`.
+    struct Sum;
+    impl ddpkit::ad::Dynamics for Sum {
+        type Data<T: ddpkit::ad::Scalar> = ();
+        fn nx(&self) -> usize {
+            1
+        }
+        fn nu(&self) -> usize {
+            1
+        }
+        fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+        fn step<T: ddpkit::ad::Scalar>(&self, _: &mut (), x: &[T], u: &[T], xn: &mut [T]) {
+            xn[0] = x[0] + u[0];
+        }
+    }
+    let terminal = QuadraticCost::terminal(vec![1.0], vec![0.0]).unwrap();
+    let p = Problem::new(Sum, HugeEarlyCurvature, terminal, vec![0.0], 2).unwrap();
+    let guess = vec![vec![0.0]; 2];
+    let exact = ddpkit::ddp::DdpOptions {
+        strategy: ddpkit::ddp::Strategy::Exact,
+        ..Default::default()
+    };
+    let results = [
+        (
+            "ilqr",
+            ilqr::solve(&p, Settings::default(), &guess).unwrap(),
+        ),
+        (
+            "ddp-exact",
+            ddpkit::ddp::solve(&p, Settings::default(), exact, &guess).unwrap(),
+        ),
+    ];
+    for (name, r) in results {
+        assert_eq!(
+            r.status,
+            ddpkit::ocp::Status::Converged {
+                test: ddpkit::ocp::ConvergenceTest::Gradient
+            },
+            "{name}"
+        );
+        assert_eq!((r.iterations, r.cost), (0, 0.0), "{name}");
+        assert!(
+            r.gains[0][(0, 0)].is_finite(),
+            "{name}: K₀ = {:?}",
+            r.gains[0]
+        );
+    }
+}

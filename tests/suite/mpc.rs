@@ -325,12 +325,16 @@ fn extreme_tracking_plots_are_written() {
     let r = tracking::run(&spec).unwrap();
     let mut long = r.clone();
     long.period_ms = f64::INFINITY;
+    // No steps of an infinite period: a time axis of 0·∞ = NaN.
+    let mut none = long.clone();
+    none.steps = 0;
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         let dir = std::env::temp_dir().join(format!("ddpkit_extreme_plot_{}", std::process::id()));
         let out = [
             ddpkit::plots::tracking_svg(&dir, "big.svg", &r).map(|_| ()),
             ddpkit::plots::tracking_svg(&dir, "long.svg", &long).map(|_| ()),
+            ddpkit::plots::tracking_svg(&dir, "none.svg", &none).map(|_| ()),
         ];
         std::fs::remove_dir_all(&dir).ok();
         tx.send(out).ok();

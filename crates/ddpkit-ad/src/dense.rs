@@ -14,7 +14,8 @@
 //!
 //! Where `num_dual`'s formulas fail at points where the function is differentiable, these
 //! do not, so the two types can part there: `atan2(y, x)` at `x = 0` (num-dual differentiates
-//! `atan(y/x)`: NaN; here `(x·dy − y·dx)/(x² + y²)`, exact). At the points where a function is
+//! `atan(y/x)`: NaN; here the formula `(x·dy − y·dx)/(x² + y²)`, which holds there; it
+//! underflows to 0 where `x² + y²` does, below about 1e-154). At the points where a function is
 //! not differentiable the derivative parts are a convention, not a derivative: `hypot` and
 //! `atan2` at `(0, 0)` give 0 (num-dual: NaN), `sqrt` at 0 gives `±∞`, or NaN in a direction
 //! that does not move the argument (as num-dual), and `powf(0, p)` with a moving exponent NaN

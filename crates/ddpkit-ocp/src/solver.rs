@@ -1251,8 +1251,14 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
             // f_xᵀV_xx'f_x, a NaN in the second-order terms' x–x or u–x blocks): it reaches the
             // gains K and the value function here, at this knot. Unchecked, the next knot
             // reported it (one knot late), or, at knot 0, K₀ = NaN made every trial rollout NaN
-            // and λ climbed to `lambda_max`.
-            if !(self.vx.iter().all(|v| v.is_finite()) && all_finite_mat(&self.vxx)) {
+            // and λ climbed to `lambda_max`. At knot 0 only the gains are used (x₀ is fixed, V₀
+            // is never read), so there they are what is checked.
+            let finite = if k == 0 {
+                all_finite_mat(&kn.gain)
+            } else {
+                self.vx.iter().all(|v| v.is_finite()) && all_finite_mat(&self.vxx)
+            };
+            if !finite {
                 return Err(PassFailure::NonFinite(k));
             }
             std::mem::swap(&mut self.vx, &mut self.vx_next);
@@ -1434,9 +1440,6 @@ fn model_value(step: &[f64], quu: MatRef<'_, f64>, qu: &[f64], lambda: f64, hd: 
         .sum()
 }
 
-/// Whether every entry is finite. A sum of the entries is finite when they all are (a NaN or
-/// an infinity propagates), and is computed without branches; only a non-finite sum (a bad
-/// entry, or an overflow of huge finite entries) falls back to the entrywise test.
 /// Whether every entry is finite: the sum of the entries is finite (one pass of additions,
 /// about 70 ns for a 14 × 14 matrix on the machine of session 23, ahead of a branch-free
 /// `&` of `is_finite` at 75 ns and four lanes of `x·0` at 78 ns), else the entries one by one

@@ -19,9 +19,11 @@
 //! [`spatial`]); `q[i]`, `v[i]` belong to joint/body `i`, bodies numbered depth-first
 //! (`parent(i) < i`); gravity default `(0, 0, −9.81)` m/s² in the root (world) frame.
 //! Joint damping is stored but only applied after [`Model::set_apply_damping`]; joint
-//! friction is stored and never applied (both must be ≥ 0). A revolute or prismatic joint
-//! needs a `<limit>` element, as in the URDF specification; a continuous joint without one
-//! has no velocity or effort limit (`+∞`).
+//! friction is stored and never applied (both must be ≥ 0). Read from URDF text
+//! ([`Model::from_urdf_str`], [`Model::from_urdf_file`]), a revolute or prismatic joint needs a
+//! `<limit>` element, as in the URDF specification, and a continuous joint without one has no
+//! velocity or effort limit (`+∞`); [`Model::from_urdf_robot`] cannot tell and takes urdf-rs's
+//! zeros.
 //!
 //! ```
 //! use ddpkit_rbd::{aba, rnea, Model};

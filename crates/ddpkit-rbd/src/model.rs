@@ -345,10 +345,11 @@ fn with_location(text: &str, message: &str) -> String {
 /// so XML errors cannot occur; if one did, the scan stops there.
 fn joints_without_limit(text: &str) -> HashSet<String> {
     use quick_xml::events::{BytesStart, Event};
+    // By local name, as urdf-rs's deserializer reads it (`a:name="j1"` names the joint j1).
     let name_of = |e: &BytesStart<'_>| -> Option<String> {
-        e.try_get_attribute("name")
-            .ok()
+        e.attributes()
             .flatten()
+            .find(|a| a.key.local_name().as_ref() == b"name")
             .and_then(|a| a.unescape_value().ok().map(|v| v.into_owned()))
     };
     let mut reader = quick_xml::Reader::from_str(text);

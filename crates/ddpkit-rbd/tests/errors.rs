@@ -676,3 +676,21 @@ fn a_nan_mass_matrix_is_not_factored() {
         other => panic!("{other:?}"),
     }
 }
+
+/// A joint's name given with a namespace prefix (`a:name`) is the joint's name for urdf-rs, and
+/// so for the `<limit>` scan: the joint without one is refused, not loaded locked to [0, 0].
+#[test]
+fn a_prefixed_name_attribute_is_the_joints_name() {
+    let urdf = with_limit("revolute", "")
+        .replace("<robot name=\"r\">", "<robot name=\"r\" xmlns:a=\"urn:x\">")
+        .replace("<joint name=\"j1\"", "<joint a:name=\"j1\"");
+    assert!(urdf.contains("a:name=\"j1\""), "{urdf}");
+    let e = err(&urdf);
+    assert_eq!(
+        e,
+        RbdError::MissingJointLimit {
+            joint: "j1".into(),
+            kind: "revolute"
+        }
+    );
+}
