@@ -5,6 +5,21 @@ use ddpkit::ilqr;
 use ddpkit::ocp::{Problem, ProblemError, QuadraticCost, Settings};
 use ddpkit::problems::{Pendulum, PendulumSpec};
 
+/// The items of this file's one-state, one-control test models (no workspace), `Dynamics` and
+/// `Cost` alike.
+macro_rules! one_state_one_control {
+    () => {
+        type Data<T: ddpkit::ad::Scalar> = ();
+        fn nx(&self) -> usize {
+            1
+        }
+        fn nu(&self) -> usize {
+            1
+        }
+        fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+    };
+}
+
 fn pendulum_dynamics() -> Discretized<Pendulum> {
     Discretized::new(Pendulum::default(), Integrator::Euler, 0.01).unwrap()
 }
@@ -239,14 +254,7 @@ fn non_finite_rollout_is_a_numerical_failure_with_the_knot() {
 struct LogBarrier;
 
 impl ddpkit::ad::Dynamics for LogBarrier {
-    type Data<T: ddpkit::ad::Scalar> = ();
-    fn nx(&self) -> usize {
-        1
-    }
-    fn nu(&self) -> usize {
-        1
-    }
-    fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+    one_state_one_control!();
     fn step<T: ddpkit::ad::Scalar>(&self, _: &mut (), x: &[T], u: &[T], xn: &mut [T]) {
         xn[0] = x[0] + (u[0] + (-u[0] + 2.0).ln()) * 0.1;
     }
@@ -591,14 +599,7 @@ fn extreme_setting_values_print_short() {
 struct Explosive;
 
 impl ddpkit::ad::Dynamics for Explosive {
-    type Data<T: ddpkit::ad::Scalar> = ();
-    fn nx(&self) -> usize {
-        1
-    }
-    fn nu(&self) -> usize {
-        1
-    }
-    fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+    one_state_one_control!();
     fn step<T: ddpkit::ad::Scalar>(&self, _: &mut (), x: &[T], u: &[T], xn: &mut [T]) {
         xn[0] = x[0] * 1e200 + u[0];
     }
@@ -655,14 +656,7 @@ fn an_overflowing_backward_pass_is_a_numerical_failure() {
 struct NanCrossTerm;
 
 impl ddpkit::ad::Dynamics for NanCrossTerm {
-    type Data<T: ddpkit::ad::Scalar> = ();
-    fn nx(&self) -> usize {
-        1
-    }
-    fn nu(&self) -> usize {
-        1
-    }
-    fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+    one_state_one_control!();
     fn step<T: ddpkit::ad::Scalar>(&self, _: &mut (), x: &[T], u: &[T], xn: &mut [T]) {
         xn[0] = x[0] + u[0];
     }
@@ -860,14 +854,7 @@ fn huge_dimensions_are_refused_not_overflowed() {
 struct HugeEarlyCurvature;
 
 impl ddpkit::ad::Cost for HugeEarlyCurvature {
-    type Data<T: ddpkit::ad::Scalar> = ();
-    fn nx(&self) -> usize {
-        1
-    }
-    fn nu(&self) -> usize {
-        1
-    }
-    fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+    one_state_one_control!();
     fn n_residuals(&self) -> usize {
         2
     }
@@ -905,14 +892,7 @@ fn an_overflow_of_the_unused_first_value_function_is_no_failure() {
     /// `x⁺ = x + u`.
     struct Sum;
     impl ddpkit::ad::Dynamics for Sum {
-        type Data<T: ddpkit::ad::Scalar> = ();
-        fn nx(&self) -> usize {
-            1
-        }
-        fn nu(&self) -> usize {
-            1
-        }
-        fn create_data<T: ddpkit::ad::Scalar>(&self) {}
+        one_state_one_control!();
         fn step<T: ddpkit::ad::Scalar>(&self, _: &mut (), x: &[T], u: &[T], xn: &mut [T]) {
             xn[0] = x[0] + u[0];
         }
