@@ -354,48 +354,39 @@ fn joints_without_limit(text: &str) -> HashSet<String> {
     };
     let mut reader = quick_xml::Reader::from_str(text);
     let mut missing = HashSet::new();
-    // Element depth (`<robot>` is 1, its children 2) and the joint being read with whether a
-    // `<limit>` was seen in it.
+    // Depth of the open elements (`<robot>`'s children are at 2) and the joint being read,
+    // with whether a `<limit>` was seen in it.
     let mut depth = 0usize;
     let mut joint: Option<(Option<String>, bool)> = None;
     loop {
-        match reader.read_event() {
-            Ok(Event::Start(e)) => {
-                depth += 1;
-                match (depth, e.local_name().as_ref()) {
-                    (2, b"joint") => joint = Some((name_of(&e), false)),
-                    (3, b"limit") => {
-                        if let Some((_, seen)) = &mut joint {
-                            *seen = true;
-                        }
-                    }
-                    _ => {}
-                }
-            }
-            Ok(Event::Empty(e)) => match (depth + 1, e.local_name().as_ref()) {
-                (2, b"joint") => {
-                    if let Some(name) = name_of(&e) {
-                        missing.insert(name);
-                    }
-                }
-                (3, b"limit") => {
-                    if let Some((_, seen)) = &mut joint {
-                        *seen = true;
-                    }
-                }
-                _ => {}
-            },
+        let (e, empty) = match reader.read_event() {
+            Ok(Event::Start(e)) => (e, false),
+            Ok(Event::Empty(e)) => (e, true),
             Ok(Event::End(_)) => {
                 if depth == 2 {
                     if let Some((Some(name), false)) = joint.take() {
                         missing.insert(name);
                     }
-                    joint = None;
                 }
                 depth = depth.saturating_sub(1);
+                continue;
             }
             Ok(Event::Eof) | Err(_) => break,
-            Ok(_) => {}
+            Ok(_) => continue,
+        };
+        match (depth + 1, e.local_name().as_ref()) {
+            // A self-closing `<joint/>` has no children, so no `<limit>`.
+            (2, b"joint") if empty => missing.extend(name_of(&e)),
+            (2, b"joint") => joint = Some((name_of(&e), false)),
+            (3, b"limit") => {
+                if let Some((_, seen)) = &mut joint {
+                    *seen = true;
+                }
+            }
+            _ => {}
+        }
+        if !empty {
+            depth += 1;
         }
     }
     missing
