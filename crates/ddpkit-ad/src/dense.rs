@@ -14,8 +14,8 @@
 //!
 //! Where `num_dual`'s formulas fail at points where the function is differentiable, these
 //! do not, so the two types can part there: `atan2(y, x)` at `x = 0` (num-dual differentiates
-//! `atan(y/x)`: NaN; here the formula `(x·dy − y·dx)/(x² + y²)`, which holds there; it
-//! underflows to 0 where `x² + y²` does, below about 1e-154). At the points where a function is
+//! `atan(y/x)`: NaN; here the formula `(x·dy − y·dx)/(x² + y²)`, which holds there, scaled
+//! by `hypot(x, y)` so that it holds from the subnormal numbers to `f64::MAX`). At the points where a function is
 //! not differentiable the derivative parts are a convention, not a derivative: `hypot` and
 //! `atan2` at `(0, 0)` give 0 (num-dual: NaN), `sqrt` at 0 gives `±∞`, or NaN in a direction
 //! that does not move the argument (as num-dual), and `powf(0, p)` with a moving exponent NaN
@@ -632,8 +632,12 @@ impl<const N: usize> nalgebra::ComplexField for DenseDual<N> {
     #[inline]
     fn hypot(self, other: Self) -> Self {
         let h = self.re.hypot(other.re);
-        let inv = if h == 0.0 { 0.0 } else { 1.0 / h };
-        let (a, b) = (self.re * inv, other.re * inv);
+        // x/h and y/h as quotients (not x·(1/h)): 1/h overflows for a subnormal h.
+        let (a, b) = if h == 0.0 {
+            (0.0, 0.0)
+        } else {
+            (self.re / h, other.re / h)
+        };
         let mut eps = [0.0; N];
         for ((e, x), y) in eps.iter_mut().zip(&self.eps).zip(&other.eps) {
             *e = a * *x + b * *y;
@@ -855,13 +859,19 @@ impl<const N: usize> nalgebra::RealField for DenseDual<N> {
             self
         }
     }
-    /// `atan2(y, x)`, `d = (x·dy − y·dx)/(x² + y²)`.
+    /// `atan2(y, x)`, `d = (x·dy − y·dx)/(x² + y²)`, evaluated as `((x/h)·dy − (y/h)·dx)/h`
+    /// with `h = hypot(x, y)`, so that neither `x² + y²` underflowing (below about 1e-154)
+    /// nor overflowing (above about 1e154) loses the derivative. At `h = 0` and at an infinite
+    /// `h` the derivative parts are 0 (at infinity, the limit).
     #[inline]
     fn atan2(self, other: Self) -> Self {
         let (y, x) = (self.re, other.re);
-        let r2 = x * x + y * y;
-        let inv = if r2 == 0.0 { 0.0 } else { 1.0 / r2 };
-        let (a, b) = (x * inv, -y * inv);
+        let h = x.hypot(y);
+        let (a, b) = if h == 0.0 || h == f64::INFINITY {
+            (0.0, 0.0)
+        } else {
+            (x / h / h, -(y / h) / h)
+        };
         let mut eps = [0.0; N];
         for ((e, dy), dx) in eps.iter_mut().zip(&self.eps).zip(&other.eps) {
             *e = a * *dy + b * *dx;

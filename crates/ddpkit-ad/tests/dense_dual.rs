@@ -284,3 +284,44 @@ fn atan2_and_hypot_at_the_axes() {
     assert_eq!(o0.atan2(o1).eps, [0.0, 0.0]);
     assert_eq!(o0.hypot(o1).eps, [0.0, 0.0]);
 }
+
+/// atan2 and hypot keep their derivatives at magnitudes where `x² + y²` underflows (1e-200)
+/// or overflows (1e200), and near the subnormal numbers: against the closed forms
+/// (x, −y)/(x² + y²) and (x, y)/h computed with the magnitude factored out by hand.
+#[test]
+fn atan2_and_hypot_at_extreme_magnitudes() {
+    for s in [1e-200, 1e-160, 1e-300, 1e160, 1e200, 1e300] {
+        let (yv, xv) = (3.0 * s, 4.0 * s);
+        let y = DenseDual::<2>::variable(yv, 0);
+        let x = DenseDual::<2>::variable(xv, 1);
+        let t = y.atan2(x);
+        assert_eq!(t.re, 0.75_f64.atan());
+        // ∂/∂y = x/(x² + y²) = 4/(25 s), ∂/∂x = −y/(x² + y²) = −3/(25 s).
+        let want = [4.0 / 25.0 / s, -3.0 / 25.0 / s];
+        for (g, w) in t.eps.iter().zip(want) {
+            assert!(
+                (g - w).abs() <= 4.0 * f64::EPSILON * w.abs(),
+                "s = {s:e}: {g:e} vs {w:e}"
+            );
+        }
+        let h = x.hypot(y);
+        assert!(
+            (h.re - 5.0 * s).abs() <= 2.0 * f64::EPSILON * 5.0 * s,
+            "s = {s:e}"
+        );
+        // ∂h/∂y = y/h = 0.6, ∂h/∂x = x/h = 0.8.
+        for (g, w) in h.eps.iter().zip([0.6, 0.8]) {
+            assert!(
+                (g - w).abs() <= 4.0 * f64::EPSILON,
+                "s = {s:e}: {g:e} vs {w:e}"
+            );
+        }
+    }
+    // A subnormal h: the quotient x/h is 1, not x·(1/h) = x·∞.
+    let tiny = 5e-324;
+    let h = DenseDual::<2>::variable(tiny, 0).hypot(DenseDual::<2>::variable(0.0, 1));
+    assert_eq!(h.eps, [1.0, 0.0]);
+    // Infinite h: the limit 0 for atan2.
+    let t = DenseDual::<2>::variable(1.0, 0).atan2(DenseDual::<2>::variable(f64::INFINITY, 1));
+    assert_eq!(t.eps, [0.0, 0.0]);
+}
