@@ -731,10 +731,13 @@ fn main() {
     println!("test result: ok. {} passed (allocations)", checks.len());
 }
 
-/// Wait (up to 10 s) until this process runs only the main thread again. A dropped rayon pool
-/// does not join its workers: they exit in the background, and an exiting thread may allocate
-/// (seen once in CI: 1 allocation between two MPC steps of the check after the two-thread
-/// one). Reads `Threads:` in /proc/self/status, between checks only; elsewhere, no wait.
+/// Wait until this process runs only the main thread again, and fail if other threads are
+/// still alive after 60 s (they exit within milliseconds: measured 0.03–5 ms per wait). A
+/// dropped rayon pool does not join its workers: they exit in the background, and an exiting
+/// thread may allocate (seen once in CI: 1 allocation between two MPC steps of the check after
+/// the two-thread one), so the next check must not start before they are gone. Reads
+/// `Threads:` in /proc/self/status, between checks only; elsewhere, no wait. Where that file
+/// does not exist, no wait.
 fn wait_for_other_threads_to_exit() {
     let threads = || -> Option<usize> {
         let status = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -744,7 +747,12 @@ fn wait_for_other_threads_to_exit() {
             .and_then(|n| n.trim().parse().ok())
     };
     let start = std::time::Instant::now();
-    while threads().is_some_and(|n| n > 1) && start.elapsed().as_secs() < 10 {
+    while let Some(n @ 2..) = threads() {
+        assert!(
+            start.elapsed().as_secs() < 60,
+            "{} threads besides the main one still alive 60 s after the last check",
+            n - 1
+        );
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
 }
