@@ -313,6 +313,15 @@ impl ProblemFile {
         if spec.task.horizon == 0 {
             return Err(field("task.horizon", "expected at least 1 knot".into()));
         }
+        if spec.task.horizon > ddpkit_ocp::MAX_HORIZON {
+            return Err(field(
+                "task.horizon",
+                format!(
+                    "{} knots: expected at most 10,000,000 (MAX_HORIZON)",
+                    spec.task.horizon
+                ),
+            ));
+        }
         if !(spec.task.dt.is_finite() && spec.task.dt > 0.0) {
             return Err(field(
                 "task.dt",

@@ -1212,20 +1212,21 @@ fn oversized_runs_exit_2_before_allocating() {
         &text.replace("dt = 0.01", "dt = 1e-300"),
     );
     one_line(&out, &["mpc.duration", "expected 1 to 1000000"]);
-    // A horizon beyond MAX_HORIZON: rejected before the window's targets are collected. The
-    // errors of a file's problem name the file.
-    let out = mpc_file(
-        "mpc_long_horizon.toml",
-        &text.replace("horizon = 30", "horizon = 9223372036854775807"),
-    );
-    one_line(
-        &out,
-        &[
-            "mpc_long_horizon.toml: ",
-            "horizon",
-            "at most 10,000,000 knots",
-        ],
-    );
+    // A horizon beyond MAX_HORIZON: refused when the file is loaded, naming the file and the
+    // field (before session 24 only at build time, as `invalid setting horizon`).
+    for horizon in ["10000001", "9223372036854775807"] {
+        let out = mpc_file(
+            "mpc_long_horizon.toml",
+            &text.replace("horizon = 30", &format!("horizon = {horizon}")),
+        );
+        one_line(
+            &out,
+            &[
+                "mpc_long_horizon.toml: field 'task.horizon': ",
+                &format!("{horizon} knots: expected at most 10,000,000 (MAX_HORIZON)"),
+            ],
+        );
+    }
     // A horizon whose solver workspace exceeds the default 8 GiB (10⁶ Panda knots, about
     // 13.5 GB): refused before the problem is built (tests/allocations.rs counts that); and
     // the same file with a smaller limit of its own.
