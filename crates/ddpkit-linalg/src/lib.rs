@@ -112,16 +112,36 @@ impl RegularizedCholesky {
             });
         }
         self.valid = false;
+        // The first row of the lower triangle with a non-finite entry: its pivot is the first
+        // that a non-finite number reaches (entry (i, j), j ≤ i, enters pivots i and later).
+        let mut bad_row = n;
         for j in 0..n {
             for i in j..n {
                 let v = a[(i, j)] + if i == j { shift } else { 0.0 };
                 if !v.is_finite() {
-                    return Err(LinalgError::NotPositiveDefinite { dim: n, pivot: j });
+                    bad_row = bad_row.min(i);
                 }
                 self.l[(i, j)] = v;
             }
         }
         let stack = MemStack::new(&mut self.buf);
+        if bad_row < n {
+            // The leading block before that row is finite: a pivot ≤ 0 in it comes first.
+            let lead = self.l.as_mut().submatrix_mut(0, 0, bad_row, bad_row);
+            let pivot = match llt::factor::cholesky_in_place(
+                lead,
+                Default::default(),
+                Par::Seq,
+                stack,
+                Default::default(),
+            ) {
+                Err(llt::factor::LltError::NonPositivePivot { index }) => index,
+                Ok(_) => (0..bad_row)
+                    .find(|&j| !(self.l[(j, j)].is_finite() && self.l[(j, j)] > 0.0))
+                    .unwrap_or(bad_row),
+            };
+            return Err(LinalgError::NotPositiveDefinite { dim: n, pivot });
+        }
         match llt::factor::cholesky_in_place(
             self.l.as_mut(),
             Default::default(),
@@ -615,6 +635,38 @@ mod tests {
         }
     }
 
+    /// The reported pivot is the first one the factorization cannot take: a non-finite entry
+    /// (i, j) of the lower triangle reaches pivot i first (not j), and a pivot ≤ 0 before row
+    /// i comes before it.
+    #[test]
+    fn the_first_failing_pivot_is_reported() {
+        let pivot = |a: &Mat<f64>| match RegularizedCholesky::new(a.nrows()).factor(a.as_ref(), 0.0)
+        {
+            Err(LinalgError::NotPositiveDefinite { pivot, .. }) => pivot,
+            other => panic!("{other:?}"),
+        };
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut a = spd(5);
+            a[(3, 0)] = bad;
+            assert_eq!(pivot(&a), 3);
+            a[(2, 1)] = bad;
+            assert_eq!(pivot(&a), 2);
+            // A non-positive pivot in the finite leading block comes first.
+            a[(1, 1)] = -1.0;
+            assert_eq!(pivot(&a), 1);
+            // A non-finite diagonal entry: its own pivot.
+            let mut d = spd(5);
+            d[(4, 4)] = bad;
+            assert_eq!(pivot(&d), 4);
+            d[(0, 0)] = bad;
+            assert_eq!(pivot(&d), 0);
+        }
+        // Without non-finite entries, faer's pivot: the 3rd diagonal made negative.
+        let mut a = spd(5);
+        a[(2, 2)] = -1e3;
+        assert_eq!(pivot(&a), 2);
+    }
+
     #[test]
     fn indefinite_is_reported_not_panicked() {
         let mut a = spd(4);
@@ -631,7 +683,10 @@ mod tests {
         let mut nan = spd(3);
         nan[(1, 0)] = f64::NAN;
         let mut ch3 = RegularizedCholesky::new(3);
-        assert!(ch3.factor(nan.as_ref(), 0.0).is_err());
+        assert!(matches!(
+            ch3.factor(nan.as_ref(), 0.0),
+            Err(LinalgError::NotPositiveDefinite { dim: 3, pivot: 1 })
+        ));
         assert!(matches!(
             ch3.factor(a.as_ref(), 0.0),
             Err(LinalgError::Dimension { .. })
