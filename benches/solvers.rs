@@ -1,13 +1,56 @@
 //! iLQR vs DDP: one iteration from the initial guess (rollout, derivatives at every knot,
-//! backward pass, line search — Crocoddyl's benchmark convention) and a full solve, on the
-//! pendulum problems and panda-reach.
-use criterion::{criterion_group, criterion_main, Criterion};
+//! backward pass, line search — Crocoddyl's benchmark convention), its derivative phase and its
+//! backward pass, and a full solve, on the pendulum problems and panda-reach.
+//!
+//! The iterations are timed as `ddpkit bench` times them: `Solver::solve_into` into a result
+//! kept across calls, so neither the result's copies of the trajectories and gains nor their
+//! deallocation are in the time. The two phases (`derivatives/…`, `backward/…`) are the
+//! solver's own phase timers of the same one-iteration solve (`IterationRecord::derivatives_ms`
+//! and `backward_ms`, λ search included), handed to criterion through `iter_custom`: each
+//! sample runs whole iterations and counts only that phase.
+use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion};
 use ddpkit::ad::{Cost, Dynamics, DynamicsDerivatives};
 use ddpkit::ddp::{self, DdpOptions, Strategy};
 use ddpkit::ilqr;
-use ddpkit::ocp::{Problem, Settings};
+use ddpkit::ocp::{Curvature, IterationRecord, Problem, Settings, SolveResult, Solver};
 use ddpkit::problems::{PendulumSpec, ReachSpec};
 use std::hint::black_box;
+use std::time::Duration;
+
+/// One iteration, its derivative phase and its backward pass, for one solver.
+fn bench_iteration<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
+    g: &mut BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    solver_name: &str,
+    mut solver: Solver<'_, D, C, CT, S>,
+    us: &[Vec<f64>],
+) {
+    let mut out = SolveResult::empty();
+    let mut quiet = |_: &IterationRecord| {};
+    g.bench_function(format!("iteration/{solver_name}"), |b| {
+        b.iter(|| {
+            solver.solve_into(us, &mut quiet, &mut out).unwrap();
+            black_box(out.cost)
+        })
+    });
+    type Part = fn(&IterationRecord) -> f64;
+    let parts: [(&str, Part); 2] = [
+        ("derivatives", |r| r.derivatives_ms),
+        ("backward", |r| r.backward_ms),
+    ];
+    for (part, ms) in parts {
+        g.bench_function(format!("{part}/{solver_name}"), |b| {
+            b.iter_custom(|iters| {
+                let mut total = Duration::ZERO;
+                for _ in 0..iters {
+                    solver.solve_into(us, &mut quiet, &mut out).unwrap();
+                    let record = out.log.first().expect("one iteration recorded");
+                    total += Duration::from_secs_f64(ms(record) * 1e-3);
+                }
+                total
+            })
+        });
+    }
+}
 
 fn bench_problem<D: Dynamics, C: Cost, CT: Cost>(
     c: &mut Criterion,
@@ -27,21 +70,35 @@ fn bench_problem<D: Dynamics, C: Cost, CT: Cost>(
         strategy: Strategy::Exact,
         ..Default::default()
     };
-    let mut il = ilqr::ilqr(problem, one.clone()).unwrap();
-    g.bench_function("iteration/ilqr", |b| {
-        b.iter(|| black_box(il.solve(us).unwrap()))
-    });
-    let mut de = ddp::ddp(problem, one.clone(), exact).unwrap();
-    g.bench_function("iteration/ddp-exact", |b| {
-        b.iter(|| black_box(de.solve(us).unwrap()))
-    });
+    bench_iteration(
+        &mut g,
+        "ilqr",
+        ilqr::ilqr(problem, one.clone()).unwrap(),
+        us,
+    );
+    bench_iteration(
+        &mut g,
+        "ddp-exact",
+        ddp::ddp(problem, one.clone(), exact).unwrap(),
+        us,
+    );
     if full_solve {
+        let mut out = SolveResult::empty();
+        let mut quiet = |_: &IterationRecord| {};
         let mut il = ilqr::ilqr(problem, Settings::default()).unwrap();
         g.bench_function("solve/ilqr", |b| {
-            b.iter(|| black_box(il.solve(us).unwrap()))
+            b.iter(|| {
+                il.solve_into(us, &mut quiet, &mut out).unwrap();
+                black_box(out.cost)
+            })
         });
         let mut dd = ddp::ddp(problem, Settings::default(), DdpOptions::default()).unwrap();
-        g.bench_function("solve/ddp", |b| b.iter(|| black_box(dd.solve(us).unwrap())));
+        g.bench_function("solve/ddp", |b| {
+            b.iter(|| {
+                dd.solve_into(us, &mut quiet, &mut out).unwrap();
+                black_box(out.cost)
+            })
+        });
     }
     g.finish();
 }

@@ -42,6 +42,12 @@ pub struct BenchResult {
     pub backward_ms_median: f64,
     /// Median time of the forward pass with line search (ms).
     pub forward_ms_median: f64,
+    /// Median of the rest of each timed iteration (ms): `iteration − derivatives − backward −
+    /// forward` per trial, which is the nominal's rollout and cost (before the derivatives),
+    /// the convergence tests and the solver's bookkeeping. With the three parts it accounts
+    /// for the whole iteration (medians of per-trial values, so the four medians need not add
+    /// up to `iter_ms_median` exactly). `null` when the parts are.
+    pub rest_ms_median: f64,
     /// Backward passes the timed iteration ran (more than 1 when λ had to be raised).
     pub backward_passes: usize,
     /// Median wall time (ms) of the full solves' iterations that ran the derivatives and a
@@ -215,6 +221,12 @@ where
         derivatives_ms_median: median(&mut col(1)),
         backward_ms_median: median(&mut col(2)),
         forward_ms_median: median(&mut col(3)),
+        rest_ms_median: median(
+            &mut parts
+                .iter()
+                .map(|p| p[0] - p[1] - p[2] - p[3])
+                .collect::<Vec<_>>(),
+        ),
         backward_passes: passes,
         one_pass_iter_ms_median: median(&mut one_pass),
         one_pass_iterations: one_pass.len(),
@@ -227,9 +239,10 @@ where
 }
 
 impl BenchResult {
-    /// A human-readable block. A median over no samples (the solve stopped before its first
-    /// iteration, or no iteration of the full solves ran a single backward pass) reads `n/a`,
-    /// as it is `null` in the JSON.
+    /// A human-readable block. A median over no samples (the timed solve recorded no
+    /// iteration: it converged at its first test, which comes after the first backward pass,
+    /// or failed before it; or no iteration of the full solves ran a single backward pass)
+    /// reads `n/a`, as it is `null` in the JSON.
     pub fn describe(&self) -> String {
         let ms = |x: f64, digits: usize| {
             if x.is_finite() {
@@ -240,14 +253,16 @@ impl BenchResult {
         };
         let stopped = if self.backward_passes == 0 {
             format!(
-                " (the solve stopped before its first iteration: {})",
+                " (the timed solve recorded no iteration: it ended at a convergence test \
+                 after its first backward pass, before a forward pass, or failed before \
+                 that; the full solve: {})",
                 self.status
             )
         } else {
             String::new()
         };
         format!(
-            "{} / {} (N = {}, threads = {}, {} trials)\n  one iteration: median {}, min {}, {} backward pass(es){}\n    derivatives {}, backward {}, forward {} (medians)\n  full solve: median {}, {} iterations, cost {} ({})\n    iterations with one backward pass: median {} ({} of them)",
+            "{} / {} (N = {}, threads = {}, {} trials)\n  one iteration: median {}, min {}, {} backward pass(es){}\n    derivatives {}, backward {}, forward {}, rest (nominal's rollout and cost) {} (medians)\n  full solve: median {}, {} iterations, cost {} ({})\n    iterations with one backward pass: median {} ({} of them)",
             self.problem,
             self.solver,
             self.horizon,
@@ -260,6 +275,7 @@ impl BenchResult {
             ms(self.derivatives_ms_median, 3),
             ms(self.backward_ms_median, 3),
             ms(self.forward_ms_median, 3),
+            ms(self.rest_ms_median, 3),
             ms(self.solve_ms_median, 1),
             self.iterations,
             crate::harness::CostFmt(self.cost),

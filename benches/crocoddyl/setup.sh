@@ -14,6 +14,18 @@ if [ -x "$V/bin/python" ]; then
     exit 1
   fi
 fi
-python3 -m venv "$V"
+# The pinned wheels (numpy 2.3.5 among them) need CPython 3.11 or newer (cp311+ wheels), and
+# the venv module (Debian/Ubuntu: the python3-venv package).
+PY=${PYTHON:-python3}
+if ! "$PY" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else 1)' 2>/dev/null; then
+  ver=$("$PY" -c 'import platform; print(platform.python_version())' 2>/dev/null || echo 'not a Python found on the PATH')
+  echo "error: $PY is $ver: the pinned wheels need Python >= 3.11 (set PYTHON to one)" >&2
+  exit 1
+fi
+if ! "$PY" -c 'import venv, ensurepip' 2>/dev/null; then
+  echo "error: $PY has no venv/ensurepip module (Debian/Ubuntu: apt install python3-venv)" >&2
+  exit 1
+fi
+"$PY" -m venv "$V"
 "$V/bin/pip" install -q --no-deps -r "$here/requirements.txt"
 "$V/bin/python" -c 'import crocoddyl, pinocchio; print("peers ready:", crocoddyl.__version__, pinocchio.__version__)'

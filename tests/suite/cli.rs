@@ -1152,6 +1152,7 @@ fn bench_json_has_the_documented_fields() {
         "derivatives_ms_median",
         "backward_ms_median",
         "forward_ms_median",
+        "rest_ms_median",
         "solve_ms_median",
         "cost",
         "one_pass_iter_ms_median",
@@ -1175,6 +1176,8 @@ fn bench_json_has_the_documented_fields() {
         "{one_pass} of 2 × {iterations}"
     );
     assert!(doc["iter_ms_min"].as_f64() <= doc["iter_ms_median"].as_f64());
+    // The rest (the nominal's rollout and cost) is part of the iteration, not all of it.
+    assert!(doc["rest_ms_median"].as_f64() < doc["iter_ms_median"].as_f64());
 }
 
 /// Sizes that would only end in an allocation failure are typed errors (exit 2, one line
