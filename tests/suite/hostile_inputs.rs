@@ -644,22 +644,24 @@ fn urdf_cases() -> Vec<(String, String, Option<Outcome>)> {
             None,
         );
     }
-    for axis in [
-        "0 0 0",
-        "1e-300 0 0",
-        "1e308 1e308 1e308",
-        "1e400 0 0",
-        "NaN 0 1",
-        "1 0",
-        "x y z",
-        "1e-200 1e-200 1e-200",
+    // A zero or tiny (below 1e-12) axis is refused, a huge finite one normalised (session
+    // 24: its squared norm overflowed and the joint moved nothing), a non-finite one refused.
+    for (axis, expect) in [
+        ("0 0 0", Rejected),
+        ("1e-300 0 0", Rejected),
+        ("1e308 1e308 1e308", Loaded),
+        ("1e400 0 0", Rejected),
+        ("NaN 0 1", Rejected),
+        ("1 0", Rejected),
+        ("x y z", Rejected),
+        ("1e-200 1e-200 1e-200", Rejected),
     ] {
         let j = joint("j", "revolute", "r", "a")
             .replace("<axis xyz=\"0 0 1\"/>", &format!("<axis xyz=\"{axis}\"/>"));
         add(
             &format!("axis '{axis}'"),
             robot(&format!("{}{}{}", link("r", "1"), link("a", "1"), j)),
-            None,
+            Some(expect),
         );
     }
     for (limit, expect) in [

@@ -598,7 +598,9 @@ pub(crate) fn crba_derivative_core<T: Scalar>(data: &mut Data<T>, q: &[T], dq: &
 /// `pᴬₚ += ᵖXᵢ* pᵃ`.
 /// Pass 3: `a'ᵢ = ⁱXₚaₚ + cᵢ`, `q̈ᵢ = (uᵢ − Uᵢᵀa'ᵢ)/Dᵢ`, `aᵢ = a'ᵢ + Sᵢq̈ᵢ`.
 ///
-/// Result in [`Data::ddq`].
+/// Result in [`Data::ddq`]. Errors with [`RbdError::NotPositiveDefinite`] (the joint `i`)
+/// if a `Dᵢ` is `≤ 0` or NaN: `M(q)` is then not positive definite (or an input is NaN), and
+/// no acceleration is defined.
 ///
 /// ABA is the faster forward dynamics on the 7-DoF Panda at every scalar type measured
 /// (f64: ≈ 1.1 µs against ≈ 1.5 µs for [`forward_dynamics_crba`] when measured; current figures
@@ -651,6 +653,14 @@ pub fn aba<'d, T: Scalar>(
             let u = mv6(&data.ia[i], &s);
             (u, s.dot(&u), s.dot(&data.pa[i]))
         };
+        // Dᵢ ≤ 0 or NaN (a joint that moves nothing at this q, a NaN input): M is not
+        // positive definite, and 1/Dᵢ would spread inf and NaN through every joint.
+        if d.partial_cmp(&T::zero()) != Some(std::cmp::Ordering::Greater) {
+            return Err(RbdError::NotPositiveDefinite {
+                pivot: i,
+                value: d.to_subset().unwrap_or(f64::NAN),
+            });
+        }
         let d_inv = T::one() / d;
         let mut ui = tau[i] - sp;
         if damp {
@@ -686,7 +696,7 @@ pub fn aba<'d, T: Scalar>(
 /// `M = LLᵀ` (in-place, allocation-free). Same result as [`aba`]; also leaves
 /// [`Data::mass_matrix`] and [`Data::nle`] filled. Result in [`Data::ddq`].
 ///
-/// Errors with [`RbdError::NotPositiveDefinite`] if a Cholesky pivot is `≤ 0`.
+/// Errors with [`RbdError::NotPositiveDefinite`] if a Cholesky pivot is `≤ 0` or NaN.
 pub fn forward_dynamics_crba<'d, T: Scalar>(
     model: &Model,
     data: &'d mut Data<T>,

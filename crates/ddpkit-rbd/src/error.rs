@@ -66,8 +66,10 @@ pub enum RbdError {
         value: f64,
     },
 
-    /// A link mass is negative or non-finite, or the body of a movable joint has no mass
-    /// after merging its fixed children.
+    /// A link mass is negative or non-finite, or a movable joint moves nothing (after merging
+    /// fixed children: a prismatic joint with no mass in its subtree, a revolute joint with
+    /// no inertia about its axis in its body and no mass or inertia after it), which would
+    /// give the mass matrix a zero diagonal entry at every configuration.
     #[error("link '{link}': invalid mass {mass}: {reason}")]
     InvalidMass {
         /// Link name.
@@ -248,10 +250,14 @@ pub enum RbdError {
         got: usize,
     },
 
-    /// The joint-space mass matrix is not numerically positive definite (Cholesky pivot ≤ 0).
-    #[error("mass matrix is not positive definite: Cholesky pivot {pivot} is {value}")]
+    /// The joint-space mass matrix is not numerically positive definite: a pivot of its
+    /// factorization is ≤ 0 or NaN. For [`forward_dynamics_crba`](crate::forward_dynamics_crba)
+    /// the Cholesky pivot `j`; for [`aba`](crate::aba) the articulated inertia of joint `i`
+    /// along its axis, `Dᵢ = SᵢᵀIᴬᵢSᵢ` (the pivots of the `LᵀDL` factorization of `M` that ABA
+    /// performs, leaves to root).
+    #[error("mass matrix is not positive definite: pivot {pivot} is {value}")]
     NotPositiveDefinite {
-        /// Index of the failing pivot.
+        /// Index of the failing pivot (for ABA: the joint).
         pivot: usize,
         /// Real part of the pivot value.
         value: f64,

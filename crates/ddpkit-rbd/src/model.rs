@@ -446,9 +446,15 @@ impl Model {
     ///   into their parent body (mass properties summed exactly), each link keeps a frame.
     /// * Joint origin `(xyz, rpy)` gives `parentMjoint = (Rz(y)Ry(p)Rx(r), xyz)`; the axis
     ///   is normalised.
-    /// * Validation: finite numbers, mass ≥ 0, SPD inertia for massive links, triangle
-    ///   inequality, mass > 0 for every movable body after merging, a proper tree, `<limit>`
-    ///   ranges and `<dynamics>` coefficients ≥ 0.
+    /// * Validation: finite numbers, mass ≥ 0, rotational inertia positive semidefinite and
+    ///   within the triangle inequality for every link (a point mass, zero inertia, is
+    ///   accepted), a proper tree, `<limit>` ranges and `<dynamics>` coefficients ≥ 0, and
+    ///   every movable joint moving something (else `M(q)` has a zero diagonal entry at every
+    ///   `q`): a prismatic joint some mass in its subtree (`Mᵢᵢ` is the subtree's mass), a
+    ///   revolute or continuous joint either some inertia about its own axis in its body
+    ///   (`aᵀI_c a + m‖a × c‖² > 0`, after merging fixed children) or any mass or inertia
+    ///   in the bodies after it. A massless body with massive children (a pan-tilt yoke) is
+    ///   fine.
     /// * Limits are taken as `urdf_rs` gives them: a parsed `Robot` does not say whether a
     ///   joint had a `<limit>` element, and one without reads as all zeros (a revolute joint
     ///   locked to `[0, 0]`, a continuous one with velocity and effort limits 0).
@@ -555,7 +561,15 @@ impl Model {
             } else {
                 check_finite("joint", &j.name, "axis.xyz", &j.axis.xyz.0)?;
                 let axis = Vector3::from(j.axis.xyz.0);
-                let norm = axis.norm();
+                // The norm with the largest component factored out: `axis.norm()` squares
+                // the components, and above about 1.3e154 its infinite norm turned the axis
+                // into (0, 0, 0) (a joint that moves nothing).
+                let largest = axis.amax();
+                let norm = if largest > 0.0 {
+                    largest * (axis / largest).norm()
+                } else {
+                    0.0
+                };
                 if norm < 1e-12 {
                     return Err(RbdError::ZeroAxis {
                         joint: j.name.clone(),
@@ -660,15 +674,16 @@ impl Model {
                 placement,
             });
         }
-        // Whether each body's subtree (the body and every body after it) has any inertia:
-        // parents come before their children, so one backward sweep sums the subtrees.
-        let mut subtree_inertia: Vec<bool> = joints
-            .iter()
-            .map(|j| j.inertia.mass > 0.0 || j.inertia.inertia.trace() > 0.0)
-            .collect();
-        for b in (0..joints.len()).rev() {
-            if let (Some(p), true) = (joints[b].parent, subtree_inertia[b]) {
-                subtree_inertia[p] = true;
+        // For each body, whether the bodies after it (its strict subtree) have any mass, and
+        // any mass or inertia: parents come before their children, so one backward sweep
+        // collects the subtrees.
+        let n_b = joints.len();
+        let (mut below_mass, mut below_inertia) = (vec![false; n_b], vec![false; n_b]);
+        for b in (0..n_b).rev() {
+            if let Some(p) = joints[b].parent {
+                let i = &joints[b].inertia;
+                below_mass[p] |= below_mass[b] || i.mass > 0.0;
+                below_inertia[p] |= below_inertia[b] || i.mass > 0.0 || i.inertia.trace() > 0.0;
             }
         }
         for (b, j) in joints.iter().enumerate() {
@@ -705,15 +720,34 @@ impl Model {
             }
             // A joint that moves nothing with inertia gives M(q) a zero row at every q. A
             // massless body with massive children (a pan-tilt yoke, a link whose <inertial> is
-            // left out) is fine: what the joint moves is the subtree.
-            if !subtree_inertia[b] {
+            // left out) is fine: what the joint moves is the subtree. A prismatic joint's Mᵢᵢ
+            // is its subtree's mass, whatever the rotational inertias; a revolute joint's own
+            // body contributes aᵀI_c a + m‖a × c‖² (its axis a in the body frame), whatever
+            // the joint angles, and the bodies after it their mass or inertia (at some
+            // configurations).
+            let moves = match j.kind {
+                JointKind::Prismatic => i.mass > 0.0 || below_mass[b],
+                JointKind::Revolute | JointKind::Continuous => {
+                    let a = j.axis;
+                    let own = a.dot(&(i.inertia * a)) + i.mass * a.cross(&i.com).norm_squared();
+                    own > 0.0 || below_inertia[b]
+                }
+            };
+            if !moves {
+                let reason = match j.kind {
+                    JointKind::Prismatic => format!(
+                        "prismatic joint '{}' moves no mass: its body (after merging its fixed children) and every body after it are massless (rotational inertia does not resist a translation)",
+                        j.name
+                    ),
+                    _ => format!(
+                        "joint '{}' moves no inertia: its body (after merging its fixed children) has none about the joint's axis (massless, or a point mass on the axis) and every body after it is massless",
+                        j.name
+                    ),
+                };
                 return Err(RbdError::InvalidMass {
                     link: j.child_link.clone(),
                     mass: j.inertia.mass,
-                    reason: format!(
-                        "joint '{}' moves no mass: its body (after merging its fixed children) and every body after it are massless",
-                        j.name
-                    ),
+                    reason,
                 });
             }
         }

@@ -1,9 +1,11 @@
 //! The arm as an optimal-control model: forward dynamics as a [`SecondOrderSystem`] and the
 //! manipulator costs, so that `f_x`, `f_u`, the second-order terms and every cost derivative of
-//! a discretized arm come from automatic differentiation of the generic kernels, with no
-//! hand-written derivative of the dynamics: forward mode (`Dual64`, dense duals), the adjoint
-//! sweep of RNEA written generically over the scalar ([`crate::rnea_vjp`]) and run on dual
-//! numbers for second order. The reach cost's Gauss–Newton model, its frame Jacobian and the
+//! a discretized arm come from automatic differentiation of the generic kernels: forward mode
+//! (`Dual64`, dense duals), and the adjoint sweep of RNEA written by hand once, generically over
+//! the scalar ([`crate::rnea_vjp`]), and run on dual numbers for second order. Two pieces are
+//! hand-written derivatives, each tested against AD: that adjoint sweep, and the tangent of
+//! CRBA (`crba_derivative`) that gives the `H_vv` block of the second-order term. The reach
+//! cost's Gauss–Newton model, its frame Jacobian and the
 //! Jacobian's curvature are in closed form (tested against AD).
 
 use crate::algorithms::{
@@ -71,8 +73,9 @@ impl SecondOrderSystem for ArmDynamics {
     ) {
         match aba(&self.model, data, q, v, u) {
             Ok(a) => acc.copy_from_slice(a),
-            // Only reachable with slices of the wrong length, which the solver never passes;
-            // a NaN makes the solver report a numerical failure instead of panicking.
+            // Slices of the wrong length (which the solver never passes), or a mass matrix
+            // that is not positive definite at this state (a NaN state, say): a NaN makes
+            // the solver report a numerical failure instead of panicking.
             Err(_) => acc.iter_mut().for_each(|a| *a = T::from(f64::NAN)),
         }
     }
@@ -213,7 +216,8 @@ enum RneaPasses<'a> {
 }
 
 /// `d0.dd_acc = a(q, v, τ)`: the recorded `acc` when it has the right length, else one ABA
-/// pass. `false` if ABA fails (sizes, or a mass matrix that is not positive definite).
+/// pass. `false` if ABA fails (sizes, or a mass matrix that is not positive definite:
+/// an articulated inertia `Dᵢ ≤ 0` or NaN).
 fn load_acceleration(
     model: &Model,
     d0: &mut Data<f64>,

@@ -216,7 +216,7 @@ fn massless_intermediate_links_and_point_masses_load() {
     match Model::from_urdf_str(&empty) {
         Err(RbdError::InvalidMass { link, reason, .. }) => {
             assert_eq!(link, "yoke");
-            assert!(reason.contains("joint 'pan' moves no mass"), "{reason}");
+            assert!(reason.contains("joint 'pan' moves no inertia"), "{reason}");
         }
         other => panic!("{other:?}"),
     }
@@ -693,4 +693,138 @@ fn a_prefixed_name_attribute_is_the_joints_name() {
             kind: "revolute"
         }
     );
+}
+
+/// A joint that moves nothing is refused at load with the rule of its kind: a prismatic
+/// joint needs mass in its subtree (rotational inertia does not resist a translation: a
+/// massless slider carrying only inertia loaded and every ABA acceleration was NaN), a
+/// revolute joint inertia about its own axis in its body or anything after it (a point
+/// mass on the axis loaded, with the same NaN). The loadable neighbours of each case load.
+#[test]
+fn joints_that_move_nothing_are_refused_by_kind() {
+    let slider = |inertial: &str| {
+        format!(
+            r#"<robot name="s">
+  <link name="base"/>
+  <link name="arm"><inertial><origin xyz="0.2 0 0"/><mass value="1"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+  <link name="puck">{inertial}</link>
+  <joint name="shoulder" type="continuous"><parent link="base"/><child link="arm"/>
+    <axis xyz="0 0 1"/></joint>
+  <joint name="slide" type="prismatic"><parent link="arm"/><child link="puck"/>
+    <origin xyz="0.4 0 0"/><axis xyz="1 0 0"/>
+    <limit lower="-0.1" upper="0.1" effort="10" velocity="1"/></joint>
+</robot>"#
+        )
+    };
+    let spinning = r#"<inertial><mass value="0"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>"#;
+    match Model::from_urdf_str(&slider(spinning)) {
+        Err(RbdError::InvalidMass { link, reason, .. }) => {
+            assert_eq!(link, "puck");
+            assert!(
+                reason.contains("prismatic joint 'slide' moves no mass"),
+                "{reason}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    // With mass it loads, and M's slider entry is that mass.
+    let massive = spinning.replace(r#"<mass value="0"/>"#, r#"<mass value="0.5"/>"#);
+    let m = Model::from_urdf_str(&slider(&massive)).unwrap();
+    let mut d = m.create_data::<f64>();
+    let mm = crba(&m, &mut d, &[0.3, 0.05]).unwrap().clone();
+    assert!((mm[(1, 1)] - 0.5).abs() <= 1e-15, "{mm}");
+
+    let hinge = |com: &str| {
+        format!(
+            r#"<robot name="h">
+  <link name="base"/>
+  <link name="bob"><inertial><origin xyz="{com}"/><mass value="1"/>
+    <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>
+  <joint name="spin" type="revolute"><parent link="base"/><child link="bob"/>
+    <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>"#
+        )
+    };
+    match Model::from_urdf_str(&hinge("0 0 0.3")) {
+        Err(RbdError::InvalidMass { link, reason, .. }) => {
+            assert_eq!(link, "bob");
+            assert!(reason.contains("joint 'spin' moves no inertia"), "{reason}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // Off the axis: M = m r² = 0.04.
+    let m = Model::from_urdf_str(&hinge("0.2 0 0.3")).unwrap();
+    let mut d = m.create_data::<f64>();
+    let mm = crba(&m, &mut d, &[0.7]).unwrap()[(0, 0)];
+    assert!((mm - 0.04).abs() <= 1e-15, "{mm}");
+}
+
+/// Where the mass matrix is singular at some configurations only (a later body's mass swung
+/// onto the first joint's axis), `aba` says so with `NotPositiveDefinite` at that joint, as
+/// `forward_dynamics_crba` does, instead of returning NaN accelerations; elsewhere it agrees
+/// with the CRBA route to 1e-12. A NaN state fails the same way.
+#[test]
+fn aba_refuses_a_singular_mass_matrix() {
+    let urdf = r#"<robot name="z">
+  <link name="base"/>
+  <link name="yoke"/>
+  <link name="bob"><inertial><origin xyz="0 0 0.3"/><mass value="1"/>
+    <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>
+  <joint name="pan" type="continuous"><parent link="base"/><child link="yoke"/>
+    <axis xyz="0 0 1"/></joint>
+  <joint name="tilt" type="continuous"><parent link="yoke"/><child link="bob"/>
+    <origin xyz="0 0 0.5"/><axis xyz="1 0 0"/></joint>
+</robot>"#;
+    let m = Model::from_urdf_str(urdf).unwrap();
+    let mut d = m.create_data::<f64>();
+    let z = [0.0; 2];
+    // Tilt 0: the bob is on the pan axis, M₀₀ = 0.
+    match aba(&m, &mut d, &[0.4, 0.0], &z, &z) {
+        Err(RbdError::NotPositiveDefinite { pivot, value }) => {
+            assert_eq!((pivot, value), (0, 0.0));
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(matches!(
+        ddpkit_rbd::forward_dynamics_crba(&m, &mut d, &[0.4, 0.0], &z, &z),
+        Err(RbdError::NotPositiveDefinite { .. })
+    ));
+    // Tilted, M is positive definite: ABA and CRBA + Cholesky agree.
+    let (q, v, tau) = ([0.4, 0.6], [0.3, -0.2], [0.1, 0.05]);
+    let a = aba(&m, &mut d, &q, &v, &tau).unwrap().to_vec();
+    let b = ddpkit_rbd::forward_dynamics_crba(&m, &mut d, &q, &v, &tau)
+        .unwrap()
+        .to_vec();
+    for (x, y) in a.iter().zip(&b) {
+        assert!((x - y).abs() <= 1e-12 * y.abs().max(1.0), "{a:?} vs {b:?}");
+    }
+    match aba(&m, &mut d, &[0.4, f64::NAN], &z, &z) {
+        Err(RbdError::NotPositiveDefinite { value, .. }) => assert!(value.is_nan()),
+        other => panic!("{other:?}"),
+    }
+}
+
+/// An axis with components above 1.3e154 is normalised like any other (its squared norm
+/// overflowed and the axis became (0, 0, 0): a joint that moves nothing); the model equals
+/// the one with the unit axis, bit for bit.
+#[test]
+fn huge_axes_are_normalised() {
+    let inertial = r#"<inertial><origin xyz="0.1 0.2 0.3"/><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>"#;
+    for (huge, unit) in [
+        ("0 1e200 0", "0 1 0"),
+        ("1e308 1e308 1e308", "1 1 1"),
+        ("0 0 -1e300", "0 0 -1"),
+    ] {
+        let a = Model::from_urdf_str(&robot("revolute", huge, inertial)).unwrap();
+        let b = Model::from_urdf_str(&robot("revolute", unit, inertial)).unwrap();
+        let (ja, jb) = (&a.joints()[0], &b.joints()[0]);
+        assert_eq!(ja.axis, jb.axis, "{huge}");
+        assert!((ja.axis.norm() - 1.0).abs() <= 1e-15, "{huge}");
+        let (mut da, mut db) = (a.create_data::<f64>(), b.create_data::<f64>());
+        let qa = aba(&a, &mut da, &[0.3], &[0.1], &[0.2]).unwrap().to_vec();
+        let qb = aba(&b, &mut db, &[0.3], &[0.1], &[0.2]).unwrap().to_vec();
+        assert_eq!(qa, qb, "{huge}");
+    }
 }
