@@ -10,7 +10,8 @@
 //! same branches as in `f64`. The real part of `x / y` is `f64`'s quotient; that of `x / c`
 //! with an `f64` constant `c` is `x·(1/c)`, one multiplication, which can differ from `x / c`
 //! in the last bit (dividing exactly made `ddp-exact`'s panda-reach iteration 5 % slower,
-//! 3.17 against 2.99 ms, session 22).
+//! 3.17 against 2.99 ms, session 22); for a subnormal `c`, whose `1/c` overflows, it is
+//! `x / c`. `powi` gives `f64::powi`'s value.
 //!
 //! Where `num_dual`'s formulas fail at points where the function is differentiable, these
 //! do not, so the two types can part there: `atan2(y, x)` at `x = 0` (num-dual differentiates
@@ -18,7 +19,7 @@
 //! by `hypot(x, y)` so that it holds from the subnormal numbers to `f64::MAX`). At the points where a function is
 //! not differentiable the derivative parts are a convention, not a derivative: `hypot` and
 //! `atan2` at `(0, 0)` give 0 (num-dual: NaN), `sqrt` at 0 gives `±∞`, or NaN in a direction
-//! that does not move the argument (as num-dual), and `powf(0, p)` with a moving exponent NaN
+//! that does not move the argument (num-dual 0.15: NaN in every direction, `√0·(1/0)/2`), and `powf(0, p)` with a moving exponent NaN
 //! (`0·ln 0`). Models that can reach such points should not rely on either.
 //!
 //! Where [`FUSED_MUL_ADD`](crate::FUSED_MUL_ADD) (x86-64 built with FMA, as this workspace's
@@ -239,8 +240,15 @@ impl<const N: usize> Div for DenseDual<N> {
         // so that a model takes the same branches on dual numbers as in `f64`.
         let re = self.re / rhs.re;
         let mut eps = [0.0; N];
-        for ((e, a), b) in eps.iter_mut().zip(&self.eps).zip(&rhs.eps) {
-            *e = (*a - re * *b) * inv;
+        if inv.is_finite() || rhs.re == 0.0 {
+            for ((e, a), b) in eps.iter_mut().zip(&self.eps).zip(&rhs.eps) {
+                *e = (*a - re * *b) * inv;
+            }
+        } else {
+            // A subnormal divisor: 1/b overflows, the quotients need not.
+            for ((e, a), b) in eps.iter_mut().zip(&self.eps).zip(&rhs.eps) {
+                *e = (*a - re * *b) / rhs.re;
+            }
         }
         Self { re, eps }
     }
@@ -292,10 +300,22 @@ impl<const N: usize> Mul<f64> for DenseDual<N> {
 impl<const N: usize> Div<f64> for DenseDual<N> {
     type Output = Self;
     #[inline(always)]
-    /// `x·(1/c)`: see the module documentation on its real part.
+    /// `x·(1/c)`: see the module documentation on its real part. For a subnormal `c`, whose
+    /// `1/c` overflows, the quotients `x/c` (the product gave ∞, or NaN for `x = 0`).
     fn div(self, rhs: f64) -> Self {
         let inv = 1.0 / rhs;
-        self.chain(self.re * inv, inv)
+        if inv.is_finite() || rhs == 0.0 {
+            self.chain(self.re * inv, inv)
+        } else {
+            let mut eps = self.eps;
+            for e in &mut eps {
+                *e /= rhs;
+            }
+            Self {
+                re: self.re / rhs,
+                eps,
+            }
+        }
     }
 }
 
@@ -707,14 +727,17 @@ impl<const N: usize> nalgebra::ComplexField for DenseDual<N> {
         self.chain(t, 1.0 - t * t)
     }
     #[inline]
+    /// `d = 1/√(x² + 1)`, as `1/hypot(x, 1)` (x² overflowed above 1.3e154 and gave 0).
     fn asinh(self) -> Self {
         let x = self.re;
-        self.chain(x.asinh(), 1.0 / (x * x + 1.0).sqrt())
+        self.chain(x.asinh(), 1.0 / x.hypot(1.0))
     }
+    /// `d = 1/√(x² − 1)`, as `1/(√(x − 1)·√(x + 1))` (x² overflowed above 1.3e154 and gave 0;
+    /// this form is also exact near 1, where x² − 1 cancels).
     #[inline]
     fn acosh(self) -> Self {
         let x = self.re;
-        self.chain(x.acosh(), 1.0 / (x * x - 1.0).sqrt())
+        self.chain(x.acosh(), 1.0 / ((x - 1.0).sqrt() * (x + 1.0).sqrt()))
     }
     #[inline]
     fn atanh(self) -> Self {
@@ -766,9 +789,15 @@ impl<const N: usize> nalgebra::ComplexField for DenseDual<N> {
             0 => Self::one(),
             1 => self,
             2 => self * self,
+            // The value as `f64` computes it (x^(n−1)·x overflowed or underflowed before the
+            // result for n < 0: 0^(−1) was NaN, (1e-200)^(−1) inf), the derivative n·x^(n−1)
+            // (for n = i32::MIN, whose n − 1 is no i32, through powf).
             _ => {
-                let p = self.re.powi(n - 1);
-                self.chain(p * self.re, f64::from(n) * p)
+                let d = match n.checked_sub(1) {
+                    Some(m) => f64::from(n) * self.re.powi(m),
+                    None => f64::from(n) * self.re.powf(f64::from(n) - 1.0),
+                };
+                self.chain(self.re.powi(n), d)
             }
         }
     }

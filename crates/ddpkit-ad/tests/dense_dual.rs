@@ -325,3 +325,84 @@ fn atan2_and_hypot_at_extreme_magnitudes() {
     let t = DenseDual::<2>::variable(1.0, 0).atan2(DenseDual::<2>::variable(f64::INFINITY, 1));
     assert_eq!(t.eps, [0.0, 0.0]);
 }
+
+/// `powi`'s value is `f64::powi`'s, bit for bit, also where x^(n−1)·x over- or underflowed
+/// before the result (0^(−1) was NaN, (1e-200)^(−1) inf, (1e200)^(−1) 0); its derivative is
+/// n·x^(n−1), for n = i32::MIN too (n − 1 overflowed i32).
+#[test]
+fn powi_values_are_f64s() {
+    for x in [
+        0.0,
+        -0.0,
+        1e-200,
+        1e-110,
+        0.37,
+        3.0,
+        -2.5,
+        1e200,
+        f64::INFINITY,
+    ] {
+        for n in [-7, -2, -1, 3, 5, 7] {
+            let p = DenseDual::<1>::variable(x, 0).powi(n);
+            assert_eq!(p.re.to_bits(), x.powi(n).to_bits(), "{x:e}^{n}");
+            let d = f64::from(n) * x.powi(n - 1);
+            assert_eq!(p.eps[0].to_bits(), d.to_bits(), "d({x:e}^{n})");
+        }
+    }
+    let p = DenseDual::<1>::variable(1.0, 0).powi(i32::MIN);
+    assert_eq!((p.re, p.eps[0]), (1.0, f64::from(i32::MIN)));
+}
+
+/// Dividing by a subnormal constant or dual: 1/c overflows, the quotient need not (x / c
+/// with x = 1e-300, c = 1e-310 is 1e10, not ∞; 0 / c is 0, not NaN).
+#[test]
+fn division_by_a_subnormal_is_the_quotient() {
+    let c = 1e-310;
+    let x = DenseDual::<2>::new(1e-300, [1e-300, 0.0]);
+    let q = x / c;
+    assert_eq!(q.re, 1e-300 / c);
+    assert_eq!(q.eps, [1e-300 / c, 0.0]);
+    let z = DenseDual::<2>::constant(0.0) / c;
+    assert_eq!((z.re, z.eps), (0.0, [0.0, 0.0]));
+    // Dual by dual: d(a/b) = (da − (a/b)·db)/b.
+    let b = DenseDual::<2>::new(c, [0.0, 1e-320]);
+    let q = x / b;
+    assert_eq!(q.re, 1e-300 / c);
+    let want = [1e-300 / c, (0.0 - q.re * 1e-320) / c];
+    assert_eq!(q.eps, want);
+    assert!(q.eps.iter().all(|e| e.is_finite()));
+    // By zero: as f64 (∞ and NaN), unchanged.
+    assert_eq!((x / 0.0).re, f64::INFINITY);
+    assert!((DenseDual::<2>::constant(0.0) / 0.0).re.is_nan());
+}
+
+/// asinh and acosh keep their derivatives where x² overflows (1e200: 1/x = 1e-200, was 0),
+/// and acosh's is accurate near 1 (x² − 1 cancelled).
+#[test]
+fn asinh_and_acosh_at_large_arguments() {
+    for x in [1e155, 1e200, 1e300] {
+        let a = DenseDual::<1>::variable(x, 0).asinh();
+        assert!(
+            (a.eps[0] * x - 1.0).abs() <= 4.0 * f64::EPSILON,
+            "{x:e}: {:e}",
+            a.eps[0]
+        );
+        let b = DenseDual::<1>::variable(x, 0).acosh();
+        assert!(
+            (b.eps[0] * x - 1.0).abs() <= 4.0 * f64::EPSILON,
+            "{x:e}: {:e}",
+            b.eps[0]
+        );
+        let n = DenseDual::<1>::variable(-x, 0).asinh();
+        assert!((n.eps[0] * x - 1.0).abs() <= 4.0 * f64::EPSILON, "{x:e}");
+    }
+    // Near 1: x = 1 + 2⁻³⁰, exactly representable; 1/√(x² − 1) = 1/√(2⁻²⁹ + 2⁻⁶⁰).
+    let x = 1.0 + 2f64.powi(-30);
+    let b = DenseDual::<1>::variable(x, 0).acosh();
+    let want = 1.0 / (2f64.powi(-29) + 2f64.powi(-60)).sqrt();
+    assert!(
+        (b.eps[0] / want - 1.0).abs() <= 4.0 * f64::EPSILON,
+        "{} vs {want}",
+        b.eps[0]
+    );
+}
