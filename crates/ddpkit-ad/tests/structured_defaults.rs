@@ -70,8 +70,8 @@ fn default_structured_path_matches_reference() {
     }
 }
 
-/// `nq = 6`, `nu = 6`: 18 input directions, so the default acceleration Jacobian takes two
-/// dense-dual chunks (14 + 4, the second zero-padded).
+/// `nq = 6`, `nu = 6`: 18 input directions, so the default acceleration Jacobian takes three
+/// dense-dual chunks of `DENSE_WIDTH` = 8 (8 + 8 + 2, the last zero-padded).
 struct Wide;
 
 impl SecondOrderSystem for Wide {

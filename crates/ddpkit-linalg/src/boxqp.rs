@@ -51,9 +51,11 @@ pub struct BoxQp {
     rhs: Vec<f64>,
     /// Iteration cap (default 100).
     pub max_iterations: usize,
-    /// Tolerance on the free-set gradient: converged when `‖g_F‖₂ ≤ tolerance·‖m_F‖₂ + 1e-14`,
-    /// with `g = q + Hx` and `m_i = |q_i| + Σ_j |h_ij x_j|` the magnitude of the terms `g_i`
-    /// sums (its rounding scale), both over the free set only (default 1e-12).
+    /// Tolerance on the free-set gradient: converged when `‖g_F‖₂ ≤ tolerance·‖m_F‖₂`, with
+    /// `g = q + Hx` and `m_i = |q_i| + Σ_j |h_ij x_j|` the magnitude of the terms `g_i` sums
+    /// (its rounding scale), both over the free set only (default 1e-12). The test is
+    /// relative only, so a QP's solution does not depend on its scale (an absolute floor of
+    /// 1e-14, before session 24, stopped a QP with H = 1e-12, q = 9e-15 at its warm start).
     pub tolerance: f64,
 }
 
@@ -237,7 +239,7 @@ impl BoxQp {
                 gnorm += self.g[i] * self.g[i];
                 scale += self.search[i] * self.search[i];
             }
-            if gnorm.sqrt() <= self.tolerance * scale.sqrt() + 1e-14 {
+            if gnorm.sqrt() <= self.tolerance * scale.sqrt() {
                 status = BoxQpStatus::Converged;
                 break;
             }
@@ -525,6 +527,25 @@ mod tests {
         assert_eq!(qp.free(), &[true, false]);
         let x = qp.solution();
         assert!((x[0] + 5e-3).abs() <= 1e-15 && x[1] == 0.0, "{x:?}");
+    }
+
+    /// The solution does not depend on the QP's scale: H = 1e-12, q = 9e-15 (minimum at
+    /// −q/H = −0.009, inside the box) and the same QP times 1e12 both reach it; an absolute
+    /// floor of 1e-14 in the stopping test returned the warm start 0 for the small one.
+    #[test]
+    fn the_stopping_test_does_not_depend_on_scale() {
+        for scale in [1.0, 1e12, 1e-100, 1e100] {
+            let (h, q) = (1e-12 * scale, 9e-15 * scale);
+            let mut qp = BoxQp::new(1);
+            let st = qp.solve(&|_, _| h, &[q], &[-10.0], &[10.0], &[0.0]);
+            assert_eq!(st, BoxQpStatus::Converged, "scale {scale:e}");
+            let x = qp.solution()[0];
+            assert!((x + 0.009).abs() <= 1e-15, "scale {scale:e}: {x}");
+        }
+        // A zero gradient at the warm start is converged at once.
+        let mut qp = BoxQp::new(1);
+        let st = qp.solve(&|_, _| 1.0, &[0.0], &[-1.0], &[1.0], &[0.0]);
+        assert_eq!((st, qp.solution()[0]), (BoxQpStatus::Converged, 0.0));
     }
 
     /// A variable pinned by `lower = upper` is clamped whatever its gradient, also a zero one:
