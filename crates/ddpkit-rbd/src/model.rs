@@ -740,7 +740,7 @@ impl Model {
                         j.name
                     ),
                     _ => format!(
-                        "joint '{}' moves no inertia: its body (after merging its fixed children) has none about the joint's axis (massless, or a point mass on the axis) and every body after it is massless",
+                        "joint '{}' moves no inertia: its body (after merging its fixed children) has none about the joint's axis (massless, or a point mass on the axis) and no body after it has mass or rotational inertia",
                         j.name
                     ),
                 };
