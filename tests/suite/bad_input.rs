@@ -775,6 +775,46 @@ fn an_overflowing_costate_reports_no_gradient() {
     }
 }
 
+/// x⁺ = x + u, plus √(x − x̂) for x > 1 with x̂ the value of x held constant: 0 in value, an
+/// infinite (or NaN) derivative. Finite derivatives at x = 0, non-finite ones above 1.
+struct KinkAboveOne;
+
+impl ddpkit::ad::Dynamics for KinkAboveOne {
+    one_state_one_control!();
+    fn step<T: ddpkit::ad::Scalar>(&self, _: &mut (), x: &[T], u: &[T], xn: &mut [T]) {
+        xn[0] = x[0] + u[0];
+        if x[0].re() > 1.0 {
+            xn[0] += (x[0] - T::from(x[0].re())).sqrt();
+        }
+    }
+}
+
+/// Derivatives that fail at a trajectory the line search accepted: `NumericalFailure` at the
+/// knot, that trajectory and its cost returned, and its gradient NaN (not evaluated). Before
+/// session 24 the result carried the previous trajectory's gradient, a plausible finite 5.
+#[test]
+fn derivatives_failing_after_a_step_report_no_gradient() {
+    use ddpkit::ocp::Status;
+    let running = QuadraticCost::new(vec![0.0], vec![1.0], vec![0.0], vec![0.0]).unwrap();
+    let terminal = QuadraticCost::terminal(vec![1.0], vec![5.0]).unwrap();
+    let p = Problem::new(KinkAboveOne, running, terminal, vec![0.0], 3).unwrap();
+    let guess = vec![vec![0.0]; 3];
+    let ddp = ddpkit::ddp::DdpOptions::default();
+    for r in [
+        ilqr::solve(&p, Settings::default(), &guess).unwrap(),
+        ddpkit::ddp::solve(&p, Settings::default(), ddp, &guess).unwrap(),
+    ] {
+        assert_eq!(r.status, Status::NumericalFailure { knot: 1 });
+        assert_eq!(r.iterations, 1);
+        assert!(r.log[0].accepted && r.log[0].gradient_norm.is_finite());
+        assert!(r.gradient_norm.is_nan(), "|grad| {:e}", r.gradient_norm);
+        // The accepted trajectory: x₁ = u₀ > 1 (so its derivatives at knot 1 fail), with
+        // its cost.
+        assert!(r.xs[1][0] > 1.0, "{:?}", r.xs);
+        assert_eq!(r.cost, r.log[0].cost);
+    }
+}
+
 /// A model of a billion controls (a user's `Dynamics` and `Cost` that allocate nothing of
 /// that size themselves).
 struct Wide;

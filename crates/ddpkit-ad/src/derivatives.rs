@@ -8,11 +8,39 @@
 //!   scalar `λᵀf` ([`DynamicsDerivatives::contracted_hessian`]) and no tensor is formed.
 //!
 //! All buffers live in the engine, created once per model; evaluation does not allocate.
+//!
+//! Sizes: the engines' methods take `x`, `u` (and `λ`) of the model's `nx`, `nu` (`nx`), and
+//! output blocks of the documented shapes. They check this first and panic with a message
+//! naming the method, the argument and both sizes (as faer's views and
+//! [`Tensor3::contract`] do): before session 24 a short `x` was silently read with the
+//! previous call's entries beyond its end, giving a wrong `f_x`. The solvers check a
+//! problem's sizes once, with typed errors (`ddpkit_ocp::ProblemError`),
+//! before they call these.
 
 use crate::model::{cost_value, AdWorkspace, Cost, Dynamics};
 use crate::DenseDualWs;
 use ddpkit_linalg::{Mat, MatMut, MatRef};
 use num_dual::{Dual64, HyperDual64};
+
+/// Panics unless every `(argument, length, expected)` matches, naming `op` and the argument.
+#[track_caller]
+fn check_lengths(op: &str, args: &[(&str, usize, usize)]) {
+    for &(name, got, want) in args {
+        assert!(
+            got == want,
+            "{op}: {name} has length {got}, expected {want}"
+        );
+    }
+}
+
+/// Panics unless `m` is `rows × cols`, naming `op` and the block.
+#[track_caller]
+fn check_shape(op: &str, name: &str, (r, c): (usize, usize), rows: usize, cols: usize) {
+    assert!(
+        (r, c) == (rows, cols),
+        "{op}: {name} is {r} × {c}, expected {rows} × {cols}"
+    );
+}
 
 /// A three-index tensor `T[i](a, b)`: a stack of `n_out` matrices of size `n_row × n_col`.
 ///
@@ -185,7 +213,50 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
 
     /// Plain evaluation `xnext = f(x, u)` in `f64`.
     pub fn eval(&mut self, model: &D, x: &[f64], u: &[f64], xnext: &mut [f64]) {
+        self.check_point("DynamicsDerivatives::eval", model, x, u);
+        check_lengths(
+            "DynamicsDerivatives::eval",
+            &[("xnext", xnext.len(), self.nx)],
+        );
         model.step(&mut self.d0, x, u, xnext);
+    }
+
+    /// The engine belongs to a model of `model`'s sizes, and `x`, `u` have them.
+    #[track_caller]
+    fn check_point(&self, op: &str, model: &D, x: &[f64], u: &[f64]) {
+        check_lengths(
+            op,
+            &[
+                ("the model's nx (the engine's)", model.nx(), self.nx),
+                ("the model's nu (the engine's)", model.nu(), self.nu),
+                ("x", x.len(), self.nx),
+                ("u", u.len(), self.nu),
+            ],
+        );
+    }
+
+    /// Shapes of `f_x` (nx × nx) and `f_u` (nx × nu).
+    #[track_caller]
+    fn check_first(&self, op: &str, fx: (usize, usize), fu: (usize, usize)) {
+        check_shape(op, "f_x", fx, self.nx, self.nx);
+        check_shape(op, "f_u", fu, self.nx, self.nu);
+    }
+
+    /// Length of `λ` (nx) and shapes of the blocks `h_xx` (nx × nx), `h_ux` (nu × nx),
+    /// `h_uu` (nu × nu).
+    #[track_caller]
+    fn check_second(
+        &self,
+        op: &str,
+        lambda: &[f64],
+        hxx: (usize, usize),
+        hux: (usize, usize),
+        huu: (usize, usize),
+    ) {
+        check_lengths(op, &[("lambda", lambda.len(), self.nx)]);
+        check_shape(op, "h_xx", hxx, self.nx, self.nx);
+        check_shape(op, "h_ux", hux, self.nu, self.nx);
+        check_shape(op, "h_uu", huu, self.nu, self.nu);
     }
 
     /// [`eval`](Self::eval) that also writes the model's per-knot record
@@ -198,6 +269,9 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         xnext: &mut [f64],
         record: &mut [f64],
     ) {
+        let op = "DynamicsDerivatives::eval_recorded";
+        self.check_point(op, model, x, u);
+        check_lengths(op, &[("xnext", xnext.len(), self.nx)]);
         model.step_recorded(&mut self.d0, x, u, xnext, record);
     }
 
@@ -221,6 +295,9 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         fx: MatMut<'_, f64>,
         fu: MatMut<'_, f64>,
     ) {
+        let op = "DynamicsDerivatives::jacobians_at_knot";
+        self.check_point(op, model, x, u);
+        self.check_first(op, (fx.nrows(), fx.ncols()), (fu.nrows(), fu.ncols()));
         self.jacobians_with(model, x, u, record, cache, fx, fu);
     }
 
@@ -237,6 +314,9 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         fx: MatMut<'_, f64>,
         fu: MatMut<'_, f64>,
     ) {
+        let op = "DynamicsDerivatives::jacobians";
+        self.check_point(op, model, x, u);
+        self.check_first(op, (fx.nrows(), fx.ncols()), (fu.nrows(), fu.ncols()));
         self.jacobians_with(model, x, u, &[], &mut [], fx, fu);
     }
 
@@ -277,6 +357,9 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         mut fx: MatMut<'_, f64>,
         mut fu: MatMut<'_, f64>,
     ) {
+        let op = "DynamicsDerivatives::jacobians_reference";
+        self.check_point(op, model, x, u);
+        self.check_first(op, (fx.nrows(), fx.ncols()), (fu.nrows(), fu.ncols()));
         let (nx, nu) = (self.nx, self.nu);
         load_duals(&mut self.x1, &mut self.u1, x, u);
         for j in 0..nx + nu {
@@ -319,7 +402,37 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         hux: MatMut<'_, f64>,
         huu: MatMut<'_, f64>,
     ) {
+        self.check_hessian_args(
+            "DynamicsDerivatives::contracted_hessian",
+            model,
+            x,
+            u,
+            None,
+            lambda,
+            (hxx.as_ref(), hux.as_ref(), huu.as_ref()),
+        );
         self.contracted_hessian_with(model, x, u, None, &[], &[], lambda, hxx, hux, huu);
+    }
+
+    /// The checks of the `contracted_hessian` methods.
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    fn check_hessian_args(
+        &self,
+        op: &str,
+        model: &D,
+        x: &[f64],
+        u: &[f64],
+        first: Option<(MatRef<'_, f64>, MatRef<'_, f64>)>,
+        lambda: &[f64],
+        (hxx, hux, huu): (MatRef<'_, f64>, MatRef<'_, f64>, MatRef<'_, f64>),
+    ) {
+        self.check_point(op, model, x, u);
+        if let Some((fx, fu)) = first {
+            self.check_first(op, (fx.nrows(), fx.ncols()), (fu.nrows(), fu.ncols()));
+        }
+        let shape = |m: MatRef<'_, f64>| (m.nrows(), m.ncols());
+        self.check_second(op, lambda, shape(hxx), shape(hux), shape(huu));
     }
 
     /// [`contracted_hessian`](Self::contracted_hessian) at a point where `f_x`, `f_u` are
@@ -340,6 +453,15 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         huu: MatMut<'_, f64>,
     ) {
         let first = Some((fx, fu));
+        self.check_hessian_args(
+            "DynamicsDerivatives::contracted_hessian_given",
+            model,
+            x,
+            u,
+            first,
+            lambda,
+            (hxx.as_ref(), hux.as_ref(), huu.as_ref()),
+        );
         self.contracted_hessian_with(model, x, u, first, &[], &[], lambda, hxx, hux, huu);
     }
 
@@ -365,6 +487,15 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         huu: MatMut<'_, f64>,
     ) {
         let first = Some((fx, fu));
+        self.check_hessian_args(
+            "DynamicsDerivatives::contracted_hessian_at_knot",
+            model,
+            x,
+            u,
+            first,
+            lambda,
+            (hxx.as_ref(), hux.as_ref(), huu.as_ref()),
+        );
         self.contracted_hessian_with(model, x, u, first, record, cache, lambda, hxx, hux, huu);
     }
 
@@ -418,6 +549,15 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
         mut hux: MatMut<'_, f64>,
         mut huu: MatMut<'_, f64>,
     ) {
+        self.check_hessian_args(
+            "DynamicsDerivatives::contracted_hessian_reference",
+            model,
+            x,
+            u,
+            None,
+            lambda,
+            (hxx.as_ref(), hux.as_ref(), huu.as_ref()),
+        );
         let (nx, nu) = (self.nx, self.nu);
         let nz = nx + nu;
         for a in 0..nz {
@@ -446,6 +586,20 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
 
     /// The explicit second-order tensors `f_xx`, `f_ux`, `f_uu` (see [`SecondOrderTensors`]).
     pub fn tensors(&mut self, model: &D, x: &[f64], u: &[f64], t: &mut SecondOrderTensors) {
+        let op = "DynamicsDerivatives::tensors";
+        self.check_point(op, model, x, u);
+        let (nx, nu) = (self.nx, self.nu);
+        for (name, tensor, want) in [
+            ("f_xx", &t.fxx, (nx, nx, nx)),
+            ("f_ux", &t.fux, (nx, nu, nx)),
+            ("f_uu", &t.fuu, (nx, nu, nu)),
+        ] {
+            let got = tensor.shape();
+            assert!(
+                got == want,
+                "{op}: {name} has shape {got:?}, expected {want:?}"
+            );
+        }
         let nx = self.nx;
         let nz = nx + self.nu;
         for a in 0..nz {
@@ -591,7 +745,33 @@ impl<C: Cost> CostDerivatives<C> {
 
     /// The value `ℓ(x, u)` at knot `k` in `f64`.
     pub fn value(&mut self, cost: &C, k: usize, x: &[f64], u: &[f64]) -> f64 {
+        self.check_point("CostDerivatives::value", cost, x, u);
         cost_value(cost, &mut self.d0, k, x, u, &mut self.r0)
+    }
+
+    /// The engine belongs to a cost of `cost`'s sizes, and `x`, `u` have them.
+    #[track_caller]
+    fn check_point(&self, op: &str, cost: &C, x: &[f64], u: &[f64]) {
+        check_lengths(
+            op,
+            &[
+                ("the cost's nx (the engine's)", cost.nx(), self.nx),
+                ("the cost's nu (the engine's)", cost.nu(), self.nu),
+                ("x", x.len(), self.nx),
+                ("u", u.len(), self.nu),
+            ],
+        );
+    }
+
+    /// The sizes of an expansion's blocks: `nx`, `nu` vectors, `nx × nx`, `nu × nx`, `nu × nu`.
+    #[track_caller]
+    fn check_expansion(&self, op: &str, out: &CostExpansion) {
+        let (nx, nu) = (self.nx, self.nu);
+        check_lengths(op, &[("l_x", out.lx.len(), nx), ("l_u", out.lu.len(), nu)]);
+        let shape = |m: &Mat<f64>| (m.nrows(), m.ncols());
+        check_shape(op, "l_xx", shape(&out.lxx), nx, nx);
+        check_shape(op, "l_ux", shape(&out.lux), nu, nx);
+        check_shape(op, "l_uu", shape(&out.luu), nu, nu);
     }
 
     /// The quadratic model of `ℓ` at `(x, u)`, knot `k`, with the requested Hessian.
@@ -613,6 +793,9 @@ impl<C: Cost> CostDerivatives<C> {
         hessian: CostHessian,
         out: &mut CostExpansion,
     ) {
+        let op = "CostDerivatives::expand";
+        self.check_point(op, cost, x, u);
+        self.check_expansion(op, out);
         let (nx, nu) = (self.nx, self.nu);
         let nz = nx + nu;
         let nr = self.r0.len();
@@ -777,6 +960,9 @@ impl<C: Cost> CostDerivatives<C> {
         hessian: CostHessian,
         out: &mut CostExpansion,
     ) {
+        let op = "CostDerivatives::expand_reference";
+        self.check_point(op, cost, x, u);
+        self.check_expansion(op, out);
         let (nx, nu) = (self.nx, self.nu);
         let nz = nx + nu;
         let nr = self.r0.len();

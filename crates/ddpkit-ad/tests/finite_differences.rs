@@ -306,3 +306,72 @@ fn invalid_time_step_is_an_error() {
     assert_eq!(Integrator::parse("rk4").map(Integrator::name), Some("rk4"));
     assert_eq!(Integrator::parse("leapfrog"), None);
 }
+
+/// The engines check their arguments' sizes and panic naming the method, the argument and
+/// both sizes. Before session 24 a short `x` went through `jacobians` silently: its missing
+/// entries were the previous call's (a fresh engine's zeros), and f_x was plausible and wrong.
+#[test]
+fn engines_refuse_arguments_of_the_wrong_size() {
+    let model = Discretized::new(TwoLink, Integrator::SemiImplicitEuler, 0.01).unwrap();
+    let message = |f: &mut dyn FnMut()| -> String {
+        let e = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_err();
+        e.downcast_ref::<String>().cloned().unwrap_or_default()
+    };
+    let mut ad = DynamicsDerivatives::new(&model);
+    let (mut fx, mut fu) = (Mat::zeros(4, 4), Mat::zeros(4, 2));
+    // The call of the report: the right x first, then one entry short.
+    ad.jacobians(&model, &X, &U, fx.as_mut(), fu.as_mut());
+    let m = message(&mut || ad.jacobians(&model, &X[..3], &U, fx.as_mut(), fu.as_mut()));
+    assert_eq!(
+        m,
+        "DynamicsDerivatives::jacobians: x has length 3, expected 4"
+    );
+    let mut wrong = Mat::zeros(4, 3);
+    let m = message(&mut || ad.jacobians(&model, &X, &U, fx.as_mut(), wrong.as_mut()));
+    assert_eq!(
+        m,
+        "DynamicsDerivatives::jacobians: f_u is 4 × 3, expected 4 × 2"
+    );
+    let mut next = vec![0.0; 3];
+    let m = message(&mut || ad.eval(&model, &X, &U, &mut next));
+    assert_eq!(
+        m,
+        "DynamicsDerivatives::eval: xnext has length 3, expected 4"
+    );
+    let (mut hxx, mut hux, mut huu) = (Mat::zeros(4, 4), Mat::zeros(2, 4), Mat::zeros(2, 2));
+    let m = message(&mut || {
+        ad.contracted_hessian(
+            &model,
+            &X,
+            &U,
+            &[1.0; 2],
+            hxx.as_mut(),
+            hux.as_mut(),
+            huu.as_mut(),
+        )
+    });
+    assert_eq!(
+        m,
+        "DynamicsDerivatives::contracted_hessian: lambda has length 2, expected 4"
+    );
+    let mut t = SecondOrderTensors::zeros(4, 3);
+    let m = message(&mut || ad.tensors(&model, &X, &U, &mut t));
+    assert!(
+        m.starts_with("DynamicsDerivatives::tensors: f_ux has shape"),
+        "{m}"
+    );
+    // The cost engine.
+    let cost = Nonlinear { w: [2.0, 0.5, 0.1] };
+    let mut cd = CostDerivatives::new(&cost);
+    let m = message(&mut || {
+        cd.value(&cost, 0, &X, &U[..1]);
+    });
+    assert_eq!(m, "CostDerivatives::value: u has length 1, expected 2");
+    let mut e = CostExpansion::zeros(4, 1);
+    let m = message(&mut || cd.expand(&cost, 0, &X, &U, CostHessian::Exact, &mut e));
+    assert_eq!(m, "CostDerivatives::expand: l_u has length 1, expected 2");
+    // The right sizes still work, and give the same f_x as before the refusals.
+    let before = fx.clone();
+    ad.jacobians(&model, &X, &U, fx.as_mut(), fu.as_mut());
+    assert_eq!(fx, before);
+}

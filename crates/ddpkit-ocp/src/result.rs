@@ -155,8 +155,12 @@ pub struct SolveResult {
     pub iterations: usize,
     /// Cost of the returned trajectory (the best found).
     pub cost: f64,
-    /// `‖∇_u J‖_∞` at the returned trajectory (NaN if it could not be evaluated; with bounds,
-    /// of the projected-gradient residual, see [`Settings::gradient_tolerance`](crate::Settings)).
+    /// `‖∇_u J‖_∞` at the returned trajectory (NaN if it could not be evaluated, as when its
+    /// derivatives are not finite; with bounds, of the projected-gradient residual, see
+    /// [`Settings::gradient_tolerance`](crate::Settings)). With
+    /// [`Settings::final_gradient`](crate::Settings) off, a solve that ends at the iteration
+    /// limit after an accepted step reports the gradient at the start of its last iteration,
+    /// one trajectory behind the returned one.
     pub gradient_norm: f64,
     /// States `x_0 … x_N`.
     pub xs: Vec<Vec<f64>>,

@@ -701,7 +701,10 @@ impl<'p, D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>> Solver<'p, D, C, CT, S
                 if let Err(knot) = self.derivatives(true) {
                     status = Status::NumericalFailure { knot };
                     // Evaluated (and failed) at this nominal: the final gradient would only
-                    // run the derivatives again.
+                    // run the derivatives again. The gradient of the returned trajectory is
+                    // not known (the one held is the previous nominal's, after an accepted
+                    // step).
+                    gradient_norm = f64::NAN;
                     stale = false;
                     break;
                 }
