@@ -2,12 +2,13 @@
 //! backward pass, line search — Crocoddyl's benchmark convention), its derivative phase and its
 //! backward pass, and a full solve, on the pendulum problems and panda-reach.
 //!
-//! The iterations are timed as `ddpkit bench` times them: `Solver::solve_into` into a result
-//! kept across calls, so neither the result's copies of the trajectories and gains nor their
-//! deallocation are in the time. The two phases (`derivatives/…`, `backward/…`) are the
-//! solver's own phase timers of the same one-iteration solve (`IterationRecord::derivatives_ms`
-//! and `backward_ms`, λ search included), handed to criterion through `iter_custom`: each
-//! sample runs whole iterations and counts only that phase.
+//! Everything is timed as `ddpkit bench` times it: by the solver's own timers, handed to
+//! criterion through `iter_custom` (each sample runs whole solves and counts only the timed
+//! part). `iteration/…` and `solve/…` count `SolveResult::solve_time`, which ends before the
+//! result's copies of the trajectories and gains (`Solver::solve_into` into a result kept
+//! across calls, so there is no allocation either); `derivatives/…` and `backward/…` count the
+//! one-iteration solve's phase timers (`IterationRecord::derivatives_ms`, `backward_ms`, λ
+//! search included).
 use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion};
 use ddpkit::ad::{Cost, Dynamics, DynamicsDerivatives};
 use ddpkit::ddp::{self, DdpOptions, Strategy};
@@ -25,13 +26,14 @@ fn bench_iteration<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
     us: &[Vec<f64>],
 ) {
     let mut out = SolveResult::empty();
+    bench_solve_time(
+        g,
+        &format!("iteration/{solver_name}"),
+        &mut solver,
+        us,
+        &mut out,
+    );
     let mut quiet = |_: &IterationRecord| {};
-    g.bench_function(format!("iteration/{solver_name}"), |b| {
-        b.iter(|| {
-            solver.solve_into(us, &mut quiet, &mut out).unwrap();
-            black_box(out.cost)
-        })
-    });
     type Part = fn(&IterationRecord) -> f64;
     let parts: [(&str, Part); 2] = [
         ("derivatives", |r| r.derivatives_ms),
@@ -50,6 +52,27 @@ fn bench_iteration<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
             })
         });
     }
+}
+
+/// `name`: the solver's `solve_time` of solves into `out` (kept across calls).
+fn bench_solve_time<D: Dynamics, C: Cost, CT: Cost, S: Curvature<D>>(
+    g: &mut BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    solver: &mut Solver<'_, D, C, CT, S>,
+    us: &[Vec<f64>],
+    out: &mut SolveResult,
+) {
+    let mut quiet = |_: &IterationRecord| {};
+    g.bench_function(name, |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            for _ in 0..iters {
+                solver.solve_into(us, &mut quiet, out).unwrap();
+                total += black_box(out.solve_time);
+            }
+            total
+        })
+    });
 }
 
 fn bench_problem<D: Dynamics, C: Cost, CT: Cost>(
@@ -84,21 +107,10 @@ fn bench_problem<D: Dynamics, C: Cost, CT: Cost>(
     );
     if full_solve {
         let mut out = SolveResult::empty();
-        let mut quiet = |_: &IterationRecord| {};
         let mut il = ilqr::ilqr(problem, Settings::default()).unwrap();
-        g.bench_function("solve/ilqr", |b| {
-            b.iter(|| {
-                il.solve_into(us, &mut quiet, &mut out).unwrap();
-                black_box(out.cost)
-            })
-        });
+        bench_solve_time(&mut g, "solve/ilqr", &mut il, us, &mut out);
         let mut dd = ddp::ddp(problem, Settings::default(), DdpOptions::default()).unwrap();
-        g.bench_function("solve/ddp", |b| {
-            b.iter(|| {
-                dd.solve_into(us, &mut quiet, &mut out).unwrap();
-                black_box(out.cost)
-            })
-        });
+        bench_solve_time(&mut g, "solve/ddp", &mut dd, us, &mut out);
     }
     g.finish();
 }

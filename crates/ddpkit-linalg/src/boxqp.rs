@@ -54,8 +54,10 @@ pub struct BoxQp {
     /// Tolerance on the free-set gradient: converged when `‖g_F‖₂ ≤ tolerance·‖m_F‖₂`, with
     /// `g = q + Hx` and `m_i = |q_i| + Σ_j |h_ij x_j|` the magnitude of the terms `g_i` sums
     /// (its rounding scale), both over the free set only (default 1e-12). The test is
-    /// relative only, so a QP's solution does not depend on its scale (an absolute floor of
-    /// 1e-14, before session 24, stopped a QP with H = 1e-12, q = 9e-15 at its warm start).
+    /// relative only, and both norms are taken with the largest `m_i` factored out, so a QP's
+    /// solution does not depend on its scale (an absolute floor of 1e-14, before session 24,
+    /// stopped a QP with H = 1e-12, q = 9e-15 at its warm start; unscaled squares would
+    /// underflow or overflow for that QP times 1e-158 or 1e185).
     pub tolerance: f64,
 }
 
@@ -234,10 +236,19 @@ impl BoxQp {
             // The test is on the free set alone, relative to the free gradient's own terms: a
             // tolerance scaled by all of ‖q‖ would let the push on clamped variables (their
             // multipliers, however large) hide a free gradient that still buys a decrease.
+            // Both norms with the largest m_i factored out (m_i ≥ |g_i|), so that their
+            // squares neither underflow (a QP scaled by 1e-160) nor overflow (1e160): the test
+            // is the same ratio at every scale. m_F = 0 means g_F = 0.
+            let mmax = (0..n)
+                .filter(|&i| self.free[i])
+                .fold(0.0_f64, |m, i| m.max(self.search[i]));
             let (mut gnorm, mut scale) = (0.0, 0.0);
-            for i in (0..n).filter(|&i| self.free[i]) {
-                gnorm += self.g[i] * self.g[i];
-                scale += self.search[i] * self.search[i];
+            if mmax > 0.0 {
+                for i in (0..n).filter(|&i| self.free[i]) {
+                    let (g, m) = (self.g[i] / mmax, self.search[i] / mmax);
+                    gnorm += g * g;
+                    scale += m * m;
+                }
             }
             if gnorm.sqrt() <= self.tolerance * scale.sqrt() {
                 status = BoxQpStatus::Converged;
@@ -534,7 +545,8 @@ mod tests {
     /// floor of 1e-14 in the stopping test returned the warm start 0 for the small one.
     #[test]
     fn the_stopping_test_does_not_depend_on_scale() {
-        for scale in [1.0, 1e12, 1e-100, 1e100] {
+        // 1e-158 and 1e185: the squared norms of the raw gradient underflow and overflow.
+        for scale in [1.0, 1e12, 1e-100, 1e100, 1e-158, 1e185] {
             let (h, q) = (1e-12 * scale, 9e-15 * scale);
             let mut qp = BoxQp::new(1);
             let st = qp.solve(&|_, _| h, &[q], &[-10.0], &[10.0], &[0.0]);

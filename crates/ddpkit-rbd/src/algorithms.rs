@@ -599,8 +599,8 @@ pub(crate) fn crba_derivative_core<T: Scalar>(data: &mut Data<T>, q: &[T], dq: &
 /// Pass 3: `a'ᵢ = ⁱXₚaₚ + cᵢ`, `q̈ᵢ = (uᵢ − Uᵢᵀa'ᵢ)/Dᵢ`, `aᵢ = a'ᵢ + Sᵢq̈ᵢ`.
 ///
 /// Result in [`Data::ddq`]. Errors with [`RbdError::NotPositiveDefinite`] (the joint `i`)
-/// if a `Dᵢ` is `≤ 0` or NaN: `M(q)` is then not positive definite (or an input is NaN), and
-/// no acceleration is defined.
+/// if a `Dᵢ` is `≤ 0` or NaN, or so small that `1/Dᵢ` overflows: `M(q)` is then not
+/// (numerically) positive definite (or an input is NaN), and no acceleration is defined.
 ///
 /// ABA is the faster forward dynamics on the 7-DoF Panda at every scalar type measured
 /// (f64: ≈ 1.1 µs against ≈ 1.5 µs for [`forward_dynamics_crba`] when measured; current figures
@@ -653,12 +653,14 @@ pub fn aba<'d, T: Scalar>(
             let u = mv6(&data.ia[i], &s);
             (u, s.dot(&u), s.dot(&data.pa[i]))
         };
-        // Dᵢ ≤ 0 or NaN (a joint that moves nothing at this q, a NaN input): M is not
-        // positive definite, and 1/Dᵢ would spread inf and NaN through every joint.
-        if d.partial_cmp(&T::zero()) != Some(std::cmp::Ordering::Greater) {
+        // Dᵢ ≤ 0 or NaN (a joint that moves nothing at this q, a NaN input), or so small
+        // that 1/Dᵢ overflows: M is not (numerically) positive definite, and 1/Dᵢ would
+        // spread inf and NaN through every joint.
+        let dr = d.re();
+        if !(dr > 0.0 && (1.0 / dr).is_finite()) {
             return Err(RbdError::NotPositiveDefinite {
                 pivot: i,
-                value: d.to_subset().unwrap_or(f64::NAN),
+                value: dr,
             });
         }
         let d_inv = T::one() / d;

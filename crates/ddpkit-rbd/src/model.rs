@@ -454,7 +454,9 @@ impl Model {
     ///   revolute or continuous joint either some inertia about its own axis in its body
     ///   (`aᵀI_c a + m‖a × c‖² > 0`, after merging fixed children) or any mass or inertia
     ///   in the bodies after it. A massless body with massive children (a pan-tilt yoke) is
-    ///   fine.
+    ///   fine. This is necessary, not complete: later bodies that stay on a revolute joint's
+    ///   axis at every configuration leave `M(q)` singular everywhere, which shows at run
+    ///   time ([`RbdError::NotPositiveDefinite`] from `aba` and `forward_dynamics_crba`).
     /// * Limits are taken as `urdf_rs` gives them: a parsed `Robot` does not say whether a
     ///   joint had a `<limit>` element, and one without reads as all zeros (a revolute joint
     ///   locked to `[0, 0]`, a continuous one with velocity and effort limits 0).
@@ -561,15 +563,13 @@ impl Model {
             } else {
                 check_finite("joint", &j.name, "axis.xyz", &j.axis.xyz.0)?;
                 let axis = Vector3::from(j.axis.xyz.0);
-                // The norm with the largest component factored out: `axis.norm()` squares
+                // Normalised with the largest component factored out: `axis.norm()` squares
                 // the components, and above about 1.3e154 its infinite norm turned the axis
-                // into (0, 0, 0) (a joint that moves nothing).
+                // into (0, 0, 0) (a joint that moves nothing); the norm itself, largest ×
+                // ‖axis/largest‖, still overflows above about 1e308 and is only compared.
                 let largest = axis.amax();
-                let norm = if largest > 0.0 {
-                    largest * (axis / largest).norm()
-                } else {
-                    0.0
-                };
+                let scaled = if largest > 0.0 { axis / largest } else { axis };
+                let norm = largest * scaled.norm();
                 if norm < 1e-12 {
                     return Err(RbdError::ZeroAxis {
                         joint: j.name.clone(),
@@ -631,7 +631,7 @@ impl Model {
                     kind,
                     parent: pbody,
                     placement,
-                    axis: axis / norm,
+                    axis: scaled / scaled.norm(),
                     inertia: Inertia::zero(),
                     child_link: j.child.link.clone(),
                     lower,
@@ -724,7 +724,10 @@ impl Model {
             // is its subtree's mass, whatever the rotational inertias; a revolute joint's own
             // body contributes aᵀI_c a + m‖a × c‖² (its axis a in the body frame), whatever
             // the joint angles, and the bodies after it their mass or inertia (at some
-            // configurations).
+            // configurations). The rule is necessary, not complete: later bodies that stay on
+            // the axis whatever the configuration (a prismatic joint along it carrying a point
+            // mass on it) leave Mᵢᵢ = 0 at every q, which shows at run time
+            // (`RbdError::NotPositiveDefinite`).
             let moves = match j.kind {
                 JointKind::Prismatic => i.mass > 0.0 || below_mass[b],
                 JointKind::Revolute | JointKind::Continuous => {

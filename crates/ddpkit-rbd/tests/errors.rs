@@ -804,17 +804,31 @@ fn aba_refuses_a_singular_mass_matrix() {
         Err(RbdError::NotPositiveDefinite { value, .. }) => assert!(value.is_nan()),
         other => panic!("{other:?}"),
     }
+    // A subnormal inertia: D > 0, but 1/D overflows (the accelerations were inf and NaN).
+    let tiny = urdf.replace(r#"<mass value="1"/>"#, r#"<mass value="1e-320"/>"#);
+    let m = Model::from_urdf_str(&tiny).unwrap();
+    let mut d = m.create_data::<f64>();
+    match aba(&m, &mut d, &[0.4, 0.6], &z, &z) {
+        Err(RbdError::NotPositiveDefinite { value, .. }) => {
+            assert!(value > 0.0 && value < 1e-300, "{value:e}")
+        }
+        other => panic!("{other:?}"),
+    }
 }
 
 /// An axis with components above 1.3e154 is normalised like any other (its squared norm
-/// overflowed and the axis became (0, 0, 0): a joint that moves nothing); the model equals
-/// the one with the unit axis, bit for bit.
+/// overflowed and the axis became (0, 0, 0): a joint that moves nothing), also where its norm
+/// itself overflows (components near f64::MAX); the model equals the one with the small axis
+/// of the same direction, bit for bit.
 #[test]
 fn huge_axes_are_normalised() {
     let inertial = r#"<inertial><origin xyz="0.1 0.2 0.3"/><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>"#;
     for (huge, unit) in [
         ("0 1e200 0", "0 1 0"),
         ("1e308 1e308 1e308", "1 1 1"),
+        // Its norm, 1.1e308·√3, overflows itself.
+        ("1.1e308 1.1e308 1.1e308", "1 1 1"),
+        ("1.3e308 -1.3e308 0", "1 -1 0"),
         ("0 0 -1e300", "0 0 -1"),
     ] {
         let a = Model::from_urdf_str(&robot("revolute", huge, inertial)).unwrap();
