@@ -33,6 +33,26 @@ fn check_lengths(op: &str, args: &[(&str, usize, usize)]) {
     }
 }
 
+/// Panics unless the `owner`'s (model's or cost's) sizes are the engine's and `x`, `u` have
+/// them.
+#[track_caller]
+fn check_point(
+    op: &str,
+    owner: &str,
+    (nx, nu): (usize, usize),
+    (engine_nx, engine_nu): (usize, usize),
+    x: &[f64],
+    u: &[f64],
+) {
+    if (nx, nu) != (engine_nx, engine_nu) {
+        panic!(
+            "{op}: the {owner} has nx = {nx}, nu = {nu}, the engine was made for nx = \
+             {engine_nx}, nu = {engine_nu}"
+        );
+    }
+    check_lengths(op, &[("x", x.len(), nx), ("u", u.len(), nu)]);
+}
+
 /// Panics unless `m` is `rows × cols`, naming `op` and the block.
 #[track_caller]
 fn check_shape(op: &str, name: &str, (r, c): (usize, usize), rows: usize, cols: usize) {
@@ -224,14 +244,13 @@ impl<D: Dynamics> DynamicsDerivatives<D> {
     /// The engine belongs to a model of `model`'s sizes, and `x`, `u` have them.
     #[track_caller]
     fn check_point(&self, op: &str, model: &D, x: &[f64], u: &[f64]) {
-        check_lengths(
+        check_point(
             op,
-            &[
-                ("the model's nx (the engine's)", model.nx(), self.nx),
-                ("the model's nu (the engine's)", model.nu(), self.nu),
-                ("x", x.len(), self.nx),
-                ("u", u.len(), self.nu),
-            ],
+            "model",
+            (model.nx(), model.nu()),
+            (self.nx, self.nu),
+            x,
+            u,
         );
     }
 
@@ -752,15 +771,7 @@ impl<C: Cost> CostDerivatives<C> {
     /// The engine belongs to a cost of `cost`'s sizes, and `x`, `u` have them.
     #[track_caller]
     fn check_point(&self, op: &str, cost: &C, x: &[f64], u: &[f64]) {
-        check_lengths(
-            op,
-            &[
-                ("the cost's nx (the engine's)", cost.nx(), self.nx),
-                ("the cost's nu (the engine's)", cost.nu(), self.nu),
-                ("x", x.len(), self.nx),
-                ("u", u.len(), self.nu),
-            ],
-        );
+        check_point(op, "cost", (cost.nx(), cost.nu()), (self.nx, self.nu), x, u);
     }
 
     /// The sizes of an expansion's blocks: `nx`, `nu` vectors, `nx × nx`, `nu × nx`, `nu × nu`.
