@@ -16,11 +16,12 @@
 //! Where `num_dual`'s formulas fail at points where the function is differentiable, these
 //! do not, so the two types can part there: `atan2(y, x)` at `x = 0` (num-dual differentiates
 //! `atan(y/x)`: NaN; here the formula `(x·dy − y·dx)/(x² + y²)`, which holds there, scaled
-//! by `hypot(x, y)` so that it holds from the subnormal numbers to `f64::MAX`). At the points where a function is
-//! not differentiable the derivative parts are a convention, not a derivative: `hypot` and
-//! `atan2` at `(0, 0)` give 0 (num-dual: NaN), `sqrt` at 0 gives `±∞`, or NaN in a direction
-//! that does not move the argument (num-dual 0.15: NaN in every direction, `√0·(1/0)/2`), and `powf(0, p)` with a moving exponent NaN
-//! (`0·ln 0`). Models that can reach such points should not rely on either.
+//! by `hypot(x, y)` so that it holds from the subnormal numbers to `f64::MAX`). At the
+//! points where a function is not differentiable the derivative parts are a convention, not
+//! a derivative: `hypot` and `atan2` at `(0, 0)` give 0 (num-dual: NaN), `sqrt` at 0 gives
+//! `±∞`, or NaN in a direction that does not move the argument (num-dual 0.15: NaN in every
+//! direction, `√0·(1/0)/2`), and `powf(0, p)` with a moving exponent NaN (`0·ln 0`). Models
+//! that can reach such points should not rely on either.
 //!
 //! Where [`FUSED_MUL_ADD`](crate::FUSED_MUL_ADD) (x86-64 built with FMA, as this workspace's
 //! `.cargo/config.toml` does, or aarch64), the product's derivative parts
